@@ -1,0 +1,29 @@
+//! The command line: `avrecon [serve]` runs the service, `avrecon reconstruct` runs a pipeline
+//! offline on local files, `avrecon synth` renders synthetic captures.
+
+pub mod reconstruct;
+
+use crate::config::ServeArgs;
+
+#[derive(Debug, clap::Parser)]
+#[command(
+    name = "avrecon",
+    version,
+    about = "3D reconstruction service for 360° stereo, microphone-array and sonar captures"
+)]
+#[command(args_conflicts_with_subcommands = true)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Option<Command>,
+    /// With no command, `avrecon` serves with these flags.
+    #[command(flatten)]
+    pub serve: ServeArgs,
+}
+
+#[derive(Debug, clap::Subcommand)]
+pub enum Command {
+    /// Run the HTTP service (the default).
+    Serve(ServeArgs),
+    /// Run a reconstruction offline: the same validation and pipeline as the service.
+    Reconstruct(reconstruct::ReconstructArgs),
+}

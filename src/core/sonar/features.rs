@@ -1,0 +1,793 @@
+//! Feature points of a polar sonar image (paper §IV.A) and the overlay drawn for the
+//! `features_view{k}.png` artifact.
+//!
+//! Steps: smooth; region of interest (ROI) = the brightest connected regions, holes filled,
+//! everything else black; Canny edges of the masked image, each moved to its sub-pixel position
+//! along the gradient; edges near the border of the fan (first/last beams and rows) dropped;
+//! segments by our probabilistic Hough transform ([`super::hough`]); segment endpoints merged into
+//! features, a corner where two segments meet taken at the intersection of their fitted lines;
+//! features near the fan border dropped.
+//!
+//! Pixel coordinates are `(row, col)` with integers at pixel centres, as [`SonarGeometry`]
+//! expects. Association and 3D measurement live in [`super::associate`] and
+//! [`super::triangulate`].
+
+use image::{ImageBuffer, Luma, Rgb, RgbImage};
+use serde::{Deserialize, Serialize};
+
+use super::geometry::{PolarImage, SonarGeometry};
+use super::hough::{EdgeMap, HoughParams, PixelPoint, Segment, probabilistic_hough};
+
+/// Smallest image side the extractor accepts, pixels.
+pub const MIN_SIDE_PX: usize = 8;
+
+/// A feature point of one view.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Feature {
+    /// Sub-pixel row (range bin), integer at a bin centre.
+    pub row: f64,
+    /// Sub-pixel column (beam), integer at a beam centre.
+    pub col: f64,
+    pub range_m: f64,
+    pub azimuth_rad: f64,
+}
+
+impl Feature {
+    /// The feature at range and azimuth `(range_m, azimuth_rad)`, with its pixel position.
+    pub fn from_polar(geometry: &SonarGeometry, range_m: f64, azimuth_rad: f64) -> Self {
+        Self {
+            row: geometry.row_of_range(range_m),
+            col: geometry.col_of_azimuth(azimuth_rad),
+            range_m,
+            azimuth_rad,
+        }
+    }
+
+    /// The feature at pixel `(row, col)`, with its range and azimuth.
+    pub fn from_pixel(geometry: &SonarGeometry, row: f64, col: f64) -> Self {
+        Self { row, col, range_m: geometry.range_of_row(row), azimuth_rad: geometry.azimuth_of_col(col) }
+    }
+}
+
+/// How the ROI threshold is chosen, on the smoothed image.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "rule")]
+pub enum RoiThreshold {
+    /// The larger of Otsu's threshold and `fraction` × the `percentile` value (0..1) of the
+    /// smoothed image: half the peak puts the ROI border at the half-height of an edge.
+    Auto { percentile: f64, fraction: f64 },
+    /// Otsu's threshold alone.
+    Otsu,
+    /// A fixed intensity in [0, 1].
+    Absolute { value: f32 },
+}
+
+/// Tunables of [`extract_features`]. Pixel units throughout.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FeatureParams {
+    /// Gaussian σ of the smoothing applied before the ROI threshold and edge detection, pixels.
+    pub smoothing_sigma_px: f32,
+    pub roi_threshold: RoiThreshold,
+    /// The smoothed image's peak must reach this intensity for any ROI to exist (an image of
+    /// noise only yields no features).
+    pub roi_min_peak: f32,
+    /// At most this many bright components are kept, largest first.
+    pub roi_max_components: usize,
+    /// Components smaller than this are dropped, pixels.
+    pub roi_min_area_px: usize,
+    /// Components smaller than this fraction of the largest one are dropped.
+    pub roi_min_relative_area: f64,
+    /// Dilation of the ROI before masking, so its true intensity edge stays inside, pixels.
+    pub roi_margin_px: usize,
+    /// Canny hysteresis thresholds as fractions of the gradient of a full-contrast step edge
+    /// (0 → peak of the ROI).
+    pub canny_low: f32,
+    pub canny_high: f32,
+    /// Edge pixels closer than this to the first/last row or beam are dropped, pixels.
+    pub fan_margin_px: usize,
+    /// Features closer than this to the first/last row or beam are dropped, pixels.
+    pub feature_margin_px: f64,
+    pub hough: HoughParams,
+    /// Endpoints closer than this are one feature; so are two endpoints both within this of
+    /// the intersection of their segments' lines, pixels.
+    pub merge_radius_px: f64,
+    /// Segments meeting at a smaller angle are not intersected to place a corner, degrees.
+    pub min_corner_angle_deg: f64,
+    /// At most this many features per view, those supported by the longest segments kept.
+    pub max_features: usize,
+}
+
+impl Default for FeatureParams {
+    fn default() -> Self {
+        Self {
+            smoothing_sigma_px: 1.0,
+            roi_threshold: RoiThreshold::Auto { percentile: 0.999, fraction: 0.5 },
+            roi_min_peak: 0.05,
+            roi_max_components: 8,
+            roi_min_area_px: 16,
+            roi_min_relative_area: 0.05,
+            roi_margin_px: 3,
+            canny_low: 0.1,
+            canny_high: 0.25,
+            fan_margin_px: 2,
+            feature_margin_px: 4.0,
+            hough: HoughParams::default(),
+            merge_radius_px: 4.0,
+            min_corner_angle_deg: 20.0,
+            max_features: 64,
+        }
+    }
+}
+
+/// Everything [`extract_features`] found in one image.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Features {
+    pub rows: usize,
+    pub cols: usize,
+    pub features: Vec<Feature>,
+    pub segments: Vec<Segment>,
+    /// Pairs of feature indices joined by a segment: the outline edges between features.
+    pub edges: Vec<[usize; 2]>,
+    /// Row-major ROI mask.
+    pub roi_mask: Vec<bool>,
+    /// Row-major Canny edges that survived the fan mask.
+    pub edge_mask: Vec<bool>,
+    /// Intensity threshold that defined the ROI (on the smoothed image).
+    pub roi_threshold: f32,
+}
+
+/// Why an image cannot be searched for features.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FeatureError {
+    #[error("image is {rows}×{cols} but the sensor geometry has {geometry_rows} rows × {geometry_cols} beams")]
+    SizeMismatch { rows: usize, cols: usize, geometry_rows: usize, geometry_cols: usize },
+    #[error("image data holds {len} values, not rows × cols = {expected}")]
+    DataLength { len: usize, expected: usize },
+    #[error("image is {rows}×{cols}; both sides must be at least {MIN_SIDE_PX} pixels")]
+    TooSmall { rows: usize, cols: usize },
+}
+
+/// Feature points of a polar image (paper §IV.A, with sub-pixel edges and corners).
+///
+/// Non-finite intensities count as 0 and intensities are clamped to [0, 1]. An image without a
+/// bright region yields no features (not an error).
+///
+/// # Errors
+/// [`FeatureError`] when the image does not match `geometry`, its data length is wrong, or it is
+/// smaller than [`MIN_SIDE_PX`] on a side.
+///
+/// ```
+/// use avrecon::core::sonar::features::{extract_features, FeatureParams};
+/// use avrecon::core::sonar::{PolarImage, SonarGeometry};
+/// let geometry = SonarGeometry::uniform(0.5, 3.0, 120, 96, 0.52, 0.24);
+/// let mut image = PolarImage::zeros(120, 96);
+/// for row in 40..80 {
+///     for col in 30..70 {
+///         image.set(row, col, 0.8);
+///     }
+/// }
+/// let found = extract_features(&image, &geometry, &FeatureParams::default()).unwrap();
+/// assert_eq!(found.features.len(), 4);
+/// ```
+pub fn extract_features(
+    image: &PolarImage,
+    geometry: &SonarGeometry,
+    params: &FeatureParams,
+) -> Result<Features, FeatureError> {
+    let (rows, cols) = (image.rows, image.cols);
+    if rows != geometry.rows || cols != geometry.beams() {
+        return Err(FeatureError::SizeMismatch {
+            rows,
+            cols,
+            geometry_rows: geometry.rows,
+            geometry_cols: geometry.beams(),
+        });
+    }
+    if image.data.len() != rows * cols {
+        return Err(FeatureError::DataLength { len: image.data.len(), expected: rows * cols });
+    }
+    if rows < MIN_SIDE_PX || cols < MIN_SIDE_PX {
+        return Err(FeatureError::TooSmall { rows, cols });
+    }
+    let clean: Vec<f32> =
+        image.data.iter().map(|&v| if v.is_finite() { v.clamp(0.0, 1.0) } else { 0.0 }).collect();
+    let smoothed = gaussian(rows, cols, clean, params.smoothing_sigma_px);
+
+    let (roi_mask, roi_threshold) = region_of_interest(rows, cols, &smoothed, params);
+    let mut found = Features {
+        rows,
+        cols,
+        features: Vec::new(),
+        segments: Vec::new(),
+        edges: Vec::new(),
+        edge_mask: vec![false; rows * cols],
+        roi_mask,
+        roi_threshold,
+    };
+    if !found.roi_mask.iter().any(|&m| m) {
+        return Ok(found);
+    }
+
+    let edges = subpixel_edges(rows, cols, &smoothed, &found.roi_mask, params);
+    found.edge_mask = edges.points.iter().map(Option::is_some).collect();
+    found.segments = probabilistic_hough(&edges, &params.hough);
+    let (points, edges) = merge_endpoints(rows, cols, &found.segments, params);
+    found.features =
+        points.into_iter().map(|p| Feature::from_pixel(geometry, p.row, p.col)).collect();
+    found.edges = edges;
+    Ok(found)
+}
+
+/// Gaussian blur of a row-major `rows × cols` image (no blur for σ ≤ 0 or non-finite σ).
+fn gaussian(rows: usize, cols: usize, data: Vec<f32>, sigma: f32) -> Vec<f32> {
+    if !(sigma.is_finite() && sigma > 0.0) {
+        return data;
+    }
+    match ImageBuffer::<Luma<f32>, Vec<f32>>::from_raw(cols as u32, rows as u32, data) {
+        Some(img) => imageproc::filter::gaussian_blur_f32(&img, sigma.min(20.0)).into_raw(),
+        None => vec![0.0; rows * cols],
+    }
+}
+
+/// The ROI mask and its threshold: bright components of the smoothed image, holes filled.
+fn region_of_interest(
+    rows: usize,
+    cols: usize,
+    smoothed: &[f32],
+    params: &FeatureParams,
+) -> (Vec<bool>, f32) {
+    let peak = smoothed.iter().copied().fold(0.0f32, f32::max);
+    let threshold = match params.roi_threshold {
+        RoiThreshold::Auto { percentile, fraction } => {
+            otsu(smoothed).max(fraction.clamp(0.0, 1.0) as f32 * quantile(smoothed, percentile))
+        }
+        RoiThreshold::Otsu => otsu(smoothed),
+        RoiThreshold::Absolute { value } => value,
+    };
+    if peak < params.roi_min_peak || !(threshold.is_finite() && threshold > 0.0) {
+        return (vec![false; rows * cols], threshold);
+    }
+    let bright: Vec<bool> = smoothed.iter().map(|&v| v >= threshold).collect();
+    let mut components = components(rows, cols, &bright);
+    components.sort_by_key(|c| std::cmp::Reverse(c.len()));
+    let largest = components.first().map_or(0, Vec::len) as f64;
+    let mut mask = vec![false; rows * cols];
+    for c in components.iter().take(params.roi_max_components).filter(|c| {
+        c.len() >= params.roi_min_area_px && c.len() as f64 >= params.roi_min_relative_area * largest
+    }) {
+        for &i in c {
+            mask[i] = true;
+        }
+    }
+    fill_holes(rows, cols, &mut mask);
+    (mask, threshold)
+}
+
+/// Value at quantile `q` (0..1) of `values`.
+fn quantile(values: &[f32], q: f64) -> f32 {
+    if values.is_empty() {
+        return 0.0;
+    }
+    let mut v = values.to_vec();
+    let k = ((q.clamp(0.0, 1.0) * (v.len() - 1) as f64).round() as usize).min(v.len() - 1);
+    *v.select_nth_unstable_by(k, f32::total_cmp).1
+}
+
+/// Otsu's threshold over a 256-bin histogram of `[0, max]`.
+fn otsu(values: &[f32]) -> f32 {
+    let max = values.iter().copied().fold(0.0f32, f32::max);
+    if max <= 0.0 {
+        return 0.0;
+    }
+    let mut hist = [0f64; 256];
+    for &v in values {
+        hist[((v / max * 255.0) as usize).min(255)] += 1.0;
+    }
+    let total: f64 = hist.iter().sum();
+    let sum_all: f64 = hist.iter().enumerate().map(|(i, h)| i as f64 * h).sum();
+    let (mut w0, mut sum0, mut best, mut best_k) = (0.0, 0.0, -1.0, 0);
+    for (k, h) in hist.iter().enumerate() {
+        w0 += h;
+        sum0 += k as f64 * h;
+        let w1 = total - w0;
+        if w0 == 0.0 || w1 == 0.0 {
+            continue;
+        }
+        let (m0, m1) = (sum0 / w0, (sum_all - sum0) / w1);
+        let between = w0 * w1 * (m0 - m1) * (m0 - m1);
+        if between > best {
+            best = between;
+            best_k = k;
+        }
+    }
+    (best_k as f32 + 1.0) / 256.0 * max
+}
+
+/// 8-connected components of the `true` pixels, as lists of row-major indices.
+fn components(rows: usize, cols: usize, on: &[bool]) -> Vec<Vec<usize>> {
+    let mut seen = vec![false; rows * cols];
+    let mut out = Vec::new();
+    for start in 0..rows * cols {
+        if !on[start] || seen[start] {
+            continue;
+        }
+        seen[start] = true;
+        let (mut stack, mut members) = (vec![start], Vec::new());
+        while let Some(i) = stack.pop() {
+            members.push(i);
+            for j in neighbours(rows, cols, i, true) {
+                if on[j] && !seen[j] {
+                    seen[j] = true;
+                    stack.push(j);
+                }
+            }
+        }
+        out.push(members);
+    }
+    out
+}
+
+/// Indices of the 8- (or 4-) neighbours of pixel `i`.
+fn neighbours(rows: usize, cols: usize, i: usize, eight: bool) -> impl Iterator<Item = usize> {
+    let (r, c) = ((i / cols) as isize, (i % cols) as isize);
+    let offsets: &[(isize, isize)] = if eight {
+        &[(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
+    } else {
+        &[(-1, 0), (0, -1), (0, 1), (1, 0)]
+    };
+    offsets.iter().filter_map(move |&(dr, dc)| {
+        let (rr, cc) = (r + dr, c + dc);
+        (rr >= 0 && cc >= 0 && rr < rows as isize && cc < cols as isize)
+            .then(|| rr as usize * cols + cc as usize)
+    })
+}
+
+/// Sets the pixels not reachable from the image border through unmasked pixels (holes).
+fn fill_holes(rows: usize, cols: usize, mask: &mut [bool]) {
+    let mut outside = vec![false; rows * cols];
+    let mut stack: Vec<usize> = (0..rows * cols)
+        .filter(|&i| {
+            let (r, c) = (i / cols, i % cols);
+            (r == 0 || c == 0 || r + 1 == rows || c + 1 == cols) && !mask[i]
+        })
+        .collect();
+    for &i in &stack {
+        outside[i] = true;
+    }
+    while let Some(i) = stack.pop() {
+        for j in neighbours(rows, cols, i, false) {
+            if !mask[j] && !outside[j] {
+                outside[j] = true;
+                stack.push(j);
+            }
+        }
+    }
+    for (m, o) in mask.iter_mut().zip(&outside) {
+        *m = !*o;
+    }
+}
+
+/// Square dilation of a mask by `k` pixels.
+fn dilate(rows: usize, cols: usize, mask: &[bool], k: usize) -> Vec<bool> {
+    let mut horizontal = vec![false; rows * cols];
+    for r in 0..rows {
+        for c in (0..cols).filter(|&c| mask[r * cols + c]) {
+            for cc in c.saturating_sub(k)..(c + k + 1).min(cols) {
+                horizontal[r * cols + cc] = true;
+            }
+        }
+    }
+    let mut out = vec![false; rows * cols];
+    for r in 0..rows {
+        for c in (0..cols).filter(|&c| horizontal[r * cols + c]) {
+            for rr in r.saturating_sub(k)..(r + k + 1).min(rows) {
+                out[rr * cols + c] = true;
+            }
+        }
+    }
+    out
+}
+
+/// Gradient of a full-contrast (0 → 255) step after Canny's σ = 1.4 blur, in Sobel units.
+const CANNY_FULL_STEP: f32 = 8.0 * 255.0 / (2.506_628 * 1.4);
+/// σ of the blur inside imageproc's Canny.
+const CANNY_SIGMA: f32 = 1.4;
+
+/// Canny edges of the ROI-masked image, moved to sub-pixel positions and cleared near the fan
+/// border.
+fn subpixel_edges(
+    rows: usize,
+    cols: usize,
+    smoothed: &[f32],
+    roi: &[bool],
+    params: &FeatureParams,
+) -> EdgeMap {
+    let keep = dilate(rows, cols, roi, params.roi_margin_px);
+    let peak = quantile(
+        &smoothed.iter().zip(roi).filter(|(_, m)| **m).map(|(v, _)| *v).collect::<Vec<_>>(),
+        0.99,
+    )
+    .max(1e-6);
+    let scaled: Vec<f32> = smoothed
+        .iter()
+        .zip(&keep)
+        .map(|(&v, &k)| if k { (v / peak * 255.0).clamp(0.0, 255.0) } else { 0.0 })
+        .collect();
+    let gray: Vec<u8> = scaled.iter().map(|&v| v.round() as u8).collect();
+    let mut map = EdgeMap::new(rows, cols);
+    let Some(gray) = image::GrayImage::from_raw(cols as u32, rows as u32, gray) else {
+        return map;
+    };
+    let low = params.canny_low.max(0.0) * CANNY_FULL_STEP;
+    let high = params.canny_high.max(params.canny_low).max(0.0) * CANNY_FULL_STEP;
+    let canny = imageproc::edges::canny(&gray, low, high);
+
+    // Gradient magnitude of the same blur, in floating point, for the sub-pixel step.
+    let blurred = gaussian(rows, cols, scaled, CANNY_SIGMA);
+    let at = |r: isize, c: isize| {
+        blurred[r.clamp(0, rows as isize - 1) as usize * cols + c.clamp(0, cols as isize - 1) as usize]
+    };
+    let grad = |r: usize, c: usize| {
+        let (r, c) = (r as isize, c as isize);
+        (0.5 * (at(r + 1, c) - at(r - 1, c)), 0.5 * (at(r, c + 1) - at(r, c - 1)))
+    };
+    let magnitude: Vec<f32> = (0..rows * cols)
+        .map(|i| {
+            let (gr, gc) = grad(i / cols, i % cols);
+            gr.hypot(gc)
+        })
+        .collect();
+    let sample = |r: f64, c: f64| bilinear(rows, cols, &magnitude, r, c);
+
+    let m = params.fan_margin_px;
+    for r in m..rows.saturating_sub(m) {
+        for c in m..cols.saturating_sub(m) {
+            if canny.get_pixel(c as u32, r as u32)[0] == 0 {
+                continue;
+            }
+            let (gr, gc) = grad(r, c);
+            let norm = gr.hypot(gc);
+            let mut offset = 0.0;
+            if norm > 0.0 {
+                let (nr, nc) = (f64::from(gr / norm), f64::from(gc / norm));
+                let (rf, cf) = (r as f64, c as f64);
+                let (minus, centre, plus) =
+                    (sample(rf - nr, cf - nc), f64::from(magnitude[r * cols + c]), sample(rf + nr, cf + nc));
+                let curvature = minus - 2.0 * centre + plus;
+                if curvature < 0.0 {
+                    offset = (0.5 * (minus - plus) / curvature).clamp(-0.5, 0.5);
+                }
+                map.set(r, c, PixelPoint::new(rf + offset * nr, cf + offset * nc));
+            } else {
+                map.set(r, c, PixelPoint::new(r as f64, c as f64));
+            }
+        }
+    }
+    map
+}
+
+fn bilinear(rows: usize, cols: usize, data: &[f32], r: f64, c: f64) -> f64 {
+    let r = r.clamp(0.0, (rows - 1) as f64);
+    let c = c.clamp(0.0, (cols - 1) as f64);
+    let (r0, c0) = (r.floor() as usize, c.floor() as usize);
+    let (r1, c1) = ((r0 + 1).min(rows - 1), (c0 + 1).min(cols - 1));
+    let (tr, tc) = (r - r0 as f64, c - c0 as f64);
+    let v = |rr: usize, cc: usize| f64::from(data[rr * cols + cc]);
+    (1.0 - tr) * ((1.0 - tc) * v(r0, c0) + tc * v(r0, c1)) + tr * ((1.0 - tc) * v(r1, c0) + tc * v(r1, c1))
+}
+
+/// Merges segment endpoints into features; returns their positions and the feature pairs joined
+/// by a segment.
+fn merge_endpoints(
+    rows: usize,
+    cols: usize,
+    segments: &[Segment],
+    params: &FeatureParams,
+) -> (Vec<PixelPoint>, Vec<[usize; 2]>) {
+    let ends: Vec<(usize, PixelPoint)> =
+        segments.iter().enumerate().flat_map(|(s, seg)| [(s, seg.start), (s, seg.end)]).collect();
+    let min_sin = params.min_corner_angle_deg.to_radians().sin().abs();
+    let radius = params.merge_radius_px.max(0.0);
+    let mut parent: Vec<usize> = (0..ends.len()).collect();
+    for i in 0..ends.len() {
+        for j in i + 1..ends.len() {
+            let ((si, pi), (sj, pj)) = (ends[i], ends[j]);
+            if si == sj {
+                continue;
+            }
+            let close = pi.distance(&pj) <= radius
+                || intersection(&[segments[si], segments[sj]], min_sin)
+                    .is_some_and(|x| x.distance(&pi) <= radius && x.distance(&pj) <= radius);
+            if close {
+                let (a, b) = (find(&mut parent, i), find(&mut parent, j));
+                parent[a.max(b)] = a.min(b);
+            }
+        }
+    }
+    // Clusters of endpoints: position, support and the segments they end.
+    let mut clusters: Vec<(Vec<usize>, Vec<Segment>, f64)> = Vec::new();
+    let mut cluster_of = vec![usize::MAX; ends.len()];
+    let mut root_cluster = std::collections::HashMap::new();
+    for i in 0..ends.len() {
+        let root = find(&mut parent, i);
+        let k = *root_cluster.entry(root).or_insert_with(|| {
+            clusters.push((Vec::new(), Vec::new(), 0.0));
+            clusters.len() - 1
+        });
+        cluster_of[i] = k;
+        clusters[k].0.push(i);
+        clusters[k].1.push(segments[ends[i].0]);
+        clusters[k].2 += segments[ends[i].0].length_px();
+    }
+    let margin = params.feature_margin_px.max(0.0);
+    let inside = |p: &PixelPoint| {
+        p.row >= margin
+            && p.col >= margin
+            && p.row <= (rows - 1) as f64 - margin
+            && p.col <= (cols - 1) as f64 - margin
+    };
+    let mut kept: Vec<(PixelPoint, f64, usize)> = Vec::new();
+    for (k, (members, segs, support)) in clusters.iter().enumerate() {
+        let n = members.len() as f64;
+        let mean = members.iter().fold(PixelPoint::new(0.0, 0.0), |acc, &i| {
+            PixelPoint::new(acc.row + ends[i].1.row / n, acc.col + ends[i].1.col / n)
+        });
+        let at = intersection(segs, min_sin).filter(|x| x.distance(&mean) <= 2.0 * radius);
+        let p = at.unwrap_or(mean);
+        if inside(&p) {
+            kept.push((p, *support, k));
+        }
+    }
+    kept.sort_by(|a, b| b.1.total_cmp(&a.1));
+    kept.truncate(params.max_features);
+    let mut feature_of_cluster = vec![usize::MAX; clusters.len()];
+    for (f, (_, _, k)) in kept.iter().enumerate() {
+        feature_of_cluster[*k] = f;
+    }
+    let mut edges = Vec::new();
+    for s in 0..segments.len() {
+        let (a, b) = (feature_of_cluster[cluster_of[2 * s]], feature_of_cluster[cluster_of[2 * s + 1]]);
+        if a != usize::MAX && b != usize::MAX && a != b {
+            let e = [a.min(b), a.max(b)];
+            if !edges.contains(&e) {
+                edges.push(e);
+            }
+        }
+    }
+    (kept.into_iter().map(|(p, _, _)| p).collect(), edges)
+}
+
+fn find(parent: &mut [usize], mut i: usize) -> usize {
+    while parent[i] != i {
+        parent[i] = parent[parent[i]];
+        i = parent[i];
+    }
+    i
+}
+
+/// Least-squares intersection of the lines through the segments, if at least two of them cross
+/// at an angle whose sine is at least `min_sin`.
+fn intersection(segments: &[Segment], min_sin: f64) -> Option<PixelPoint> {
+    let dirs: Vec<(f64, f64)> = segments.iter().map(Segment::direction).collect();
+    let crossing =
+        (0..dirs.len()).any(|i| (i + 1..dirs.len()).any(|j| (dirs[i].0 * dirs[j].1 - dirs[i].1 * dirs[j].0).abs() >= min_sin));
+    if !crossing {
+        return None;
+    }
+    // Minimise Σ (n_k · (x − p_k))² with n_k the unit normal of segment k.
+    let (mut a11, mut a12, mut a22, mut b1, mut b2) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for (s, d) in segments.iter().zip(&dirs) {
+        let (nr, nc) = (-d.1, d.0);
+        let proj = nr * s.start.row + nc * s.start.col;
+        a11 += nr * nr;
+        a12 += nr * nc;
+        a22 += nc * nc;
+        b1 += nr * proj;
+        b2 += nc * proj;
+    }
+    let det = a11 * a22 - a12 * a12;
+    if det.abs() < 1e-12 {
+        return None;
+    }
+    Some(PixelPoint::new((a22 * b1 - a12 * b2) / det, (a11 * b2 - a12 * b1) / det))
+}
+
+/// The overlay of the `features_view{k}.png` artifact: the frame in grey, enlarged `scale` times
+/// (clamped to 1..=8), with the ROI outline in yellow, Canny edges in blue, segments in green and
+/// features as red circles. Row 0 (nearest range) is at the top.
+///
+/// `found` should come from [`extract_features`] on the same image; masks of another size are not
+/// drawn.
+pub fn draw_features(image: &PolarImage, found: &Features, scale: u32) -> RgbImage {
+    let s = scale.clamp(1, 8) as usize;
+    let (rows, cols) = (image.rows, image.cols);
+    let same = found.rows == rows && found.cols == cols && image.data.len() == rows * cols;
+    let mask_at = |m: &Vec<bool>, i: usize| same && m.len() == rows * cols && m[i];
+    let roi_border = |i: usize| {
+        mask_at(&found.roi_mask, i)
+            && (neighbours(rows, cols, i, false).count() < 4
+                || neighbours(rows, cols, i, false).any(|j| !found.roi_mask[j]))
+    };
+    let mut out = RgbImage::new((cols * s) as u32, (rows * s) as u32);
+    for i in 0..rows * cols {
+        let v = image.data.get(i).copied().filter(|v| v.is_finite()).unwrap_or(0.0);
+        let g = (v.clamp(0.0, 1.0) * 255.0).round() as u8;
+        let colour = if roi_border(i) {
+            Rgb([255, 220, 0])
+        } else if mask_at(&found.edge_mask, i) {
+            Rgb([60, 140, 255])
+        } else {
+            Rgb([g, g, g])
+        };
+        let (r, c) = (i / cols, i % cols);
+        for dy in 0..s {
+            for dx in 0..s {
+                out.put_pixel((c * s + dx) as u32, (r * s + dy) as u32, colour);
+            }
+        }
+    }
+    let to_canvas = |p: &PixelPoint| (((p.col + 0.5) * s as f64) as f32, ((p.row + 0.5) * s as f64) as f32);
+    for seg in &found.segments {
+        let (a, b) = (to_canvas(&seg.start), to_canvas(&seg.end));
+        imageproc::drawing::draw_line_segment_mut(&mut out, a, b, Rgb([0, 230, 0]));
+    }
+    for f in &found.features {
+        let (x, y) = to_canvas(&PixelPoint::new(f.row, f.col));
+        let centre = (x.round() as i32, y.round() as i32);
+        imageproc::drawing::draw_hollow_circle_mut(&mut out, centre, 3 * s as i32, Rgb([255, 0, 0]));
+        imageproc::drawing::draw_filled_circle_mut(&mut out, centre, (s as i32 / 2).max(0), Rgb([255, 0, 0]));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn geometry(rows: usize, cols: usize) -> SonarGeometry {
+        SonarGeometry::uniform(0.5, 3.0, rows, cols, 30f64.to_radians(), 14f64.to_radians())
+    }
+
+    /// A filled polygon, anti-aliased by 8×8 supersampling, intensity `value` on black.
+    /// Vertices are `(row, col)` in pixel-centre coordinates.
+    fn polygon_image(rows: usize, cols: usize, vertices: &[(f64, f64)], value: f32) -> PolarImage {
+        let mut img = PolarImage::zeros(rows, cols);
+        let inside = |r: f64, c: f64| {
+            let n = vertices.len();
+            let mut sign = 0.0;
+            for k in 0..n {
+                let (a, b) = (vertices[k], vertices[(k + 1) % n]);
+                let cross = (b.0 - a.0) * (c - a.1) - (b.1 - a.1) * (r - a.0);
+                if sign == 0.0 {
+                    sign = cross.signum();
+                } else if cross * sign < 0.0 {
+                    return false;
+                }
+            }
+            true
+        };
+        for r in 0..rows {
+            for c in 0..cols {
+                let mut hits = 0;
+                for i in 0..8 {
+                    for j in 0..8 {
+                        let (rr, cc) = (r as f64 - 0.5 + (i as f64 + 0.5) / 8.0, c as f64 - 0.5 + (j as f64 + 0.5) / 8.0);
+                        hits += usize::from(inside(rr, cc));
+                    }
+                }
+                img.set(r, c, value * hits as f32 / 64.0);
+            }
+        }
+        img
+    }
+
+    fn nearest(features: &[Feature], p: (f64, f64)) -> f64 {
+        features.iter().map(|f| (f.row - p.0).hypot(f.col - p.1)).fold(f64::INFINITY, f64::min)
+    }
+
+    #[test]
+    fn triangle_vertices_are_found_to_a_pixel() {
+        let v = [(30.3, 20.6), (82.7, 34.2), (45.1, 70.4)];
+        let g = geometry(120, 96);
+        let img = polygon_image(120, 96, &v, 0.9);
+        let found = extract_features(&img, &g, &FeatureParams::default()).expect("valid image");
+        assert_eq!(found.features.len(), 3, "{:?}", found.features);
+        for p in v {
+            let d = nearest(&found.features, p);
+            eprintln!("vertex {p:?}: {d:.3} px");
+            assert!(d < 1.0, "vertex {p:?} missed by {d:.2} px: {:?}", found.features);
+        }
+        assert_eq!(found.edges.len(), 3, "{:?}", found.edges);
+        for f in &found.features {
+            assert!((f.range_m - g.range_of_row(f.row)).abs() < 1e-12);
+            assert!((f.azimuth_rad - g.azimuth_of_col(f.col)).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn rectangle_corners_are_found_and_nothing_else() {
+        let v = [(20.5, 15.25), (20.5, 60.75), (70.0, 60.75), (70.0, 15.25)];
+        let img = polygon_image(100, 80, &v, 0.7);
+        let found = extract_features(&img, &geometry(100, 80), &FeatureParams::default())
+            .expect("valid image");
+        assert_eq!(found.features.len(), 4, "{:?}", found.features);
+        for p in v {
+            assert!(nearest(&found.features, p) < 1.0, "{p:?}: {:?}", found.features);
+        }
+    }
+
+    #[test]
+    fn the_fan_border_never_yields_features() {
+        // A quadrilateral cut by the first beams and by the far end of the range window, and a
+        // triangle cut by the last beam: only the corners inside the fan are features.
+        let cut = [(40.2, -10.0), (40.2, 30.3), (130.0, 30.3), (130.0, -10.0)];
+        let img_a = polygon_image(110, 90, &cut, 0.8);
+        let wedge = polygon_image(110, 90, &[(10.0, 60.4), (30.0, 100.0), (50.0, 60.4)], 0.8);
+        let mut img = img_a.clone();
+        for (d, w) in img.data.iter_mut().zip(&wedge.data) {
+            *d = d.max(*w);
+        }
+        let params = FeatureParams::default();
+        let found = extract_features(&img, &geometry(110, 90), &params).expect("valid image");
+        let m = params.feature_margin_px;
+        for f in &found.features {
+            assert!(
+                f.row >= m && f.col >= m && f.row <= 109.0 - m && f.col <= 89.0 - m,
+                "feature on the fan border: {f:?}"
+            );
+        }
+        // The inner corner of the cut quadrilateral and the wedge's inner vertices survive.
+        for p in [(40.2, 30.3), (10.0, 60.4), (50.0, 60.4)] {
+            assert!(nearest(&found.features, p) < 1.5, "{p:?}: {:?}", found.features);
+        }
+        assert!(found.features.len() <= 3, "{:?}", found.features);
+        // Edges reach the fan margin but not into it.
+        for (i, _) in found.edge_mask.iter().enumerate().filter(|(_, e)| **e) {
+            let (r, c) = (i / 90, i % 90);
+            assert!(r >= params.fan_margin_px && c >= params.fan_margin_px);
+            assert!(r < 110 - params.fan_margin_px && c < 90 - params.fan_margin_px);
+        }
+    }
+
+    #[test]
+    fn a_dark_or_noisy_frame_yields_nothing_and_bad_sizes_are_refused() {
+        let g = geometry(64, 48);
+        let dark = PolarImage::zeros(64, 48);
+        let found = extract_features(&dark, &g, &FeatureParams::default()).expect("valid");
+        assert!(found.features.is_empty());
+        let mut junk = PolarImage::zeros(64, 48);
+        for (i, v) in junk.data.iter_mut().enumerate() {
+            *v = if i % 7 == 0 { f32::NAN } else { ((i * 37 % 101) as f32 / 101.0) * 0.03 };
+        }
+        let found = extract_features(&junk, &g, &FeatureParams::default()).expect("valid");
+        assert!(found.features.is_empty(), "{:?}", found.features);
+        let wrong = PolarImage::zeros(63, 48);
+        assert!(matches!(
+            extract_features(&wrong, &g, &FeatureParams::default()),
+            Err(FeatureError::SizeMismatch { .. })
+        ));
+        let tiny = PolarImage::zeros(4, 4);
+        assert!(matches!(
+            extract_features(&tiny, &geometry(4, 4), &FeatureParams::default()),
+            Err(FeatureError::TooSmall { .. })
+        ));
+    }
+
+    #[test]
+    fn the_overlay_marks_features_segments_and_roi() {
+        let v = [(30.3, 20.6), (82.7, 34.2), (45.1, 70.4)];
+        let img = polygon_image(120, 96, &v, 0.9);
+        let found = extract_features(&img, &geometry(120, 96), &FeatureParams::default())
+            .expect("valid image");
+        let overlay = draw_features(&img, &found, 2);
+        assert_eq!(overlay.dimensions(), (192, 240));
+        let count = |rgb: [u8; 3]| overlay.pixels().filter(|p| p.0 == rgb).count();
+        assert!(count([255, 0, 0]) > 20, "feature markers");
+        assert!(count([0, 230, 0]) > 100, "segments");
+        assert!(count([255, 220, 0]) > 100, "ROI outline");
+        let f = found.features[0];
+        let px = overlay.get_pixel(((f.col + 0.5) * 2.0) as u32, ((f.row + 0.5) * 2.0) as u32);
+        assert_eq!(px.0, [255, 0, 0]);
+    }
+}

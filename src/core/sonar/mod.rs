@@ -1,0 +1,9 @@
+//! Sonar measurement: 3D points of underwater objects from two or more imaging-sonar views
+//! (Ji et al., "Acoustic camera–based 3D measurement of underwater objects"), and the ARIS
+//! recording format.
+
+pub mod aris;
+pub mod aris_beams;
+pub mod geometry;
+
+pub use geometry::{PolarImage, SonarGeometry, Spherical};

@@ -1,0 +1,83 @@
+//! `GET /v1/jobs/{id}/events`: Server-Sent Events. The current Job first, then a Job snapshot
+//! on every change of status, stage or progress; the stream ends after the final state.
+
+use std::convert::Infallible;
+use std::time::Duration;
+
+use axum::extract::{Path, State};
+use axum::response::sse::{Event, KeepAlive, Sse};
+use futures_util::Stream;
+use tokio::sync::broadcast::error::RecvError;
+
+use super::AppState;
+use super::error::ApiError;
+use super::jobs::load;
+use crate::jobs::{JobId, JobRecord, JobView};
+
+/// How often a quiet stream re-reads the job, so it also ends when the job is deleted.
+const RECHECK: Duration = Duration::from_secs(5);
+
+struct Cursor {
+    state: AppState,
+    id: JobId,
+    rx: tokio::sync::broadcast::Receiver<JobRecord>,
+    pending: Option<JobRecord>,
+    last: Option<(String, String, u64)>,
+    done: bool,
+}
+
+fn event(job: &JobRecord) -> Event {
+    Event::default()
+        .event("job")
+        .json_data(JobView::from(job))
+        .unwrap_or_else(|_| Event::default().comment("unserialisable"))
+}
+
+pub async fn stream(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, ApiError> {
+    // Subscribe before reading the job, so no change between the two is missed.
+    let rx = state.service.hub.subscribe();
+    let job = load(&state, &id).await?;
+    let cursor =
+        Cursor { state, rx, id: job.id.clone(), pending: Some(job), last: None, done: false };
+    let stream = futures_util::stream::unfold(cursor, |mut c| async move {
+        loop {
+            if c.done {
+                return None;
+            }
+            let job = match c.pending.take() {
+                Some(job) => job,
+                None => match next_change(&mut c).await {
+                    Some(job) => job,
+                    None => return None,
+                },
+            };
+            let key =
+                (job.status.as_str().to_owned(), job.stage.clone(), (job.progress * 1e6) as u64);
+            if c.last.as_ref() == Some(&key) {
+                continue;
+            }
+            c.last = Some(key);
+            c.done = job.status.is_final();
+            return Some((Ok(event(&job)), c));
+        }
+    });
+    Ok(Sse::new(stream).keep_alive(KeepAlive::default()))
+}
+
+/// The next snapshot of this job, or `None` when it no longer exists.
+async fn next_change(c: &mut Cursor) -> Option<JobRecord> {
+    let id = c.id.clone();
+    loop {
+        match tokio::time::timeout(RECHECK, c.rx.recv()).await {
+            Ok(Ok(job)) if job.id == id => return Some(job),
+            Ok(Ok(_)) => {}
+            Ok(Err(RecvError::Closed)) => return None,
+            Ok(Err(RecvError::Lagged(_))) | Err(_) => {
+                return c.state.service.store.get_job(&id, c.state.owner()).await.ok().flatten();
+            }
+        }
+    }
+}

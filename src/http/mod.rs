@@ -1,0 +1,107 @@
+//! The HTTP API (SPEC §2): the route table, shared state, and request metrics. Handlers live one
+//! file per resource; they parse, call [`crate::jobs::JobService`], and answer. Every error goes
+//! through [`error::ApiError`].
+
+pub mod artifacts;
+pub mod error;
+pub mod events;
+pub mod jobs;
+pub mod ops;
+pub mod upload;
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Instant;
+
+use axum::Router;
+use axum::extract::{DefaultBodyLimit, MatchedPath, Request, State};
+use axum::http::Method;
+use axum::middleware::{self, Next};
+use axum::response::Response;
+use axum::routing::{self, MethodRouter};
+
+use crate::config::Config;
+use crate::jobs::JobService;
+
+/// What every handler can reach.
+#[derive(Clone)]
+pub struct AppState {
+    pub service: Arc<JobService>,
+    pub config: Arc<Config>,
+    /// Where uploads are streamed while they are validated.
+    pub upload_dir: PathBuf,
+}
+
+impl AppState {
+    /// The owner of the jobs a request may see. Without auth every request is the same owner.
+    pub fn owner(&self) -> &'static str {
+        ""
+    }
+}
+
+/// Every route the service serves: method, path (OpenAPI syntax) and handler. The router is built
+/// from this table alone, so the OpenAPI coverage test sees exactly what is served.
+fn route_table(config: &Config) -> Vec<(Method, &'static str, MethodRouter<AppState>)> {
+    let upload_limit = usize::try_from(config.limits.max_upload_bytes).unwrap_or(usize::MAX);
+    vec![
+        (
+            Method::POST,
+            "/v1/jobs",
+            routing::post(jobs::create).layer(DefaultBodyLimit::max(upload_limit)),
+        ),
+        (Method::GET, "/v1/jobs", routing::get(jobs::list)),
+        (Method::GET, "/v1/jobs/{id}", routing::get(jobs::get)),
+        (Method::DELETE, "/v1/jobs/{id}", routing::delete(jobs::delete)),
+        (Method::POST, "/v1/jobs/{id}/cancel", routing::post(jobs::cancel)),
+        (Method::GET, "/v1/jobs/{id}/events", routing::get(events::stream)),
+        (Method::GET, "/v1/jobs/{id}/result", routing::get(artifacts::result)),
+        (Method::GET, "/v1/jobs/{id}/model.glb", routing::get(artifacts::model)),
+        (Method::GET, "/v1/jobs/{id}/artifacts", routing::get(artifacts::list)),
+        (Method::GET, "/v1/jobs/{id}/artifacts/{name}", routing::get(artifacts::download)),
+        (Method::GET, "/v1/info", routing::get(ops::info)),
+        (Method::GET, "/healthz", routing::get(ops::healthz)),
+        (Method::GET, "/readyz", routing::get(ops::readyz)),
+        (Method::GET, "/metrics", routing::get(ops::metrics)),
+        (Method::GET, "/openapi.yaml", routing::get(ops::openapi)),
+        (Method::GET, "/", routing::get(ops::index)),
+    ]
+}
+
+/// `(method, path)` of every served route, for the OpenAPI coverage test.
+pub fn served_routes() -> Vec<(String, String)> {
+    route_table(&Config::for_tests(".", 1))
+        .into_iter()
+        .map(|(m, p, _)| (m.as_str().to_owned(), p.to_owned()))
+        .collect()
+}
+
+/// The application router.
+pub fn router(state: AppState) -> Router {
+    let mut router = Router::new();
+    for (_, path, method_router) in route_table(&state.config) {
+        router = router.route(path, method_router);
+    }
+    router
+        .fallback(ops::not_found)
+        .method_not_allowed_fallback(ops::method_not_allowed)
+        .layer(middleware::from_fn_with_state(state.clone(), record_latency))
+        .layer(tower_http::trace::TraceLayer::new_for_http())
+        .with_state(state)
+}
+
+async fn record_latency(State(state): State<AppState>, request: Request, next: Next) -> Response {
+    let start = Instant::now();
+    let method = request.method().clone();
+    let route = request
+        .extensions()
+        .get::<MatchedPath>()
+        .map_or_else(|| "unmatched".to_owned(), |p| p.as_str().to_owned());
+    let response = next.run(request).await;
+    state.service.metrics.observe_request(
+        method.as_str(),
+        &route,
+        response.status().as_u16(),
+        start.elapsed().as_secs_f64(),
+    );
+    response
+}

@@ -1,0 +1,448 @@
+//! The `room` manifest (SPEC §3 "Room job") and its checks against the uploaded parts: images
+//! by their headers, impulse responses by their WAV headers, all before the job is queued.
+
+use std::io::BufReader;
+
+use serde::Deserialize;
+
+use super::{Errors, RotationSpec, Truth, check_number, parse_typed, to_pose};
+use crate::core::formats::image_header::{self, ImageHeader, ImageKind};
+use crate::core::formats::wav;
+use crate::jobs::pipeline::{Upload, UploadedPart};
+use crate::problem::Problem;
+
+/// Parts a room job may carry.
+pub const ROOM_PARTS: [&str; 5] = ["top", "bottom", "rir", "recording", "sweep"];
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RoomManifest {
+    pub kind: String,
+    #[serde(default)]
+    pub name: Option<String>,
+    #[serde(default)]
+    pub vision: Option<VisionSpec>,
+    #[serde(default)]
+    pub audio: Option<AudioSpec>,
+    #[serde(default)]
+    pub truth: Option<Truth>,
+    #[serde(default)]
+    pub options: RoomOptions,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VisionSpec {
+    pub baseline_m: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AudioSpec {
+    pub array: ArraySpec,
+    #[serde(default)]
+    pub array_position_m: Option<[f64; 3]>,
+    #[serde(default)]
+    pub array_pixel: Option<[f64; 2]>,
+    #[serde(default)]
+    pub array_rotation: Option<RotationSpec>,
+    #[serde(default)]
+    pub array_height_m: Option<f64>,
+    #[serde(default)]
+    pub source_position_m: Option<[f64; 3]>,
+    #[serde(default)]
+    pub source_pixel: Option<[f64; 2]>,
+    #[serde(default)]
+    pub speed_of_sound_mps: Option<f64>,
+    #[serde(default)]
+    pub temperature_c: Option<f64>,
+    #[serde(default)]
+    pub time_zero: TimeZero,
+}
+
+impl AudioSpec {
+    /// Speed of sound from the manifest: given, from temperature (c = 331.3·√(1 + T/273.15)),
+    /// or 343 m/s.
+    pub fn speed_of_sound_mps(&self) -> f64 {
+        match (self.speed_of_sound_mps, self.temperature_c) {
+            (Some(c), _) => c,
+            (None, Some(t)) => 331.3 * (1.0 + t / 273.15).sqrt(),
+            (None, None) => 343.0,
+        }
+    }
+}
+
+/// A named array or explicit positions in the array's own frame.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ArraySpec {
+    #[serde(default)]
+    pub preset: Option<ArrayPreset>,
+    #[serde(default)]
+    pub positions_m: Option<Vec<[f64; 3]>>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+pub enum ArrayPreset {
+    /// 24 mics at r = 0.085 m and 24 at r = 0.106 m rotated by π/24, z = 0 (the paper's array).
+    #[serde(rename = "dual-circle-48")]
+    DualCircle48,
+}
+
+impl ArraySpec {
+    /// Mic positions in the array frame, channel order.
+    pub fn positions_m(&self) -> Vec<[f64; 3]> {
+        match (&self.preset, &self.positions_m) {
+            (Some(ArrayPreset::DualCircle48), _) => {
+                let ring = |radius: f64, offset: f64| {
+                    (0..24).map(move |k| {
+                        let a = 2.0 * std::f64::consts::PI * f64::from(k) / 24.0 + offset;
+                        [radius * a.cos(), radius * a.sin(), 0.0]
+                    })
+                };
+                ring(0.085, 0.0).chain(ring(0.106, std::f64::consts::PI / 24.0)).collect()
+            }
+            (None, Some(p)) => p.clone(),
+            (None, None) => Vec::new(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TimeZero {
+    Emission,
+    #[default]
+    DirectPath,
+}
+
+/// Tunables of a room job; none are accepted yet, so any field is refused by name.
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RoomOptions {}
+
+/// Parse and check a room upload.
+///
+/// # Errors
+/// A 422 problem naming every part or JSON pointer at fault.
+pub fn validate(upload: &Upload<'_>) -> Result<RoomManifest, Problem> {
+    let manifest: RoomManifest = parse_typed(upload.manifest)?;
+    let mut errors = Errors::default();
+    for part in upload.parts {
+        if !ROOM_PARTS.contains(&part.part.as_str()) {
+            errors.add(
+                part.part.clone(),
+                format!("room jobs take the parts {}; this one is not used", ROOM_PARTS.join(", ")),
+            );
+        }
+    }
+    if manifest.vision.is_none() && manifest.audio.is_none() {
+        errors.add("/", "a room job needs a vision block, an audio block, or both");
+    }
+    match &manifest.vision {
+        Some(vision) => check_vision(upload, vision, &mut errors),
+        None => {
+            for name in ["top", "bottom"] {
+                if upload.parts_named(name).next().is_some() {
+                    errors.add(name, "an image was uploaded but the manifest has no /vision block");
+                }
+            }
+        }
+    }
+    match &manifest.audio {
+        Some(audio) => check_audio(upload, audio, manifest.vision.is_some(), &mut errors),
+        None => {
+            for name in ["rir", "recording", "sweep"] {
+                if upload.parts_named(name).next().is_some() {
+                    errors.add(name, "audio was uploaded but the manifest has no /audio block");
+                }
+            }
+        }
+    }
+    errors.finish()?;
+    Ok(manifest)
+}
+
+fn single<'u>(upload: &'u Upload<'_>, name: &str, errors: &mut Errors) -> Option<&'u UploadedPart> {
+    let parts: Vec<_> = upload.parts_named(name).collect();
+    match parts.as_slice() {
+        [one] => Some(one),
+        [] => {
+            errors.add(name, format!("the {name} image is missing"));
+            None
+        }
+        _ => {
+            errors.add(name, format!("exactly one {name} part is expected, got {}", parts.len()));
+            None
+        }
+    }
+}
+
+fn check_vision(upload: &Upload<'_>, vision: &VisionSpec, errors: &mut Errors) {
+    check_number(
+        errors,
+        "/vision/baseline_m",
+        vision.baseline_m,
+        |b| b > 0.0 && b < 10.0,
+        "metres, > 0 and < 10",
+    );
+    let mut headers: Vec<(String, ImageHeader)> = Vec::new();
+    for name in ["top", "bottom"] {
+        let Some(part) = single(upload, name, errors) else { continue };
+        match read_image_header(part, upload.limits.max_image_pixels) {
+            Ok(h) if h.kind == ImageKind::Tiff => {
+                errors.add(name, "stereo images must be PNG or JPEG, not TIFF");
+            }
+            Ok(h) => headers.push((name.to_owned(), h)),
+            Err(e) => errors.add(name, e),
+        }
+    }
+    for (name, h) in &headers {
+        if h.width != 2 * h.height {
+            errors.add(
+                name.clone(),
+                format!(
+                    "an equirectangular image must be 2:1; this one is {}×{}",
+                    h.width, h.height
+                ),
+            );
+        }
+    }
+    if let [(_, top), (_, bottom)] = headers.as_slice()
+        && (top.width, top.height) != (bottom.width, bottom.height)
+    {
+        errors.add(
+            "bottom",
+            format!(
+                "top is {}×{} but bottom is {}×{}; the pair must have the same size",
+                top.width, top.height, bottom.width, bottom.height
+            ),
+        );
+    }
+}
+
+/// Read an uploaded image's header, as a message naming what is wrong.
+pub fn read_image_header(part: &UploadedPart, max_pixels: u64) -> Result<ImageHeader, String> {
+    let file =
+        std::fs::File::open(&part.path).map_err(|e| format!("cannot read the upload: {e}"))?;
+    image_header::read_header(BufReader::new(file), max_pixels).map_err(|e| e.to_string())
+}
+
+/// Read an uploaded WAV's header, as a message naming what is wrong.
+pub fn read_wav_info(part: &UploadedPart) -> Result<wav::WavInfo, String> {
+    let file =
+        std::fs::File::open(&part.path).map_err(|e| format!("cannot read the upload: {e}"))?;
+    wav::read_info(&mut BufReader::new(file)).map_err(|e| e.to_string())
+}
+
+fn check_audio(upload: &Upload<'_>, audio: &AudioSpec, has_vision: bool, errors: &mut Errors) {
+    let limits = upload.limits;
+    let mics = match (&audio.array.preset, &audio.array.positions_m) {
+        (Some(_), None) => audio.array.positions_m().len(),
+        (None, Some(p)) => {
+            if p.len() < 2 {
+                errors.add("/audio/array/positions_m", "an array needs at least 2 microphones");
+            }
+            if let Some(i) = p.iter().position(|q| q.iter().any(|v| !v.is_finite())) {
+                errors.add(
+                    format!("/audio/array/positions_m/{i}"),
+                    "coordinates must be finite numbers",
+                );
+            }
+            p.len()
+        }
+        _ => {
+            errors.add("/audio/array", "give exactly one of preset or positions_m");
+            0
+        }
+    };
+    if mics > limits.max_channels as usize {
+        errors.add(
+            "/audio/array",
+            format!("{mics} microphones is over the limit of {}", limits.max_channels),
+        );
+    }
+    for (field, position, pixel) in [
+        ("array", audio.array_position_m, audio.array_pixel),
+        ("source", audio.source_position_m, audio.source_pixel),
+    ] {
+        if position.is_some() && pixel.is_some() {
+            errors.add(
+                format!("/audio/{field}_pixel"),
+                format!("give {field}_position_m or {field}_pixel, not both"),
+            );
+        }
+        if let Some(p) = position.filter(|p| p.iter().any(|v| !v.is_finite())) {
+            errors.add(
+                format!("/audio/{field}_position_m"),
+                format!("{p:?} has a non-finite coordinate"),
+            );
+        }
+        if pixel.is_some() && !has_vision {
+            errors.add(
+                format!("/audio/{field}_pixel"),
+                "a pixel position needs the vision block and images",
+            );
+        }
+    }
+    if audio.source_position_m.is_none() && audio.source_pixel.is_none() {
+        errors.add(
+            "/audio/source_position_m",
+            "the loudspeaker position is required (or source_pixel)",
+        );
+    }
+    if let Some(rotation) = &audio.array_rotation
+        && let Err(e) = to_pose([0.0; 3], rotation, "/audio/array")
+    {
+        errors.push(e);
+    }
+    if let Some(c) = audio.speed_of_sound_mps {
+        check_number(
+            errors,
+            "/audio/speed_of_sound_mps",
+            c,
+            |c| (250.0..=450.0).contains(&c),
+            "m/s between 250 and 450 in air",
+        );
+    }
+    if let Some(t) = audio.temperature_c {
+        check_number(
+            errors,
+            "/audio/temperature_c",
+            t,
+            |t| (-50.0..=70.0).contains(&t),
+            "°C between -50 and 70",
+        );
+        if audio.speed_of_sound_mps.is_some() {
+            errors
+                .add("/audio/temperature_c", "give speed_of_sound_mps or temperature_c, not both");
+        }
+    }
+    if let Some(h) = audio.array_height_m {
+        check_number(
+            errors,
+            "/audio/array_height_m",
+            h,
+            |h| h > 0.0 && h < 100.0,
+            "metres above the floor, > 0",
+        );
+    }
+    let rirs: Vec<_> = upload.parts_named("rir").collect();
+    let recordings: Vec<_> = upload.parts_named("recording").collect();
+    let sweeps: Vec<_> = upload.parts_named("sweep").collect();
+    match (rirs.is_empty(), recordings.is_empty() && sweeps.is_empty()) {
+        (false, false) => {
+            errors.add("recording", "give rir parts or a recording and a sweep, not both")
+        }
+        (true, true) => {
+            errors.add("rir", "the impulse responses are missing (part rir, or recording + sweep)")
+        }
+        (false, true) => check_wavs(&rirs, "rir", mics, limits, errors),
+        (true, false) => {
+            match (recordings.as_slice(), sweeps.as_slice()) {
+                ([_, ..], [sweep]) => {
+                    check_wavs(&recordings, "recording", mics, limits, errors);
+                    check_wavs(&[sweep], "sweep", 1, limits, errors);
+                }
+                (_, []) => {
+                    errors.add("sweep", "a recording needs the excitation sweep (part sweep)")
+                }
+                ([], _) => errors.add("recording", "a sweep needs the recording (part recording)"),
+                (_, _) => errors.add("sweep", "exactly one sweep part is expected"),
+            }
+            if let (Ok(r), Some(Ok(s))) = (
+                recordings.first().map(|p| read_wav_info(p)).unwrap_or(Err(String::new())),
+                sweeps.first().map(|p| read_wav_info(p)),
+            ) && r.sample_rate_hz != s.sample_rate_hz
+            {
+                errors.add(
+                    "sweep",
+                    format!(
+                        "the sweep is at {} Hz but the recording at {} Hz",
+                        s.sample_rate_hz, r.sample_rate_hz
+                    ),
+                );
+            }
+        }
+    }
+}
+
+/// One multichannel file with `mics` channels, or `mics` mono files, all at one sample rate.
+fn check_wavs(
+    parts: &[&UploadedPart],
+    name: &str,
+    mics: usize,
+    limits: &crate::config::Limits,
+    errors: &mut Errors,
+) {
+    let repeated = parts.len() > 1;
+    let errors_before = errors.0.len();
+    let mut rate: Option<(String, u32)> = None;
+    let mut total_channels = 0usize;
+    for part in parts {
+        let label = part.label(repeated);
+        let info = match read_wav_info(part) {
+            Ok(info) => info,
+            Err(e) => {
+                errors.add(label, e);
+                continue;
+            }
+        };
+        total_channels += usize::from(info.channels);
+        if u32::from(info.channels) > limits.max_channels {
+            errors.add(
+                &label,
+                format!("{} channels is over the limit of {}", info.channels, limits.max_channels),
+            );
+        }
+        if repeated && info.channels != 1 {
+            errors.add(
+                &label,
+                format!(
+                    "with one file per microphone each must be mono; this one has {} channels",
+                    info.channels
+                ),
+            );
+        }
+        if info.frames == 0 {
+            errors.add(&label, "the file holds no samples");
+        }
+        if info.duration_s() > limits.max_rir_seconds {
+            errors.add(
+                &label,
+                format!(
+                    "{:.1} s is longer than the limit of {} s",
+                    info.duration_s(),
+                    limits.max_rir_seconds
+                ),
+            );
+        }
+        if info.sample_rate_hz < 8_000 {
+            errors.add(
+                &label,
+                format!(
+                    "a sample rate of {} Hz is too low for reflection analysis (need ≥ 8 kHz)",
+                    info.sample_rate_hz
+                ),
+            );
+        }
+        match &rate {
+            None => rate = Some((label.clone(), info.sample_rate_hz)),
+            Some((first, r)) if *r != info.sample_rate_hz => {
+                errors.add(
+                    &label,
+                    format!("{} Hz differs from {first} at {r} Hz", info.sample_rate_hz),
+                );
+            }
+            Some(_) => {}
+        }
+    }
+    if mics > 0 && total_channels > 0 && total_channels != mics && errors.0.len() == errors_before {
+        let detail = if repeated {
+            format!("{} mono files for an array of {mics} microphones", parts.len())
+        } else {
+            format!("{total_channels} channels for an array of {mics} microphones")
+        };
+        errors.add(name, format!("channel count does not match the array: {detail}"));
+    }
+}

@@ -1,0 +1,334 @@
+//! The worker pool: N OS threads that claim queued jobs under a lease, run their pipeline off the
+//! async runtime, renew the lease by heartbeat, and record the outcome. A panicking pipeline
+//! fails its job and the thread goes on; a dead process's jobs are recovered by lease expiry or
+//! at the next start.
+
+use std::collections::BTreeMap;
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use tokio::runtime::Handle;
+
+use super::model::{JobId, JobRecord, JobStatus, now_ms};
+use super::pipeline::{Artifact, InputFile, JobContext, JobInputs, JobSink, PipelineError};
+use super::service::JobService;
+use crate::problem::Problem;
+use crate::storage::NewArtifact;
+
+/// The running pool; stop it with [`WorkerPool::shutdown`].
+pub struct WorkerPool {
+    threads: Vec<JoinHandle<()>>,
+    reaper: tokio::task::JoinHandle<()>,
+    stop: Arc<AtomicBool>,
+    service: Arc<JobService>,
+}
+
+impl WorkerPool {
+    /// Start `service.workers` threads and the lease reaper.
+    pub fn start(service: Arc<JobService>, runtime: Handle) -> Self {
+        let stop = Arc::new(AtomicBool::new(false));
+        let threads = (0..service.workers)
+            .map(|i| {
+                let (service, runtime, stop) = (service.clone(), runtime.clone(), stop.clone());
+                std::thread::Builder::new()
+                    .name(format!("avrecon-worker-{i}"))
+                    .spawn(move || {
+                        let worker = format!("{}/{i}", service.process_id);
+                        while !stop.load(Ordering::SeqCst) {
+                            if !run_next(&service, &runtime, &worker) {
+                                runtime.block_on(async {
+                                    let _ = tokio::time::timeout(
+                                        Duration::from_secs(1),
+                                        service.wake.notified(),
+                                    )
+                                    .await;
+                                });
+                            }
+                        }
+                    })
+                    .expect("spawning a worker thread")
+            })
+            .collect();
+        let reaper = runtime.spawn(reap_expired_leases(service.clone()));
+        Self { threads, reaper, stop, service }
+    }
+
+    /// Stop taking jobs, let running ones reach their next check, and join the threads.
+    pub async fn shutdown(self) {
+        self.stop.store(true, Ordering::SeqCst);
+        self.reaper.abort();
+        self.service.wake.notify_waiters();
+        let threads = self.threads;
+        let _ = tokio::task::spawn_blocking(move || {
+            for t in threads {
+                let _ = t.join();
+            }
+        })
+        .await;
+    }
+}
+
+/// Every half lease, put jobs whose lease ran out back in the queue.
+async fn reap_expired_leases(service: Arc<JobService>) {
+    let period = (service.limits.lease() / 2).max(Duration::from_millis(100));
+    loop {
+        tokio::time::sleep(period).await;
+        match service.store.recover_running(Some(now_ms()), service.limits.max_attempts).await {
+            Ok(changed) => {
+                for job in &changed {
+                    tracing::warn!(job = %job.id, status = job.status.as_str(), "lease expired; job recovered");
+                    service.hub.publish(job);
+                }
+                if !changed.is_empty() {
+                    service.wake.notify_waiters();
+                }
+            }
+            Err(e) => tracing::error!(error = %e, "lease reaper failed"),
+        }
+    }
+}
+
+/// Claim the oldest queued job and run it to its end on this thread. Returns `false` when the
+/// queue was empty. Must be called outside the async runtime (a worker thread, or
+/// `spawn_blocking`).
+pub fn run_next(service: &Arc<JobService>, runtime: &Handle, worker: &str) -> bool {
+    let lease_ms = i64::try_from(service.limits.lease().as_millis()).unwrap_or(i64::MAX);
+    let claimed = runtime.block_on(service.store.claim_next(worker, now_ms() + lease_ms));
+    let job = match claimed {
+        Ok(Some(job)) => job,
+        Ok(None) => return false,
+        Err(e) => {
+            tracing::error!(error = %e, "claiming a job failed");
+            std::thread::sleep(Duration::from_millis(200));
+            return false;
+        }
+    };
+    service.hub.publish(&job);
+    service.busy.fetch_add(1, Ordering::SeqCst);
+    let outcome = run_claimed(service, runtime, worker, &job);
+    service.busy.fetch_sub(1, Ordering::SeqCst);
+    let (status, error, timings) = outcome;
+    let timings_json = serde_json::to_string(&timings).unwrap_or_else(|_| "{}".into());
+    for (stage, ms) in &timings {
+        service.metrics.observe_stage(&job.kind, stage, *ms as f64 / 1000.0);
+    }
+    match runtime.block_on(service.store.finish_job(
+        &job.id,
+        worker,
+        status,
+        error.as_ref(),
+        &timings_json,
+    )) {
+        Ok(Some(done)) => {
+            service.metrics.job_finished(&done.kind, done.status.as_str());
+            tracing::info!(job = %done.id, kind = %done.kind, status = done.status.as_str(), "job finished");
+            service.hub.publish(&done);
+        }
+        Ok(None) => {
+            tracing::warn!(job = %job.id, "lease lost before the job finished; outcome dropped")
+        }
+        Err(e) => tracing::error!(job = %job.id, error = %e, "recording a job's outcome failed"),
+    }
+    service.forget_cancel_flag(&job.id);
+    true
+}
+
+type Outcome = (JobStatus, Option<Problem>, BTreeMap<String, u64>);
+
+fn run_claimed(
+    service: &Arc<JobService>,
+    runtime: &Handle,
+    worker: &str,
+    job: &JobRecord,
+) -> Outcome {
+    let fail = |p: Problem| (JobStatus::Failed, Some(p), BTreeMap::new());
+    let Some(pipeline) = service.registry.get(&job.kind) else {
+        return fail(Problem::new(
+            422,
+            "kind-unavailable",
+            "Kind not available",
+            format!("no pipeline for kind {:?} in this build", job.kind),
+        ));
+    };
+    let loaded = runtime.block_on(async {
+        let manifest = service.store.job_manifest(&job.id).await?;
+        let inputs = service.store.job_inputs(&job.id).await?;
+        service.store.clear_artifacts(&job.id).await?;
+        Ok::<_, crate::storage::StorageError>((manifest, inputs))
+    });
+    let (manifest, inputs) = match loaded {
+        Ok((Some(m), inputs)) => (m, inputs),
+        Ok((None, _)) => return (JobStatus::Cancelled, None, BTreeMap::new()),
+        Err(e) => {
+            return fail(Problem::new(500, "storage", "Stored inputs unreadable", e.to_string()));
+        }
+    };
+    let manifest = match serde_json::from_slice(&manifest) {
+        Ok(m) => m,
+        Err(e) => {
+            return fail(Problem::new(500, "storage", "Stored manifest unreadable", e.to_string()));
+        }
+    };
+    let inputs = JobInputs {
+        manifest,
+        files: inputs
+            .into_iter()
+            .map(|i| InputFile {
+                part: i.part,
+                index: i.index,
+                media_type: i.media_type,
+                data: i.data,
+            })
+            .collect(),
+    };
+    let cancel = service.cancel_flag(&job.id);
+    if job.cancel_requested {
+        cancel.store(true, Ordering::SeqCst);
+    }
+    let lost = Arc::new(AtomicBool::new(false));
+    let heartbeat = runtime.spawn(heartbeat(
+        service.clone(),
+        job.id.clone(),
+        worker.to_owned(),
+        cancel.clone(),
+        lost.clone(),
+    ));
+    let sink = StoreSink { service, runtime, id: &job.id, worker, cancel: &cancel, lost: &lost };
+    let ctx = JobContext::new(&sink);
+    let result = catch_unwind(AssertUnwindSafe(|| pipeline.run(&inputs, &ctx)));
+    heartbeat.abort();
+    let timings = ctx.finish_timings();
+    let stage = ctx.current_stage();
+    let (status, error) = match result {
+        Ok(Ok(())) if ctx.wrote_result() => (JobStatus::Succeeded, None),
+        Ok(Ok(())) => (
+            JobStatus::Failed,
+            Some(Problem::new(
+                500,
+                "no-result",
+                "The pipeline produced no result",
+                format!("kind {} ended without writing result.json", job.kind),
+            )),
+        ),
+        Ok(Err(PipelineError::Cancelled)) => (JobStatus::Cancelled, None),
+        Ok(Err(PipelineError::Failed(problem))) => (JobStatus::Failed, Some(problem)),
+        Ok(Err(PipelineError::Storage(message))) => (
+            JobStatus::Failed,
+            Some(Problem::new(500, "storage", "Could not store the job's output", message)),
+        ),
+        Err(panic) => {
+            let message = panic
+                .downcast_ref::<&str>()
+                .map(|s| (*s).to_owned())
+                .or_else(|| panic.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "unknown panic".into());
+            tracing::error!(job = %job.id, stage = %stage, panic = %message, "pipeline panicked");
+            (
+                JobStatus::Failed,
+                Some(Problem::new(
+                    500,
+                    "pipeline-panic",
+                    "The reconstruction crashed",
+                    format!("internal error in stage {stage}: {message}"),
+                )),
+            )
+        }
+    };
+    (status, error, timings)
+}
+
+/// Renew the lease every third of its length; raise `cancel` when a cancel was requested in the
+/// database, and `lost` (with `cancel`) when the lease is no longer ours.
+async fn heartbeat(
+    service: Arc<JobService>,
+    id: JobId,
+    worker: String,
+    cancel: Arc<AtomicBool>,
+    lost: Arc<AtomicBool>,
+) {
+    let lease = service.limits.lease();
+    let lease_ms = i64::try_from(lease.as_millis()).unwrap_or(i64::MAX);
+    loop {
+        tokio::time::sleep(lease / 3).await;
+        match service.store.renew_lease(&id, &worker, now_ms() + lease_ms).await {
+            Ok(Some(cancel_requested)) => {
+                if cancel_requested {
+                    cancel.store(true, Ordering::SeqCst);
+                }
+            }
+            Ok(None) => {
+                lost.store(true, Ordering::SeqCst);
+                cancel.store(true, Ordering::SeqCst);
+                return;
+            }
+            Err(e) => tracing::warn!(job = %id, error = %e, "lease renewal failed; will retry"),
+        }
+    }
+}
+
+/// The service's [`JobSink`]: progress and artifacts go to SQLite and the event hub.
+struct StoreSink<'a> {
+    service: &'a Arc<JobService>,
+    runtime: &'a Handle,
+    id: &'a JobId,
+    worker: &'a str,
+    cancel: &'a AtomicBool,
+    lost: &'a AtomicBool,
+}
+
+impl JobSink for StoreSink<'_> {
+    fn report(
+        &self,
+        stage: &str,
+        progress: f64,
+        timings_ms: &BTreeMap<String, u64>,
+    ) -> Result<(), PipelineError> {
+        let timings = serde_json::to_string(timings_ms).unwrap_or_else(|_| "{}".into());
+        let updated = self.runtime.block_on(self.service.store.set_progress(
+            self.id,
+            self.worker,
+            stage,
+            progress,
+            &timings,
+        ));
+        match updated {
+            Ok(Some(job)) => self.service.hub.publish(&job),
+            Ok(None) => {
+                self.lost.store(true, Ordering::SeqCst);
+                self.cancel.store(true, Ordering::SeqCst);
+            }
+            Err(e) => tracing::warn!(job = %self.id, error = %e, "progress update failed"),
+        }
+        if self.cancelled() { Err(PipelineError::Cancelled) } else { Ok(()) }
+    }
+
+    fn cancelled(&self) -> bool {
+        self.cancel.load(Ordering::SeqCst)
+    }
+
+    fn store(&self, artifact: Artifact) -> Result<(), PipelineError> {
+        let new = NewArtifact {
+            name: artifact.name,
+            media_type: artifact.media_type,
+            stage: artifact.stage,
+            data: artifact.data,
+        };
+        self.runtime
+            .block_on(self.service.store.put_artifact(self.id, &new))
+            .map_err(|e| PipelineError::Storage(e.to_string()))
+    }
+}
+
+/// Run queued jobs on the calling (blocking) thread until the queue is empty; for tests and for
+/// a service started with zero workers. Returns the number of jobs run.
+pub fn drain(service: &Arc<JobService>, runtime: &Handle) -> usize {
+    let worker = format!("{}/drain", service.process_id);
+    let mut n = 0;
+    while run_next(service, runtime, &worker) {
+        n += 1;
+    }
+    n
+}

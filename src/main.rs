@@ -1,0 +1,48 @@
+//! The `avrecon` binary: parse the command line and hand over to the library.
+
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::Parser;
+
+use avrecon::cli::{Cli, Command, reconstruct};
+use avrecon::config::{Config, Limits};
+use avrecon::jobs::Registry;
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,tower_http=warn,sqlx=warn"));
+    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).init();
+    let outcome = match cli.command {
+        None => serve(cli.serve),
+        Some(Command::Serve(args)) => serve(args),
+        Some(Command::Reconstruct(args)) => {
+            reconstruct::run(&args, &Registry::shipped(), &Limits::default())
+                .map(|written| {
+                    println!("wrote {} files to {}", written.len(), args.out.display());
+                })
+                .map_err(anyhow::Error::from)
+        }
+    };
+    match outcome {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("avrecon: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn serve(args: avrecon::config::ServeArgs) -> anyhow::Result<()> {
+    let config = Config::try_from(args)?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("starting the runtime")?;
+    runtime.block_on(async {
+        let app = avrecon::app::build(config.clone(), Registry::shipped()).await?;
+        tracing::info!(addr = %app.local_addr(), data_dir = %config.data_dir.display(), workers = config.workers, "avrecon listening");
+        app.run_until_stopped(avrecon::app::shutdown_signal()).await
+    })
+}
