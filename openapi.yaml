@@ -1,1 +1,609 @@
 openapi: 3.1.0
+info:
+  title: avrecon
+  version: 0.1.0
+  summary: 3D reconstruction from 360° stereo pairs, microphone-array impulse responses and imaging sonar.
+  description: |
+    Upload a capture as `multipart/form-data` (a `manifest` JSON part plus file parts), poll the job
+    or follow its Server-Sent Events, then fetch the result JSON, the glTF binary model and every
+    intermediate artifact.
+
+    Errors are RFC 9457 problem objects (`application/problem+json`) with an `errors` list naming
+    the multipart part (`top`, `rir[3]`, `frame[1]`) or JSON pointer into the manifest
+    (`/views/0/pose/rotation`) at fault. Problem `type`s are relative URIs `/problems/{slug}`:
+    `invalid-input`, `malformed-manifest`, `malformed-multipart`, `bad-request`, `too-large`,
+    `unsupported-media-type`, `idempotency-key-reused`, `queue-full`, `not-found`,
+    `method-not-allowed`, `job-not-succeeded`, `job-final`, `range-not-satisfiable`, `not-ready`,
+    `internal`; in a failed job's `error` also `reconstruction-failed`, `pipeline-panic`,
+    `worker-lost`, `no-result`, `storage`, `kind-unavailable`.
+
+    Frames and units are those of SPEC §1: right-handed, metres, degrees only in fields named `*_deg`.
+  license:
+    name: MIT
+servers:
+  - url: http://127.0.0.1:8080
+tags:
+  - name: jobs
+  - name: outputs
+  - name: operations
+paths:
+  /v1/jobs:
+    post:
+      tags: [jobs]
+      operationId: createJob
+      summary: Upload a capture and queue a reconstruction job.
+      description: |
+        Parts are streamed to disk while their size is counted, validated from their headers
+        (image dimensions, WAV format, ARIS headers; no pixel is decoded), then stored with the job
+        in one transaction. A repeated request with the same `Idempotency-Key` and the same bytes
+        returns the same job (with `Idempotent-Replayed: true`); the same key with other bytes is
+        refused with 422.
+      parameters:
+        - name: Idempotency-Key
+          in: header
+          required: false
+          description: 1–255 visible ASCII characters chosen by the client.
+          schema: { type: string, minLength: 1, maxLength: 255 }
+      requestBody:
+        required: true
+        content:
+          multipart/form-data:
+            schema:
+              type: object
+              required: [manifest]
+              properties:
+                manifest:
+                  description: The job manifest, JSON (RoomManifest or SonarManifest).
+                  oneOf:
+                    - $ref: '#/components/schemas/RoomManifest'
+                    - $ref: '#/components/schemas/SonarManifest'
+                top: { type: string, format: binary, description: "Room: upper equirectangular image, PNG or JPEG, 2:1." }
+                bottom: { type: string, format: binary, description: "Room: lower image, same size as top." }
+                rir:
+                  description: "Room: one multichannel WAV (channel k = mic k) or one mono WAV per mic, repeated in mic order. PCM 16/24/32-bit or IEEE float 32/64-bit, plain or WAVE_FORMAT_EXTENSIBLE (RF64 too)."
+                  type: array
+                  items: { type: string, format: binary }
+                recording: { type: string, format: binary, description: "Room: raw multichannel recording of the sweep (instead of rir)." }
+                sweep: { type: string, format: binary, description: "Room: the mono excitation sweep played during the recording." }
+                frame:
+                  description: "Sonar: one part per frame, a grey 8/16-bit PNG or TIFF polar image (row 0 nearest range, column 0 leftmost beam) or an ARIS .aris recording."
+                  type: array
+                  items: { type: string, format: binary }
+            encoding:
+              manifest: { contentType: application/json }
+      responses:
+        '202':
+          description: Accepted and queued (or the earlier job of a replayed idempotent request).
+          headers:
+            Location: { description: The job's URL., schema: { type: string } }
+            Idempotent-Replayed: { description: '`true` when this is an earlier job returned for a repeated request.', schema: { type: string } }
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/Job' }
+        '400': { $ref: '#/components/responses/Problem' }
+        '413': { $ref: '#/components/responses/Problem' }
+        '415': { $ref: '#/components/responses/Problem' }
+        '422': { $ref: '#/components/responses/Problem' }
+        '429':
+          description: The queue is full.
+          headers:
+            Retry-After: { description: Seconds to wait., schema: { type: integer } }
+          content:
+            application/problem+json:
+              schema: { $ref: '#/components/schemas/Problem' }
+    get:
+      tags: [jobs]
+      operationId: listJobs
+      summary: List jobs, newest first.
+      parameters:
+        - { name: status, in: query, required: false, schema: { $ref: '#/components/schemas/JobStatus' } }
+        - { name: kind, in: query, required: false, schema: { type: string } }
+        - { name: limit, in: query, required: false, description: Page size (default 20)., schema: { type: integer, minimum: 1, maximum: 100 } }
+        - { name: cursor, in: query, required: false, description: '`next_cursor` of the previous page (opaque).', schema: { type: string } }
+      responses:
+        '200':
+          description: One page of jobs.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/JobPage' }
+        '400': { $ref: '#/components/responses/Problem' }
+  /v1/jobs/{id}:
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+    get:
+      tags: [jobs]
+      operationId: getJob
+      summary: The job.
+      responses:
+        '200':
+          description: The job.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/Job' }
+        '404': { $ref: '#/components/responses/Problem' }
+    delete:
+      tags: [jobs]
+      operationId: deleteJob
+      summary: Delete the job, its inputs and artifacts (a running job is stopped).
+      responses:
+        '204': { description: Deleted. }
+        '404': { $ref: '#/components/responses/Problem' }
+  /v1/jobs/{id}/cancel:
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+    post:
+      tags: [jobs]
+      operationId: cancelJob
+      summary: Cancel a queued job at once, or a running one at its next check.
+      responses:
+        '202':
+          description: Cancelled (queued job) or cancel requested (running job; `cancel_requested` is true until it stops).
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/Job' }
+        '404': { $ref: '#/components/responses/Problem' }
+        '409': { $ref: '#/components/responses/Problem' }
+  /v1/jobs/{id}/events:
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+    get:
+      tags: [jobs]
+      operationId: jobEvents
+      summary: Server-Sent Events with a Job snapshot on every change.
+      description: |
+        Each event is `event: job` with `data:` a Job JSON. The first event is the job as it is now;
+        then one on every change of status, stage or progress. The stream closes after the final
+        state (succeeded, failed or cancelled), or when the job is deleted.
+      responses:
+        '200':
+          description: An event stream.
+          content:
+            text/event-stream:
+              schema: { type: string }
+        '404': { $ref: '#/components/responses/Problem' }
+  /v1/jobs/{id}/result:
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+    get:
+      tags: [outputs]
+      operationId: getResult
+      summary: The result JSON of a succeeded job.
+      responses:
+        '200':
+          description: The result (RoomResult or SonarResult), with ETag.
+          headers:
+            ETag: { $ref: '#/components/headers/ETag' }
+          content:
+            application/json:
+              schema:
+                oneOf:
+                  - $ref: '#/components/schemas/RoomResult'
+                  - $ref: '#/components/schemas/SonarResult'
+        '304': { description: Not modified (If-None-Match matched). }
+        '404': { $ref: '#/components/responses/Problem' }
+        '409': { $ref: '#/components/responses/Problem' }
+  /v1/jobs/{id}/model.glb:
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+    get:
+      tags: [outputs]
+      operationId: getModel
+      summary: The glTF 2.0 binary model of a succeeded job.
+      description: |
+        One node per element, named `boundary:-x`, `cuboid:3`, `plane:7`, `reflector:2`, `point:5`,
+        `sensor:top_camera`, `sensor:array`, `sensor:source`, `sensor:view0`…, with the element's JSON
+        in the node's `extras`, under a root node `avrecon:z_up` that turns the z-up room frame into
+        glTF's y-up. Supports ETag and Range like artifacts.
+      parameters:
+        - $ref: '#/components/parameters/Range'
+        - $ref: '#/components/parameters/IfNoneMatch'
+      responses:
+        '200':
+          description: The model.
+          headers:
+            ETag: { $ref: '#/components/headers/ETag' }
+          content:
+            model/gltf-binary:
+              schema: { type: string, format: binary }
+        '206': { description: Partial content., content: { model/gltf-binary: { schema: { type: string, format: binary } } } }
+        '304': { description: Not modified. }
+        '404': { $ref: '#/components/responses/Problem' }
+        '409': { $ref: '#/components/responses/Problem' }
+        '416': { $ref: '#/components/responses/Problem' }
+  /v1/jobs/{id}/artifacts:
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+    get:
+      tags: [outputs]
+      operationId: listArtifacts
+      summary: Every artifact of the job so far, in the order written.
+      responses:
+        '200':
+          description: The artifacts (a running job lists what it has written so far).
+          content:
+            application/json:
+              schema:
+                type: array
+                items: { $ref: '#/components/schemas/Artifact' }
+        '404': { $ref: '#/components/responses/Problem' }
+  /v1/jobs/{id}/artifacts/{name}:
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+      - { name: name, in: path, required: true, schema: { type: string }, description: 'Artifact name, e.g. `disparity.png`.' }
+    get:
+      tags: [outputs]
+      operationId: getArtifact
+      summary: Download one artifact, with ETag (its SHA-256) and single byte ranges.
+      parameters:
+        - $ref: '#/components/parameters/Range'
+        - $ref: '#/components/parameters/IfNoneMatch'
+        - { name: If-Range, in: header, required: false, schema: { type: string }, description: An ETag; the Range applies only if it still matches. }
+      responses:
+        '200':
+          description: The whole artifact, in its media type.
+          headers:
+            ETag: { $ref: '#/components/headers/ETag' }
+            Accept-Ranges: { schema: { type: string, const: bytes } }
+          content:
+            application/octet-stream:
+              schema: { type: string, format: binary }
+        '206':
+          description: The requested byte range.
+          headers:
+            Content-Range: { schema: { type: string }, description: '`bytes start-end/length`' }
+          content:
+            application/octet-stream:
+              schema: { type: string, format: binary }
+        '304': { description: Not modified. }
+        '404': { $ref: '#/components/responses/Problem' }
+        '416': { $ref: '#/components/responses/Problem' }
+  /v1/info:
+    get:
+      tags: [operations]
+      operationId: getInfo
+      summary: Version, kinds, workers, queue depth, database size and every limit.
+      responses:
+        '200':
+          description: Service facts.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/Info' }
+  /healthz:
+    get:
+      tags: [operations]
+      operationId: healthz
+      summary: Liveness — the process answers.
+      responses:
+        '200':
+          description: Alive.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/Health' }
+  /readyz:
+    get:
+      tags: [operations]
+      operationId: readyz
+      summary: Readiness — the database answers.
+      responses:
+        '200':
+          description: Ready.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/Health' }
+        '503': { $ref: '#/components/responses/Problem' }
+  /metrics:
+    get:
+      tags: [operations]
+      operationId: metrics
+      summary: Prometheus text exposition.
+      description: |
+        `avrecon_jobs{status}`, `avrecon_queue_depth`, `avrecon_workers`, `avrecon_workers_busy`,
+        `avrecon_database_bytes`, `avrecon_jobs_finished_total{kind,status}`,
+        `avrecon_stage_duration_seconds{kind,stage}` (histogram) and
+        `avrecon_http_request_duration_seconds{method,route,status}` (histogram).
+      responses:
+        '200':
+          description: Metrics.
+          content:
+            text/plain:
+              schema: { type: string }
+  /openapi.yaml:
+    get:
+      tags: [operations]
+      operationId: openapi
+      summary: This document.
+      responses:
+        '200':
+          description: OpenAPI 3.1 YAML.
+          content:
+            application/yaml:
+              schema: { type: string }
+  /:
+    get:
+      tags: [operations]
+      operationId: index
+      summary: The browser page.
+      responses:
+        '200':
+          description: HTML.
+          content:
+            text/html:
+              schema: { type: string }
+components:
+  parameters:
+    JobId:
+      name: id
+      in: path
+      required: true
+      description: A job id (UUID). Anything else is a 404.
+      schema: { type: string }
+    Range:
+      name: Range
+      in: header
+      required: false
+      description: 'One byte range: `bytes=0-99`, `bytes=100-`, `bytes=-100`. Several ranges get the whole body.'
+      schema: { type: string }
+    IfNoneMatch:
+      name: If-None-Match
+      in: header
+      required: false
+      schema: { type: string }
+  headers:
+    ETag:
+      description: Quoted SHA-256 (hex) of the bytes.
+      schema: { type: string }
+  responses:
+    Problem:
+      description: An RFC 9457 problem.
+      content:
+        application/problem+json:
+          schema: { $ref: '#/components/schemas/Problem' }
+  schemas:
+    JobStatus:
+      type: string
+      enum: [queued, running, succeeded, failed, cancelled]
+    FieldError:
+      type: object
+      additionalProperties: false
+      required: [field, message]
+      properties:
+        field: { type: string, description: 'A multipart part (`top`, `rir[3]`), a JSON pointer into the manifest (`/audio/array`), a query parameter or a header.' }
+        message: { type: string }
+    Problem:
+      type: object
+      additionalProperties: false
+      required: [type, title, status, detail, errors]
+      properties:
+        type: { type: string, description: '`/problems/{slug}`' }
+        title: { type: string }
+        status: { type: integer, minimum: 100, maximum: 599 }
+        detail: { type: string }
+        errors:
+          type: array
+          items: { $ref: '#/components/schemas/FieldError' }
+    JobLinks:
+      type: object
+      additionalProperties: false
+      required: [self, events, result, model, artifacts]
+      properties:
+        self: { type: string }
+        events: { type: string }
+        result: { type: string }
+        model: { type: string }
+        artifacts: { type: string }
+    Job:
+      type: object
+      additionalProperties: false
+      required: [id, kind, name, status, stage, progress, created_at, started_at, finished_at, attempts, cancel_requested, error, links]
+      properties:
+        id: { type: string, format: uuid }
+        kind: { type: string, description: '`room` or `sonar`.' }
+        name: { type: [string, 'null'] }
+        status: { $ref: '#/components/schemas/JobStatus' }
+        stage: { type: string, description: 'Current pipeline stage (`queued`, `starting`, then the kind''s stages: validate, decode, align, stereo, depth, segment, planes, cuboids, labels, read_audio, deconvolve, preprocess, beamform, peaks, reflectors, fuse, features, associate, triangulate, refine, export).' }
+        progress: { type: number, minimum: 0, maximum: 1 }
+        created_at: { type: string, format: date-time }
+        started_at: { type: [string, 'null'], format: date-time }
+        finished_at: { type: [string, 'null'], format: date-time }
+        attempts: { type: integer, minimum: 0, description: Times a worker has claimed the job (more than 1 after a worker died). }
+        cancel_requested: { type: boolean }
+        error:
+          description: The problem that failed the job, or null.
+          oneOf:
+            - { type: 'null' }
+            - $ref: '#/components/schemas/Problem'
+        links: { $ref: '#/components/schemas/JobLinks' }
+    JobPage:
+      type: object
+      additionalProperties: false
+      required: [items, next_cursor]
+      properties:
+        items:
+          type: array
+          items: { $ref: '#/components/schemas/Job' }
+        next_cursor: { type: [string, 'null'], description: Pass as `cursor` for the next page; null on the last page. }
+    Artifact:
+      type: object
+      additionalProperties: false
+      required: [name, media_type, bytes, sha256, stage]
+      properties:
+        name: { type: string }
+        media_type: { type: string }
+        bytes: { type: integer, minimum: 0 }
+        sha256: { type: string, pattern: '^[0-9a-f]{64}$' }
+        stage: { type: string }
+    Limits:
+      type: object
+      additionalProperties: false
+      required: [max_upload_bytes, max_part_bytes, max_manifest_bytes, max_parts, max_image_pixels, max_channels, max_rir_seconds, max_queue, lease_seconds, max_attempts]
+      properties:
+        max_upload_bytes: { type: integer, description: 'AVRECON_MAX_UPLOAD_BYTES / --max-upload-bytes' }
+        max_part_bytes: { type: integer, description: 'AVRECON_MAX_PART_BYTES' }
+        max_manifest_bytes: { type: integer, description: 'AVRECON_MAX_MANIFEST_BYTES' }
+        max_parts: { type: integer, description: 'AVRECON_MAX_PARTS' }
+        max_image_pixels: { type: integer, description: 'AVRECON_MAX_IMAGE_PIXELS' }
+        max_channels: { type: integer, description: 'AVRECON_MAX_CHANNELS' }
+        max_rir_seconds: { type: number, description: 'AVRECON_MAX_RIR_SECONDS' }
+        max_queue: { type: integer, description: 'AVRECON_MAX_QUEUE' }
+        lease_seconds: { type: integer, description: 'AVRECON_LEASE_SECONDS' }
+        max_attempts: { type: integer, description: 'AVRECON_MAX_ATTEMPTS' }
+    Info:
+      type: object
+      additionalProperties: false
+      required: [service, version, kinds, addr, data_dir, workers, busy_workers, queue_depth, jobs, database_bytes, limits]
+      properties:
+        service: { type: string, const: avrecon }
+        version: { type: string }
+        kinds: { type: array, items: { type: string }, description: Job kinds this build runs. }
+        addr: { type: string }
+        data_dir: { type: string }
+        workers: { type: integer }
+        busy_workers: { type: integer }
+        queue_depth: { type: integer }
+        jobs:
+          type: object
+          additionalProperties: { type: integer }
+          description: Jobs per status.
+        database_bytes: { type: integer }
+        limits: { $ref: '#/components/schemas/Limits' }
+    Health:
+      type: object
+      additionalProperties: false
+      required: [status]
+      properties:
+        status: { type: string }
+    Vec3:
+      type: array
+      items: { type: number }
+      minItems: 3
+      maxItems: 3
+    Rotation:
+      type: object
+      additionalProperties: false
+      description: Exactly one of the two. `ypr_deg` means R = Rz(yaw)·Rx(pitch)·Ry(roll).
+      properties:
+        quaternion_wxyz: { type: array, items: { type: number }, minItems: 4, maxItems: 4 }
+        ypr_deg: { $ref: '#/components/schemas/Vec3' }
+    Pose:
+      type: object
+      additionalProperties: false
+      description: world_from_sensor.
+      required: [position_m, rotation]
+      properties:
+        position_m: { $ref: '#/components/schemas/Vec3' }
+        rotation: { $ref: '#/components/schemas/Rotation' }
+    TruthBox:
+      type: object
+      additionalProperties: false
+      required: [min_m, max_m]
+      properties:
+        min_m: { $ref: '#/components/schemas/Vec3' }
+        max_m: { $ref: '#/components/schemas/Vec3' }
+        label: { type: [string, 'null'] }
+        material: { type: [string, 'null'] }
+    Truth:
+      type: object
+      additionalProperties: false
+      description: Ground truth in the shape of a synthetic scene's truth.json; when given, the result has an evaluation block.
+      properties:
+        room: { oneOf: [ { type: 'null' }, { $ref: '#/components/schemas/TruthBox' } ] }
+        boxes: { type: array, items: { $ref: '#/components/schemas/TruthBox' } }
+        array_centre_m: { oneOf: [ { type: 'null' }, { $ref: '#/components/schemas/Vec3' } ] }
+        source_m: { oneOf: [ { type: 'null' }, { $ref: '#/components/schemas/Vec3' } ] }
+        points_m: { type: array, items: { $ref: '#/components/schemas/Vec3' } }
+        edges: { type: array, items: { type: array, items: { type: integer }, minItems: 2, maxItems: 2 } }
+    RoomManifest:
+      type: object
+      additionalProperties: false
+      required: [kind]
+      description: A room job needs `vision`, `audio`, or both. Unknown fields are refused by name.
+      properties:
+        kind: { const: room }
+        name: { type: [string, 'null'], maxLength: 200 }
+        vision:
+          type: object
+          additionalProperties: false
+          required: [baseline_m]
+          properties:
+            baseline_m: { type: number, exclusiveMinimum: 0, description: Vertical distance from the top to the bottom camera. }
+        audio:
+          type: object
+          additionalProperties: false
+          required: [array]
+          properties:
+            array:
+              type: object
+              additionalProperties: false
+              description: 'Exactly one: `preset` (`dual-circle-48`: 24 mics at r = 0.085 m, 24 at r = 0.106 m offset π/24, inner first) or `positions_m` in the array frame.'
+              properties:
+                preset: { type: string, enum: [dual-circle-48] }
+                positions_m: { type: array, items: { $ref: '#/components/schemas/Vec3' } }
+            array_position_m: { $ref: '#/components/schemas/Vec3' }
+            array_pixel: { type: array, items: { type: number }, minItems: 2, maxItems: 2, description: '[u, v] of the top image; the 3D position comes from the depth map.' }
+            array_rotation: { $ref: '#/components/schemas/Rotation' }
+            array_height_m: { type: number, description: 'Height above the floor; resolves a planar array''s up/down ambiguity in audio-only jobs.' }
+            source_position_m: { $ref: '#/components/schemas/Vec3' }
+            source_pixel: { type: array, items: { type: number }, minItems: 2, maxItems: 2 }
+            speed_of_sound_mps: { type: number, description: 'Default 343; or give temperature_c.' }
+            temperature_c: { type: number, description: 'c = 331.3·sqrt(1 + T/273.15)' }
+            time_zero: { type: string, enum: [emission, direct_path], default: direct_path }
+        truth: { oneOf: [ { type: 'null' }, { $ref: '#/components/schemas/Truth' } ] }
+        options: { type: object, additionalProperties: false, description: No options are accepted yet. }
+    SonarManifest:
+      type: object
+      additionalProperties: false
+      required: [kind, views]
+      properties:
+        kind: { const: sonar }
+        name: { type: [string, 'null'], maxLength: 200 }
+        sensor:
+          type: object
+          additionalProperties: false
+          description: 'Required for polar image frames; for .aris recordings the range window, beams and aperture come from the file. Column j of N beams has azimuth −fov/2 + j·fov/(N−1) unless beam_azimuths_deg lists one per column.'
+          properties:
+            range_min_m: { type: number, minimum: 0 }
+            range_max_m: { type: number }
+            azimuth_fov_deg: { type: number, exclusiveMinimum: 0, exclusiveMaximum: 180 }
+            elevation_fov_deg: { type: number, exclusiveMinimum: 0, exclusiveMaximum: 90 }
+            beam_azimuths_deg: { type: [array, 'null'], items: { type: number } }
+        views:
+          type: array
+          minItems: 2
+          items:
+            type: object
+            additionalProperties: false
+            required: [frame, pose]
+            properties:
+              frame: { type: integer, minimum: 0, description: Index of the frame part. }
+              aris_frame_index: { type: integer, minimum: 0, description: 'For an .aris part: which ping.' }
+              pose: { $ref: '#/components/schemas/Pose' }
+        truth: { oneOf: [ { type: 'null' }, { $ref: '#/components/schemas/Truth' } ] }
+        options: { type: object, additionalProperties: false, description: No options are accepted yet. }
+    RoomResult:
+      type: object
+      description: SPEC §4 room result; all coordinates in the room frame.
+      required: [frame, room, planes, cuboids, reflectors, elements, sensors, evaluation, timings_ms]
+      properties:
+        frame: { type: object }
+        room: { type: object }
+        planes: { type: array, items: { type: object } }
+        cuboids: { type: array, items: { type: object } }
+        reflectors: { type: array, items: { type: object } }
+        elements: { type: array, items: { type: array } }
+        sensors: { type: object }
+        evaluation: { type: [object, 'null'] }
+        timings_ms: { $ref: '#/components/schemas/Timings' }
+    SonarResult:
+      type: object
+      description: SPEC §4 sonar result.
+      required: [features, correspondences, points, evaluation, timings_ms]
+      properties:
+        features: { type: array, items: { type: object } }
+        correspondences: { type: array, items: { type: object } }
+        points: { type: array, items: { type: object } }
+        evaluation: { type: [object, 'null'] }
+        timings_ms: { $ref: '#/components/schemas/Timings' }
+    Timings:
+      type: object
+      description: Milliseconds per stage.
+      additionalProperties: { type: integer, minimum: 0 }

@@ -1,11 +1,12 @@
 //! Which features of two or more sonar views are the same 3D point (paper §IV.B, for any number
 //! of views).
 //!
-//! For a feature of view `a`, its elevation arc is sampled, mapped to the world and projected into
-//! view `b`; the samples outside `b`'s aperture are dropped. A feature of `b` is a candidate when it
-//! lies within σ (metres, in `b`'s range × arc-length image plane) of that projected curve and the
-//! two arcs, each bounded by its aperture, pass within σ of each other; the arc–arc distance is the
-//! candidate's score. Correspondences are then built so that no feature is used twice:
+//! For a feature of view `a`, its elevation arc is sampled, mapped to the world and projected
+//! into view `b`; the samples outside `b`'s aperture are dropped. A feature of `b` is a candidate
+//! when it lies within σ (metres, in `b`'s range × arc-length image plane) of that projected
+//! curve and the two arcs, each bounded by its aperture, pass within σ of each other; the arc–arc
+//! distance is the candidate's score. Correspondences are then built so that no feature is used
+//! twice:
 //!
 //! 1. with three or more views, each candidate pair is triangulated and extended by the nearest
 //!    feature of every other view that sees the point within σ; tracks whose every member fits
@@ -64,7 +65,7 @@ pub enum Sigma {
 #[serde(default, deny_unknown_fields)]
 pub struct AssociationParams {
     pub sigma: Sigma,
-    /// Samples of an elevation arc when it is projected into another view.
+    /// Samples of an elevation arc when it is projected into another view (2 to 4096).
     pub arc_samples: usize,
     /// Used for the pair and track fits.
     pub triangulation: TriangulationParams,
@@ -111,6 +112,27 @@ pub struct Candidate {
 /// [`AssociationError::TooFewViews`] for fewer than two views, [`AssociationError::InvalidView`]
 /// for a view whose geometry or pose cannot be used (non-finite pose, empty range window,
 /// aperture outside (0, π), no beams).
+///
+/// ```
+/// use avrecon::core::geometry::Pose;
+/// use avrecon::core::sonar::associate::{associate, AssociationParams, ViewObservation};
+/// use avrecon::core::sonar::features::Feature;
+/// use avrecon::core::sonar::{SonarGeometry, Spherical};
+/// use nalgebra::Point3;
+/// let g = SonarGeometry::uniform(0.5, 5.0, 1000, 128, 0.52, 0.24);
+/// let points = [Point3::new(0.05, 1.5, 0.0), Point3::new(-0.05, 1.45, 0.03)];
+/// let poses = [Pose::identity(), Pose::from_ypr_deg([0.0, 0.0, 0.2], [0.0, 0.0, 90.0]).unwrap()];
+/// let views: Vec<ViewObservation> = poses.iter().map(|pose| {
+///     let features = points.iter().rev().map(|p| {
+///         let s = Spherical::from_point(&pose.to_sensor(p));
+///         Feature::from_polar(&g, s.range_m, s.azimuth_rad)
+///     }).collect();
+///     ViewObservation { geometry: g.clone(), pose: *pose, features }
+/// }).collect();
+/// let found = associate(&views, &AssociationParams::default()).unwrap();
+/// assert_eq!(found.len(), 2);
+/// assert!(found.iter().all(|c| c.views[0].1 == c.views[1].1));
+/// ```
 pub fn associate(
     views: &[ViewObservation],
     params: &AssociationParams,
@@ -151,7 +173,10 @@ pub fn pair_candidates(
     params: &AssociationParams,
 ) -> Result<Vec<Candidate>, AssociationError> {
     if a >= views.len() || b >= views.len() || a == b {
-        return Err(AssociationError::InvalidView { view: a.max(b), reason: "no such pair of views" });
+        return Err(AssociationError::InvalidView {
+            view: a.max(b),
+            reason: "no such pair of views",
+        });
     }
     Ok(Context::new(views, params)?.pair_candidates(a, b))
 }
@@ -165,7 +190,10 @@ struct Context<'a> {
 }
 
 impl<'a> Context<'a> {
-    fn new(views: &'a [ViewObservation], params: &'a AssociationParams) -> Result<Self, AssociationError> {
+    fn new(
+        views: &'a [ViewObservation],
+        params: &'a AssociationParams,
+    ) -> Result<Self, AssociationError> {
         if views.len() < 2 {
             return Err(AssociationError::TooFewViews(views.len()));
         }
@@ -174,7 +202,9 @@ impl<'a> Context<'a> {
         }
         let arcs: Vec<Vec<ArcObservation>> = views
             .iter()
-            .map(|v| v.features.iter().map(|f| ArcObservation::new(&v.geometry, &v.pose, f)).collect())
+            .map(|v| {
+                v.features.iter().map(|f| ArcObservation::new(&v.geometry, &v.pose, f)).collect()
+            })
             .collect();
         let sigmas = views
             .iter()
@@ -194,7 +224,7 @@ impl<'a> Context<'a> {
     }
 
     fn pair_candidates(&self, a: usize, b: usize) -> Vec<Candidate> {
-        let samples = self.params.arc_samples.max(2);
+        let samples = self.params.arc_samples.clamp(2, 4096);
         let tri = &self.params.triangulation;
         (0..self.arcs[a].len())
             .into_par_iter()
@@ -202,11 +232,18 @@ impl<'a> Context<'a> {
                 let arc = &self.arcs[a][i];
                 let sigma_i = self.sigmas[a][i];
                 let max_sigma_b = self.sigmas[b].iter().copied().fold(0.0, f64::max);
-                let curves = projected_arc(arc, &self.views[b].pose, &self.views[b].geometry, samples, sigma_i.max(max_sigma_b));
+                let curves = projected_arc(
+                    arc,
+                    &self.views[b].pose,
+                    &self.views[b].geometry,
+                    samples,
+                    sigma_i.max(max_sigma_b),
+                );
                 (0..self.arcs[b].len()).filter_map(move |j| {
                     let other = &self.arcs[b][j];
                     let sigma_m = sigma_i.max(self.sigmas[b][j]);
-                    let image_distance_m = distance_to_curves(other.range_m, other.azimuth_rad, &curves);
+                    let image_distance_m =
+                        distance_to_curves(other.range_m, other.azimuth_rad, &curves);
                     if image_distance_m > sigma_m {
                         return None;
                     }
@@ -245,7 +282,8 @@ impl<'a> Context<'a> {
                 .unwrap_or((0, f64::INFINITY));
             if ratio <= 1.0 {
                 members.sort_unstable();
-                let score = (ratios.iter().map(|r| r * r).sum::<f64>() / ratios.len() as f64).sqrt();
+                let score =
+                    (ratios.iter().map(|r| r * r).sum::<f64>() / ratios.len() as f64).sqrt();
                 return Some(Track { members, score, position: point.position_m });
             }
             members.remove(worst);
@@ -253,7 +291,11 @@ impl<'a> Context<'a> {
     }
 
     /// Tracks of three or more views, accepted greedily; marks their features used.
-    fn select_tracks(&self, candidates: &[Vec<Candidate>], used: &mut [Vec<bool>]) -> Vec<Vec<(usize, usize)>> {
+    fn select_tracks(
+        &self,
+        candidates: &[Vec<Candidate>],
+        used: &mut [Vec<bool>],
+    ) -> Vec<Vec<(usize, usize)>> {
         let seeds: Vec<&Candidate> = candidates.iter().flatten().collect();
         let grown: Vec<Track> = seeds
             .par_iter()
@@ -269,7 +311,8 @@ impl<'a> Context<'a> {
             })
             .collect();
         let mut seen = HashSet::new();
-        let mut heap: BinaryHeap<Track> = grown.into_iter().filter(|t| seen.insert(t.members.clone())).collect();
+        let mut heap: BinaryHeap<Track> =
+            grown.into_iter().filter(|t| seen.insert(t.members.clone())).collect();
         let mut accepted = Vec::new();
         while let Some(track) = heap.pop() {
             let free: Vec<(usize, usize)> =
@@ -279,10 +322,10 @@ impl<'a> Context<'a> {
                     used[v][f] = true;
                 }
                 accepted.push(track.members);
-            } else if let Some(t) = self.fit_track(free, 3) {
-                if seen.insert(t.members.clone()) {
-                    heap.push(t);
-                }
+            } else if let Some(t) = self.fit_track(free, 3)
+                && seen.insert(t.members.clone())
+            {
+                heap.push(t);
             }
         }
         accepted
@@ -296,7 +339,9 @@ impl<'a> Context<'a> {
         self.arcs[view]
             .iter()
             .enumerate()
-            .filter(|(f, o)| s.elevation_rad.abs() <= o.half_aperture_rad + self.sigmas[view][*f] / o.range_m)
+            .filter(|(f, o)| {
+                s.elevation_rad.abs() <= o.half_aperture_rad + self.sigmas[view][*f] / o.range_m
+            })
             .map(|(f, o)| (f, o.image_distance_m(p)))
             .filter(|&(f, d)| d <= self.sigmas[view][f])
             .min_by(|x, y| x.1.total_cmp(&y.1))
@@ -336,10 +381,19 @@ impl Ord for Track {
 
 fn validate(v: &ViewObservation) -> Result<(), &'static str> {
     let g = &v.geometry;
-    if !v.pose.position_m().iter().chain(v.pose.world_from_sensor.rotation.coords.iter()).all(|x| x.is_finite()) {
+    if !v
+        .pose
+        .position_m()
+        .iter()
+        .chain(v.pose.world_from_sensor.rotation.coords.iter())
+        .all(|x| x.is_finite())
+    {
         return Err("pose is not finite");
     }
-    if !(g.range_min_m.is_finite() && g.range_max_m.is_finite() && g.range_min_m >= 0.0 && g.range_max_m > g.range_min_m)
+    if !(g.range_min_m.is_finite()
+        && g.range_max_m.is_finite()
+        && g.range_min_m >= 0.0
+        && g.range_max_m > g.range_min_m)
     {
         return Err("range window is empty or not finite");
     }
@@ -349,7 +403,11 @@ fn validate(v: &ViewObservation) -> Result<(), &'static str> {
     if g.rows == 0 || g.beams() == 0 || !g.beam_azimuths_rad.iter().all(|a| a.is_finite()) {
         return Err("sensor has no rows or no (finite) beams");
     }
-    if !v.features.iter().all(|f| f.range_m.is_finite() && f.azimuth_rad.is_finite() && f.range_m > 0.0) {
+    if !v
+        .features
+        .iter()
+        .all(|f| f.range_m.is_finite() && f.azimuth_rad.is_finite() && f.range_m > 0.0)
+    {
         return Err("a feature has a non-finite or non-positive range or azimuth");
     }
     Ok(())
@@ -359,7 +417,10 @@ fn validate(v: &ViewObservation) -> Result<(), &'static str> {
 fn extent_m(features: &[Feature]) -> f64 {
     let pts: Vec<Point3<f64>> = features
         .iter()
-        .map(|f| Spherical { range_m: f.range_m, azimuth_rad: f.azimuth_rad, elevation_rad: 0.0 }.to_point())
+        .map(|f| {
+            Spherical { range_m: f.range_m, azimuth_rad: f.azimuth_rad, elevation_rad: 0.0 }
+                .to_point()
+        })
         .collect();
     let mut best = 0.0f64;
     for i in 0..pts.len() {
@@ -383,7 +444,8 @@ fn projected_arc(
     let mut curves: Vec<Vec<(f64, f64)>> = Vec::new();
     let mut open = false;
     for k in 0..samples {
-        let phi = -arc.half_aperture_rad + 2.0 * arc.half_aperture_rad * k as f64 / (samples - 1) as f64;
+        let phi =
+            -arc.half_aperture_rad + 2.0 * arc.half_aperture_rad * k as f64 / (samples - 1) as f64;
         let s = Spherical::from_point(&pose.to_sensor(&arc.point_at(phi)));
         let inside = s.range_m > 0.0 && s.elevation_rad.abs() <= half + slack_m / s.range_m;
         if inside {
@@ -424,7 +486,10 @@ fn distance_to_curves(range_m: f64, azimuth_rad: f64, curves: &[Vec<(f64, f64)>]
 
 /// Optimal pairs among the unused features of one view pair: as many pairs as possible, then the
 /// least summed score (`arc_distance / σ`).
-fn assign_pairs(candidates: &[Candidate], used: &[Vec<bool>]) -> Vec<((usize, usize), (usize, usize))> {
+fn assign_pairs(
+    candidates: &[Candidate],
+    used: &[Vec<bool>],
+) -> Vec<((usize, usize), (usize, usize))> {
     let live: Vec<&Candidate> =
         candidates.iter().filter(|c| !used[c.a.0][c.a.1] && !used[c.b.0][c.b.1]).collect();
     if live.is_empty() {
@@ -554,7 +619,10 @@ mod tests {
     /// Views of `points` with features at their exact projections, in a shuffled order so that
     /// feature index never equals point index by accident; returns the views and, per view, the
     /// point each feature shows (`None` for a decoy).
-    fn views_of(points: &[Point3<f64>], poses: &[Pose]) -> (Vec<ViewObservation>, Vec<Vec<Option<usize>>>) {
+    fn views_of(
+        points: &[Point3<f64>],
+        poses: &[Pose],
+    ) -> (Vec<ViewObservation>, Vec<Vec<Option<usize>>>) {
         let g = geometry();
         let mut views = Vec::new();
         let mut truth = Vec::new();
@@ -591,7 +659,8 @@ mod tests {
                 assert!(last_view.is_none_or(|l| l < v), "views not sorted or repeated: {c:?}");
                 last_view = Some(v);
             }
-            let labels: HashSet<Option<usize>> = c.views.iter().map(|&(v, f)| truth[v][f]).collect();
+            let labels: HashSet<Option<usize>> =
+                c.views.iter().map(|&(v, f)| truth[v][f]).collect();
             assert_eq!(labels.len(), 1, "wrong correspondence {c:?}: {labels:?}");
             assert!(!labels.contains(&None), "decoy used: {c:?}");
         }
@@ -621,10 +690,19 @@ mod tests {
 
     /// Adds to view `view` a feature lying `offset_m` off the projected arc of point `k` of view 0
     /// (in range), so that it competes with the true match.
-    fn add_decoy(views: &mut [ViewObservation], truth: &mut [Vec<Option<usize>>], pts: &[Point3<f64>], view: usize, k: usize, offset_m: f64) {
+    fn add_decoy(
+        views: &mut [ViewObservation],
+        truth: &mut [Vec<Option<usize>>],
+        pts: &[Point3<f64>],
+        view: usize,
+        k: usize,
+        offset_m: f64,
+    ) {
         let s = Spherical::from_point(&views[view].pose.to_sensor(&pts[k]));
         let g = views[view].geometry.clone();
-        views[view].features.insert(1, Feature::from_polar(&g, s.range_m + offset_m, s.azimuth_rad + 0.004));
+        views[view]
+            .features
+            .insert(1, Feature::from_polar(&g, s.range_m + offset_m, s.azimuth_rad + 0.004));
         truth[view].insert(1, None);
     }
 
@@ -635,7 +713,8 @@ mod tests {
             let (mut views, mut truth) = views_of(&pts, &poses()[..n]);
             add_decoy(&mut views, &mut truth, &pts, 1, 2, 0.006);
             // The decoy must really compete: it is a candidate of some view-0 feature.
-            let cands = pair_candidates(&views, 0, 1, &AssociationParams::default()).expect("valid");
+            let cands =
+                pair_candidates(&views, 0, 1, &AssociationParams::default()).expect("valid");
             assert!(cands.iter().any(|c| c.b == (1, 1)), "decoy is no candidate: {cands:?}");
             let out = associate(&views, &AssociationParams::default()).expect("valid views");
             assert_valid(&out, &truth);
@@ -685,7 +764,8 @@ mod tests {
     #[test]
     fn the_paper_sigma_rule_still_associates_the_prism() {
         let pts = prism();
-        let params = AssociationParams { sigma: Sigma::PaperExtent, ..AssociationParams::default() };
+        let params =
+            AssociationParams { sigma: Sigma::PaperExtent, ..AssociationParams::default() };
         for n in [2, 3] {
             let (views, truth) = views_of(&pts, &poses()[..n]);
             let out = associate(&views, &params).expect("valid views");
@@ -698,12 +778,15 @@ mod tests {
     fn hungarian_matches_brute_force() {
         let mut seed = 11u64;
         let mut next = || {
-            seed = seed.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+            seed = seed
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
             (seed >> 33) as f64 / 2f64.powi(31)
         };
         for n in 1..=6 {
             for _ in 0..20 {
-                let cost: Vec<Vec<f64>> = (0..n).map(|_| (0..n).map(|_| next() - 0.5).collect()).collect();
+                let cost: Vec<Vec<f64>> =
+                    (0..n).map(|_| (0..n).map(|_| next() - 0.5).collect()).collect();
                 let got = hungarian(&cost);
                 let total: f64 = got.iter().enumerate().map(|(i, &j)| cost[i][j]).sum();
                 let mut perm: Vec<usize> = (0..n).collect();
@@ -734,12 +817,21 @@ mod tests {
     #[test]
     fn bad_inputs_are_refused() {
         let (views, _) = views_of(&prism(), &poses()[..2]);
-        assert_eq!(associate(&views[..1], &AssociationParams::default()), Err(AssociationError::TooFewViews(1)));
+        assert_eq!(
+            associate(&views[..1], &AssociationParams::default()),
+            Err(AssociationError::TooFewViews(1))
+        );
         let mut bad = views.clone();
         bad[1].geometry.elevation_fov_rad = 0.0;
-        assert!(matches!(associate(&bad, &AssociationParams::default()), Err(AssociationError::InvalidView { view: 1, .. })));
+        assert!(matches!(
+            associate(&bad, &AssociationParams::default()),
+            Err(AssociationError::InvalidView { view: 1, .. })
+        ));
         let mut bad = views;
         bad[0].features[0].range_m = f64::NAN;
-        assert!(matches!(associate(&bad, &AssociationParams::default()), Err(AssociationError::InvalidView { view: 0, .. })));
+        assert!(matches!(
+            associate(&bad, &AssociationParams::default()),
+            Err(AssociationError::InvalidView { view: 0, .. })
+        ));
     }
 }

@@ -1,12 +1,13 @@
 //! Feature points of a polar sonar image (paper §IV.A) and the overlay drawn for the
 //! `features_view{k}.png` artifact.
 //!
-//! Steps: smooth; region of interest (ROI) = the brightest connected regions, holes filled,
-//! everything else black; Canny edges of the masked image, each moved to its sub-pixel position
-//! along the gradient; edges near the border of the fan (first/last beams and rows) dropped;
-//! segments by our probabilistic Hough transform ([`super::hough`]); segment endpoints merged into
-//! features, a corner where two segments meet taken at the intersection of their fitted lines;
-//! features near the fan border dropped.
+//! Steps: region of interest (ROI) = the brightest connected regions of the smoothed image, holes
+//! filled, everything else black; Canny edges of the masked image (smoothed as much as its
+//! speckle needs), each moved to its sub-pixel position along the gradient; edges near the border
+//! of the fan (first/last beams and rows) dropped; segments by our probabilistic Hough transform
+//! ([`super::hough`]); segment endpoints merged into features, a corner where two segments meet
+//! placed at the intersection of their lines refitted away from the blurred corner; features near
+//! the fan border dropped.
 //!
 //! Pixel coordinates are `(row, col)` with integers at pixel centres, as [`SonarGeometry`]
 //! expects. Association and 3D measurement live in [`super::associate`] and
@@ -16,10 +17,14 @@ use image::{ImageBuffer, Luma, Rgb, RgbImage};
 use serde::{Deserialize, Serialize};
 
 use super::geometry::{PolarImage, SonarGeometry};
-use super::hough::{EdgeMap, HoughParams, PixelPoint, Segment, probabilistic_hough};
+use super::hough::{EdgeMap, HoughParams, PixelPoint, Segment, probabilistic_hough_with_support};
 
 /// Smallest image side the extractor accepts, pixels.
 pub const MIN_SIDE_PX: usize = 8;
+
+/// Upper bound of [`FeatureParams::max_features`] (association is quadratic in it, its optimal
+/// assignment cubic).
+pub const MAX_FEATURES: usize = 1024;
 
 /// A feature point of one view.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -45,7 +50,12 @@ impl Feature {
 
     /// The feature at pixel `(row, col)`, with its range and azimuth.
     pub fn from_pixel(geometry: &SonarGeometry, row: f64, col: f64) -> Self {
-        Self { row, col, range_m: geometry.range_of_row(row), azimuth_rad: geometry.azimuth_of_col(col) }
+        Self {
+            row,
+            col,
+            range_m: geometry.range_of_row(row),
+            azimuth_rad: geometry.azimuth_of_col(col),
+        }
     }
 }
 
@@ -66,8 +76,13 @@ pub enum RoiThreshold {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct FeatureParams {
-    /// Gaussian σ of the smoothing applied before the ROI threshold and edge detection, pixels.
-    pub smoothing_sigma_px: f32,
+    /// Gaussian σ of the smoothing applied before the ROI threshold, pixels.
+    pub roi_smoothing_sigma_px: f32,
+    /// Gaussian σ of the smoothing applied before edge detection (Canny adds its own σ = 1.4),
+    /// pixels. `None`: chosen from the speckle contrast `c` (std / mean) inside the ROI as
+    /// `0.5 + c`, clamped to [0.5, 2]: a clean frame keeps its sharp corners, a speckled one is
+    /// smoothed enough that its texture yields no segments.
+    pub edge_smoothing_sigma_px: Option<f32>,
     pub roi_threshold: RoiThreshold,
     /// The smoothed image's peak must reach this intensity for any ROI to exist (an image of
     /// noise only yields no features).
@@ -78,7 +93,8 @@ pub struct FeatureParams {
     pub roi_min_area_px: usize,
     /// Components smaller than this fraction of the largest one are dropped.
     pub roi_min_relative_area: f64,
-    /// Dilation of the ROI before masking, so its true intensity edge stays inside, pixels.
+    /// Dilation of the ROI before masking, so its true intensity edge stays inside, pixels (at
+    /// most 32).
     pub roi_margin_px: usize,
     /// Canny hysteresis thresholds as fractions of the gradient of a full-contrast step edge
     /// (0 → peak of the ROI).
@@ -94,27 +110,34 @@ pub struct FeatureParams {
     pub merge_radius_px: f64,
     /// Segments meeting at a smaller angle are not intersected to place a corner, degrees.
     pub min_corner_angle_deg: f64,
-    /// At most this many features per view, those supported by the longest segments kept.
+    /// A corner is refined by refitting its lines on the edge points farther from it than this
+    /// many blur σ (image smoothing and Canny's σ = 1.4 combined) divided by the sine of the
+    /// corner angle, where the blur no longer rounds the corner.
+    pub corner_clearance_sigmas: f64,
+    /// At most this many features per view (and never more than [`MAX_FEATURES`]), those supported
+    /// by the longest segments kept.
     pub max_features: usize,
 }
 
 impl Default for FeatureParams {
     fn default() -> Self {
         Self {
-            smoothing_sigma_px: 1.0,
+            roi_smoothing_sigma_px: 1.5,
+            edge_smoothing_sigma_px: None,
             roi_threshold: RoiThreshold::Auto { percentile: 0.999, fraction: 0.5 },
             roi_min_peak: 0.05,
             roi_max_components: 8,
             roi_min_area_px: 16,
             roi_min_relative_area: 0.05,
             roi_margin_px: 3,
-            canny_low: 0.1,
-            canny_high: 0.25,
+            canny_low: 0.15,
+            canny_high: 0.35,
             fan_margin_px: 2,
             feature_margin_px: 4.0,
             hough: HoughParams::default(),
             merge_radius_px: 4.0,
             min_corner_angle_deg: 20.0,
+            corner_clearance_sigmas: 2.5,
             max_features: 64,
         }
     }
@@ -140,7 +163,10 @@ pub struct Features {
 /// Why an image cannot be searched for features.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum FeatureError {
-    #[error("image is {rows}×{cols} but the sensor geometry has {geometry_rows} rows × {geometry_cols} beams")]
+    #[error(
+        "image is {rows}×{cols} but the sensor geometry has {geometry_rows} rows × \
+         {geometry_cols} beams"
+    )]
     SizeMismatch { rows: usize, cols: usize, geometry_rows: usize, geometry_cols: usize },
     #[error("image data holds {len} values, not rows × cols = {expected}")]
     DataLength { len: usize, expected: usize },
@@ -192,7 +218,7 @@ pub fn extract_features(
     }
     let clean: Vec<f32> =
         image.data.iter().map(|&v| if v.is_finite() { v.clamp(0.0, 1.0) } else { 0.0 }).collect();
-    let smoothed = gaussian(rows, cols, clean, params.smoothing_sigma_px);
+    let smoothed = gaussian(rows, cols, clean.clone(), params.roi_smoothing_sigma_px);
 
     let (roi_mask, roi_threshold) = region_of_interest(rows, cols, &smoothed, params);
     let mut found = Features {
@@ -209,10 +235,19 @@ pub fn extract_features(
         return Ok(found);
     }
 
-    let edges = subpixel_edges(rows, cols, &smoothed, &found.roi_mask, params);
+    let edge_sigma = match params.edge_smoothing_sigma_px {
+        Some(sigma) => sigma.max(0.0),
+        None => (0.5 + speckle_contrast(rows, cols, &clean, &found.roi_mask)).clamp(0.5, 2.0),
+    };
+    let for_edges = gaussian(rows, cols, clean, edge_sigma);
+    let edges = subpixel_edges(rows, cols, &for_edges, &found.roi_mask, params);
     found.edge_mask = edges.points.iter().map(Option::is_some).collect();
-    found.segments = probabilistic_hough(&edges, &params.hough);
-    let (points, edges) = merge_endpoints(rows, cols, &found.segments, params);
+    let (segments, support): (Vec<Segment>, Vec<Vec<PixelPoint>>) =
+        probabilistic_hough_with_support(&edges, &params.hough).into_iter().unzip();
+    found.segments = segments;
+    let blur_px = edge_sigma.hypot(CANNY_SIGMA);
+    let lines = Lines { segments: &found.segments, support: &support, blur_px: f64::from(blur_px) };
+    let (points, edges) = merge_endpoints(rows, cols, &lines, params);
     found.features =
         points.into_iter().map(|p| Feature::from_pixel(geometry, p.row, p.col)).collect();
     found.edges = edges;
@@ -254,7 +289,8 @@ fn region_of_interest(
     let largest = components.first().map_or(0, Vec::len) as f64;
     let mut mask = vec![false; rows * cols];
     for c in components.iter().take(params.roi_max_components).filter(|c| {
-        c.len() >= params.roi_min_area_px && c.len() as f64 >= params.roi_min_relative_area * largest
+        c.len() >= params.roi_min_area_px
+            && c.len() as f64 >= params.roi_min_relative_area * largest
     }) {
         for &i in c {
             mask[i] = true;
@@ -262,6 +298,21 @@ fn region_of_interest(
     }
     fill_holes(rows, cols, &mut mask);
     (mask, threshold)
+}
+
+/// Standard deviation over mean of the raw intensities inside the ROI, its border (2 px) left out.
+fn speckle_contrast(rows: usize, cols: usize, raw: &[f32], roi: &[bool]) -> f32 {
+    let outside: Vec<bool> = roi.iter().map(|m| !m).collect();
+    let near_border = dilate(rows, cols, &outside, 2);
+    let inner: Vec<f64> =
+        raw.iter().zip(&near_border).filter(|(_, b)| !**b).map(|(v, _)| f64::from(*v)).collect();
+    if inner.len() < 16 {
+        return 0.0;
+    }
+    let n = inner.len() as f64;
+    let mean = inner.iter().sum::<f64>() / n;
+    let var = inner.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n;
+    if mean > 0.0 { (var.sqrt() / mean) as f32 } else { 0.0 }
 }
 
 /// Value at quantile `q` (0..1) of `values`.
@@ -403,7 +454,7 @@ fn subpixel_edges(
     roi: &[bool],
     params: &FeatureParams,
 ) -> EdgeMap {
-    let keep = dilate(rows, cols, roi, params.roi_margin_px);
+    let keep = dilate(rows, cols, roi, params.roi_margin_px.min(32));
     let peak = quantile(
         &smoothed.iter().zip(roi).filter(|(_, m)| **m).map(|(v, _)| *v).collect::<Vec<_>>(),
         0.99,
@@ -426,7 +477,8 @@ fn subpixel_edges(
     // Gradient magnitude of the same blur, in floating point, for the sub-pixel step.
     let blurred = gaussian(rows, cols, scaled, CANNY_SIGMA);
     let at = |r: isize, c: isize| {
-        blurred[r.clamp(0, rows as isize - 1) as usize * cols + c.clamp(0, cols as isize - 1) as usize]
+        blurred
+            [r.clamp(0, rows as isize - 1) as usize * cols + c.clamp(0, cols as isize - 1) as usize]
     };
     let grad = |r: usize, c: usize| {
         let (r, c) = (r as isize, c as isize);
@@ -452,8 +504,11 @@ fn subpixel_edges(
             if norm > 0.0 {
                 let (nr, nc) = (f64::from(gr / norm), f64::from(gc / norm));
                 let (rf, cf) = (r as f64, c as f64);
-                let (minus, centre, plus) =
-                    (sample(rf - nr, cf - nc), f64::from(magnitude[r * cols + c]), sample(rf + nr, cf + nc));
+                let (minus, centre, plus) = (
+                    sample(rf - nr, cf - nc),
+                    f64::from(magnitude[r * cols + c]),
+                    sample(rf + nr, cf + nc),
+                );
                 let curvature = minus - 2.0 * centre + plus;
                 if curvature < 0.0 {
                     offset = (0.5 * (minus - plus) / curvature).clamp(-0.5, 0.5);
@@ -474,21 +529,34 @@ fn bilinear(rows: usize, cols: usize, data: &[f32], r: f64, c: f64) -> f64 {
     let (r1, c1) = ((r0 + 1).min(rows - 1), (c0 + 1).min(cols - 1));
     let (tr, tc) = (r - r0 as f64, c - c0 as f64);
     let v = |rr: usize, cc: usize| f64::from(data[rr * cols + cc]);
-    (1.0 - tr) * ((1.0 - tc) * v(r0, c0) + tc * v(r0, c1)) + tr * ((1.0 - tc) * v(r1, c0) + tc * v(r1, c1))
+    (1.0 - tr) * ((1.0 - tc) * v(r0, c0) + tc * v(r0, c1))
+        + tr * ((1.0 - tc) * v(r1, c0) + tc * v(r1, c1))
 }
+
+/// Segments with their supporting edge points, and the blur σ of the image they came from.
+struct Lines<'a> {
+    segments: &'a [Segment],
+    support: &'a [Vec<PixelPoint>],
+    blur_px: f64,
+}
+
+/// A line through `point` with unit direction `(d_row, d_col)`.
+type Line = (PixelPoint, (f64, f64));
 
 /// Merges segment endpoints into features; returns their positions and the feature pairs joined
 /// by a segment.
 fn merge_endpoints(
     rows: usize,
     cols: usize,
-    segments: &[Segment],
+    lines: &Lines,
     params: &FeatureParams,
 ) -> (Vec<PixelPoint>, Vec<[usize; 2]>) {
+    let segments = lines.segments;
     let ends: Vec<(usize, PixelPoint)> =
         segments.iter().enumerate().flat_map(|(s, seg)| [(s, seg.start), (s, seg.end)]).collect();
     let min_sin = params.min_corner_angle_deg.to_radians().sin().abs();
     let radius = params.merge_radius_px.max(0.0);
+    let line_of = |s: usize| -> Line { (segments[s].start, segments[s].direction()) };
     let mut parent: Vec<usize> = (0..ends.len()).collect();
     for i in 0..ends.len() {
         for j in i + 1..ends.len() {
@@ -497,7 +565,7 @@ fn merge_endpoints(
                 continue;
             }
             let close = pi.distance(&pj) <= radius
-                || intersection(&[segments[si], segments[sj]], min_sin)
+                || intersection(&[line_of(si), line_of(sj)], min_sin)
                     .is_some_and(|x| x.distance(&pi) <= radius && x.distance(&pj) <= radius);
             if close {
                 let (a, b) = (find(&mut parent, i), find(&mut parent, j));
@@ -505,20 +573,19 @@ fn merge_endpoints(
             }
         }
     }
-    // Clusters of endpoints: position, support and the segments they end.
-    let mut clusters: Vec<(Vec<usize>, Vec<Segment>, f64)> = Vec::new();
+    // Clusters of endpoints: the endpoints, and the summed length of their segments.
+    let mut clusters: Vec<(Vec<usize>, f64)> = Vec::new();
     let mut cluster_of = vec![usize::MAX; ends.len()];
     let mut root_cluster = std::collections::HashMap::new();
     for i in 0..ends.len() {
         let root = find(&mut parent, i);
         let k = *root_cluster.entry(root).or_insert_with(|| {
-            clusters.push((Vec::new(), Vec::new(), 0.0));
+            clusters.push((Vec::new(), 0.0));
             clusters.len() - 1
         });
         cluster_of[i] = k;
         clusters[k].0.push(i);
-        clusters[k].1.push(segments[ends[i].0]);
-        clusters[k].2 += segments[ends[i].0].length_px();
+        clusters[k].1 += segments[ends[i].0].length_px();
     }
     let margin = params.feature_margin_px.max(0.0);
     let inside = |p: &PixelPoint| {
@@ -528,26 +595,29 @@ fn merge_endpoints(
             && p.col <= (cols - 1) as f64 - margin
     };
     let mut kept: Vec<(PixelPoint, f64, usize)> = Vec::new();
-    for (k, (members, segs, support)) in clusters.iter().enumerate() {
+    for (k, (members, support)) in clusters.iter().enumerate() {
         let n = members.len() as f64;
         let mean = members.iter().fold(PixelPoint::new(0.0, 0.0), |acc, &i| {
             PixelPoint::new(acc.row + ends[i].1.row / n, acc.col + ends[i].1.col / n)
         });
-        let at = intersection(segs, min_sin).filter(|x| x.distance(&mean) <= 2.0 * radius);
+        let segs: Vec<usize> = members.iter().map(|&i| ends[i].0).collect();
+        let at = refine_corner(lines, &segs, min_sin, params.corner_clearance_sigmas)
+            .filter(|x| x.distance(&mean) <= 2.0 * radius);
         let p = at.unwrap_or(mean);
         if inside(&p) {
             kept.push((p, *support, k));
         }
     }
     kept.sort_by(|a, b| b.1.total_cmp(&a.1));
-    kept.truncate(params.max_features);
+    kept.truncate(params.max_features.min(MAX_FEATURES));
     let mut feature_of_cluster = vec![usize::MAX; clusters.len()];
     for (f, (_, _, k)) in kept.iter().enumerate() {
         feature_of_cluster[*k] = f;
     }
     let mut edges = Vec::new();
     for s in 0..segments.len() {
-        let (a, b) = (feature_of_cluster[cluster_of[2 * s]], feature_of_cluster[cluster_of[2 * s + 1]]);
+        let (a, b) =
+            (feature_of_cluster[cluster_of[2 * s]], feature_of_cluster[cluster_of[2 * s + 1]]);
         if a != usize::MAX && b != usize::MAX && a != b {
             let e = [a.min(b), a.max(b)];
             if !edges.contains(&e) {
@@ -558,6 +628,70 @@ fn merge_endpoints(
     (kept.into_iter().map(|(p, _, _)| p).collect(), edges)
 }
 
+/// The corner where segments `segs` meet: the intersection of their lines, each line refitted on
+/// its edge points away from the corner (and from its far end) where the blur bends the edge.
+/// `None` when no two of them cross at an angle whose sine reaches `min_sin`.
+fn refine_corner(
+    lines: &Lines,
+    segs: &[usize],
+    min_sin: f64,
+    clearance_sigmas: f64,
+) -> Option<PixelPoint> {
+    let base: Vec<Line> =
+        segs.iter().map(|&s| (lines.segments[s].start, lines.segments[s].direction())).collect();
+    let mut corner = intersection(&base, min_sin)?;
+    for _ in 0..3 {
+        let refitted: Vec<Line> = segs
+            .iter()
+            .zip(&base)
+            .map(|(&s, line)| {
+                // The sharpest angle this line makes with the others sets how far the blur reaches.
+                let sin = base
+                    .iter()
+                    .map(|o| (line.1.0 * o.1.1 - line.1.1 * o.1.0).abs())
+                    .filter(|v| *v >= min_sin)
+                    .fold(1.0f64, f64::min);
+                let seg = &lines.segments[s];
+                let clear = (clearance_sigmas.max(0.0) * lines.blur_px / sin)
+                    .min(seg.length_px() / 2.0 - 1.5);
+                let far = if seg.start.distance(&corner) > seg.end.distance(&corner) {
+                    seg.start
+                } else {
+                    seg.end
+                };
+                let pts: Vec<&PixelPoint> = lines.support[s]
+                    .iter()
+                    .filter(|p| p.distance(&corner) > clear && p.distance(&far) > clear.min(3.0))
+                    .collect();
+                fit_points(&pts).unwrap_or(*line)
+            })
+            .collect();
+        corner = intersection(&refitted, min_sin)?;
+    }
+    Some(corner)
+}
+
+/// Total-least-squares line of at least three points.
+fn fit_points(points: &[&PixelPoint]) -> Option<Line> {
+    if points.len() < 3 {
+        return None;
+    }
+    let n = points.len() as f64;
+    let (mr, mc) = points.iter().fold((0.0, 0.0), |(a, b), p| (a + p.row / n, b + p.col / n));
+    let (mut srr, mut scc, mut src) = (0.0, 0.0, 0.0);
+    for p in points {
+        let (dr, dc) = (p.row - mr, p.col - mc);
+        srr += dr * dr;
+        scc += dc * dc;
+        src += dr * dc;
+    }
+    if srr + scc < 1e-12 {
+        return None;
+    }
+    let angle = 0.5 * (2.0 * src).atan2(srr - scc);
+    Some((PixelPoint::new(mr, mc), (angle.cos(), angle.sin())))
+}
+
 fn find(parent: &mut [usize], mut i: usize) -> usize {
     while parent[i] != i {
         parent[i] = parent[parent[i]];
@@ -566,20 +700,23 @@ fn find(parent: &mut [usize], mut i: usize) -> usize {
     i
 }
 
-/// Least-squares intersection of the lines through the segments, if at least two of them cross
-/// at an angle whose sine is at least `min_sin`.
-fn intersection(segments: &[Segment], min_sin: f64) -> Option<PixelPoint> {
-    let dirs: Vec<(f64, f64)> = segments.iter().map(Segment::direction).collect();
-    let crossing =
-        (0..dirs.len()).any(|i| (i + 1..dirs.len()).any(|j| (dirs[i].0 * dirs[j].1 - dirs[i].1 * dirs[j].0).abs() >= min_sin));
+/// Least-squares intersection of lines, if at least two of them cross at an angle whose sine is
+/// at least `min_sin`.
+fn intersection(lines: &[Line], min_sin: f64) -> Option<PixelPoint> {
+    let crossing = (0..lines.len()).any(|i| {
+        (i + 1..lines.len()).any(|j| {
+            let (a, b) = (lines[i].1, lines[j].1);
+            (a.0 * b.1 - a.1 * b.0).abs() >= min_sin
+        })
+    });
     if !crossing {
         return None;
     }
-    // Minimise Σ (n_k · (x − p_k))² with n_k the unit normal of segment k.
+    // Minimise Σ (n_k · (x − p_k))² with n_k the unit normal of line k.
     let (mut a11, mut a12, mut a22, mut b1, mut b2) = (0.0, 0.0, 0.0, 0.0, 0.0);
-    for (s, d) in segments.iter().zip(&dirs) {
+    for (p, d) in lines {
         let (nr, nc) = (-d.1, d.0);
-        let proj = nr * s.start.row + nc * s.start.col;
+        let proj = nr * p.row + nc * p.col;
         a11 += nr * nr;
         a12 += nr * nc;
         a22 += nc * nc;
@@ -627,7 +764,8 @@ pub fn draw_features(image: &PolarImage, found: &Features, scale: u32) -> RgbIma
             }
         }
     }
-    let to_canvas = |p: &PixelPoint| (((p.col + 0.5) * s as f64) as f32, ((p.row + 0.5) * s as f64) as f32);
+    let to_canvas =
+        |p: &PixelPoint| (((p.col + 0.5) * s as f64) as f32, ((p.row + 0.5) * s as f64) as f32);
     for seg in &found.segments {
         let (a, b) = (to_canvas(&seg.start), to_canvas(&seg.end));
         imageproc::drawing::draw_line_segment_mut(&mut out, a, b, Rgb([0, 230, 0]));
@@ -635,14 +773,24 @@ pub fn draw_features(image: &PolarImage, found: &Features, scale: u32) -> RgbIma
     for f in &found.features {
         let (x, y) = to_canvas(&PixelPoint::new(f.row, f.col));
         let centre = (x.round() as i32, y.round() as i32);
-        imageproc::drawing::draw_hollow_circle_mut(&mut out, centre, 3 * s as i32, Rgb([255, 0, 0]));
-        imageproc::drawing::draw_filled_circle_mut(&mut out, centre, (s as i32 / 2).max(0), Rgb([255, 0, 0]));
+        imageproc::drawing::draw_hollow_circle_mut(
+            &mut out,
+            centre,
+            3 * s as i32,
+            Rgb([255, 0, 0]),
+        );
+        imageproc::drawing::draw_filled_circle_mut(
+            &mut out,
+            centre,
+            (s as i32 / 2).max(0),
+            Rgb([255, 0, 0]),
+        );
     }
     out
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     fn geometry(rows: usize, cols: usize) -> SonarGeometry {
@@ -651,7 +799,12 @@ mod tests {
 
     /// A filled polygon, anti-aliased by 8×8 supersampling, intensity `value` on black.
     /// Vertices are `(row, col)` in pixel-centre coordinates.
-    fn polygon_image(rows: usize, cols: usize, vertices: &[(f64, f64)], value: f32) -> PolarImage {
+    pub(crate) fn polygon_image(
+        rows: usize,
+        cols: usize,
+        vertices: &[(f64, f64)],
+        value: f32,
+    ) -> PolarImage {
         let mut img = PolarImage::zeros(rows, cols);
         let inside = |r: f64, c: f64| {
             let n = vertices.len();
@@ -672,7 +825,10 @@ mod tests {
                 let mut hits = 0;
                 for i in 0..8 {
                     for j in 0..8 {
-                        let (rr, cc) = (r as f64 - 0.5 + (i as f64 + 0.5) / 8.0, c as f64 - 0.5 + (j as f64 + 0.5) / 8.0);
+                        let (rr, cc) = (
+                            r as f64 - 0.5 + (i as f64 + 0.5) / 8.0,
+                            c as f64 - 0.5 + (j as f64 + 0.5) / 8.0,
+                        );
                         hits += usize::from(inside(rr, cc));
                     }
                 }
@@ -695,7 +851,6 @@ mod tests {
         assert_eq!(found.features.len(), 3, "{:?}", found.features);
         for p in v {
             let d = nearest(&found.features, p);
-            eprintln!("vertex {p:?}: {d:.3} px");
             assert!(d < 1.0, "vertex {p:?} missed by {d:.2} px: {:?}", found.features);
         }
         assert_eq!(found.edges.len(), 3, "{:?}", found.edges);
@@ -703,6 +858,48 @@ mod tests {
             assert!((f.range_m - g.range_of_row(f.row)).abs() < 1e-12);
             assert!((f.azimuth_rad - g.azimuth_of_col(f.col)).abs() < 1e-12);
         }
+    }
+
+    /// Multiplies every pixel by Rayleigh speckle of mean 1 and adds Rayleigh background of mean
+    /// `background` (seeded, deterministic).
+    pub(crate) fn speckle(img: &mut PolarImage, background: f32, seed: u64) {
+        let mut state = seed;
+        let mut uniform = move || {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            ((state >> 11) as f64 + 0.5) / 2f64.powi(53)
+        };
+        let mut rayleigh = move |mean: f64| {
+            mean * (2.0 / std::f64::consts::PI).sqrt() * (-2.0 * uniform().ln()).sqrt()
+        };
+        for v in &mut img.data {
+            *v = (f64::from(*v) * rayleigh(1.0) + rayleigh(f64::from(background))).min(1.0) as f32;
+        }
+    }
+
+    #[test]
+    fn speckled_triangle_vertices_are_still_found() {
+        let v = [(30.3, 20.6), (82.7, 34.2), (45.1, 70.4)];
+        let g = geometry(120, 96);
+        let mut worst = 0.0f64;
+        for seed in 1..=5 {
+            let mut img = polygon_image(120, 96, &v, 0.6);
+            speckle(&mut img, 0.05, seed);
+            let params = FeatureParams::default();
+            let found = extract_features(&img, &g, &params).expect("valid image");
+            for p in v {
+                let d = nearest(&found.features, p);
+                worst = worst.max(d);
+                assert!(
+                    d < 2.0,
+                    "seed {seed}: vertex {p:?} missed by {d:.2} px: {:?}",
+                    found.features
+                );
+            }
+            assert!(found.features.len() <= 4, "seed {seed}: {:?}", found.features);
+        }
+        eprintln!("speckled triangle: worst vertex error {worst:.2} px");
     }
 
     #[test]

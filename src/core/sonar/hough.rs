@@ -3,10 +3,11 @@
 //! transform, which yields infinite lines; feature extraction needs segment endpoints.
 //!
 //! Edge pixels vote in random (seeded) order. When the bin a pixel voted for reaches the vote
-//! threshold, the line is walked both ways from that pixel inside a narrow corridor, tolerating gaps
-//! up to `max_gap_px`; the pixels found are fitted by total least squares (using their sub-pixel
-//! positions), the walk is repeated along the fitted line, and the pixels found are removed from the
-//! map and their votes from the accumulator. Runs at least `min_length_px` long become segments.
+//! threshold, the line is walked both ways from that pixel inside a narrow corridor, tolerating
+//! gaps up to `max_gap_px`; the pixels found are fitted by total least squares (using their
+//! sub-pixel positions), the walk is repeated along the fitted line, and the line is refitted on
+//! the middle of its run. A run at least `min_length_px` long becomes a segment: its pixels leave
+//! the map and their votes the accumulator. Shorter runs leave everything as it was.
 //!
 //! Pixel coordinates are `(row, col)` with integer values at pixel centres. What lives elsewhere:
 //! edge detection and turning segments into features ([`super::features`]).
@@ -136,19 +137,14 @@ impl Segment {
         let n = dr.hypot(dc);
         if n > 0.0 { (dr / n, dc / n) } else { (0.0, 0.0) }
     }
-
-    /// Perpendicular distance of `p` to the infinite line through the segment, pixels.
-    pub fn line_distance(&self, p: &PixelPoint) -> f64 {
-        let (dr, dc) = self.direction();
-        ((p.row - self.start.row) * dc - (p.col - self.start.col) * dr).abs()
-    }
 }
 
 /// Line segments of an edge map by the progressive probabilistic Hough transform.
 ///
 /// Deterministic for a given `params.seed`. Segments are returned in the order they were found
-/// (strong, long lines tend to come first). Degenerate parameters are clamped (at least one angle
-/// bin, a positive ρ step, a vote threshold of at least 2).
+/// (strong, long lines tend to come first). Out-of-range parameters are clamped: 1 to 1440 angle
+/// bins, a ρ step of at least 0.25 px (else 1 px), a vote threshold of at least 2, a corridor of
+/// at most 5 px.
 ///
 /// ```
 /// use avrecon::core::sonar::hough::{probabilistic_hough, EdgeMap, HoughParams, PixelPoint};
@@ -161,6 +157,15 @@ impl Segment {
 /// assert!((segments[0].length_px() - 29.0).abs() < 1e-9);
 /// ```
 pub fn probabilistic_hough(edges: &EdgeMap, params: &HoughParams) -> Vec<Segment> {
+    probabilistic_hough_with_support(edges, params).into_iter().map(|(s, _)| s).collect()
+}
+
+/// As [`probabilistic_hough`], with each segment's supporting edge positions (the pixels it
+/// took, at their sub-pixel positions).
+pub fn probabilistic_hough_with_support(
+    edges: &EdgeMap,
+    params: &HoughParams,
+) -> Vec<(Segment, Vec<PixelPoint>)> {
     let (rows, cols) = (edges.rows, edges.cols);
     if rows == 0 || cols == 0 || edges.points.len() != rows * cols {
         return Vec::new();
@@ -187,8 +192,8 @@ pub fn probabilistic_hough(edges: &EdgeMap, params: &HoughParams) -> Vec<Segment
         if votes < threshold {
             continue;
         }
-        if let Some(segment) = state.extract_line(seed, angle_bin) {
-            segments.push(segment);
+        if let Some(found) = state.extract_line(seed, angle_bin) {
+            segments.push(found);
         }
     }
     segments
@@ -206,8 +211,8 @@ struct Accumulator {
 
 impl Accumulator {
     fn new(rows: usize, cols: usize, params: &HoughParams) -> Self {
-        let n_theta = params.angle_bins.max(1);
-        let rho_step = if params.rho_step_px.is_finite() && params.rho_step_px > 1e-3 {
+        let n_theta = params.angle_bins.clamp(1, 1440);
+        let rho_step = if params.rho_step_px.is_finite() && params.rho_step_px >= 0.25 {
             params.rho_step_px
         } else {
             1.0
@@ -246,75 +251,93 @@ struct HoughState<'a> {
 }
 
 impl HoughState<'_> {
-    /// Walks, refits and removes the line of angle bin `angle_bin` through pixel `seed`.
-    fn extract_line(&mut self, seed: usize, angle_bin: usize) -> Option<Segment> {
+    /// Walks and refits the line of angle bin `angle_bin` through pixel `seed`; when it is long
+    /// enough, removes its pixels and their votes and returns it.
+    fn extract_line(
+        &mut self,
+        seed: usize,
+        angle_bin: usize,
+    ) -> Option<(Segment, Vec<PixelPoint>)> {
         let cols = self.edges.cols;
         let anchor = ((seed % cols) as f64, (seed / cols) as f64);
         // Direction along the line: perpendicular to the normal (cos θ, sin θ).
         let dir = (-self.acc.sin[angle_bin], self.acc.cos[angle_bin]);
         let first = self.walk(anchor, dir);
         // Refit on the pixels found and walk again along the better line.
-        let (centre, fitted) = fit_line(self.positions(first.iter().filter(|h| h.primary)))?;
+        let primary = |hits: &[Hit]| {
+            hits.iter().filter(|h| h.kind == HitKind::Primary).copied().collect::<Vec<_>>()
+        };
+        let (centre, fitted) = fit_line(self.positions(&primary(&first)))?;
         let second = self.walk(centre, fitted);
-        let hits = if second.iter().any(|h| h.pixel == seed) { second } else { first };
-        let primary: Vec<&Hit> = hits.iter().filter(|h| h.primary).collect();
-        let (centre, dir) = fit_line(self.positions(primary.iter().copied()))?;
-        let along: Vec<f64> = self
-            .positions(primary.iter().copied())
-            .map(|p| (p.0 - centre.0) * dir.0 + (p.1 - centre.1) * dir.1)
-            .collect();
-        let t_min = along.iter().copied().fold(f64::INFINITY, f64::min);
-        let t_max = along.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let hits = if primary(&second).len() >= primary(&first).len() { second } else { first };
+        let own = primary(&hits);
+        let (centre, dir) = fit_line(self.positions(&own))?;
+        let along =
+            |c: (f64, f64), d: (f64, f64), p: (f64, f64)| (p.0 - c.0) * d.0 + (p.1 - c.1) * d.1;
+        let ts: Vec<f64> = self.positions(&own).map(|p| along(centre, dir, p)).collect();
+        let (t_min, t_max) = min_max(ts.iter().copied());
         // Refit on the middle of the run, leaving out its ends.
         let trim = self.params.end_trim_px.max(0.0).min((t_max - t_min) / 4.0);
-        let middle = primary.iter().zip(&along).filter(|(_, t)| **t >= t_min + trim && **t <= t_max - trim);
-        let (centre, dir) = fit_line(self.positions(middle.map(|(h, _)| *h))).unwrap_or((centre, dir));
-        let (mut t_min, mut t_max) = (f64::INFINITY, f64::NEG_INFINITY);
-        for p in self.positions(primary.iter().copied()) {
-            let t = (p.0 - centre.0) * dir.0 + (p.1 - centre.1) * dir.1;
-            t_min = t_min.min(t);
-            t_max = t_max.max(t);
+        let middle: Vec<Hit> = own
+            .iter()
+            .zip(&ts)
+            .filter(|(_, t)| **t >= t_min + trim && **t <= t_max - trim)
+            .map(|(h, _)| *h)
+            .collect();
+        let (centre, dir) = fit_line(self.positions(&middle)).unwrap_or((centre, dir));
+        // The extent: the line's own pixels, plus pixels just past its ends that an earlier line
+        // took (the shared corner of two lines).
+        let (s_min, s_max) = min_max(own.iter().map(|h| h.step));
+        let reach = self.params.corridor_px.clamp(0.0, 5.0).ceil() + 1.0;
+        let shared_end = |h: &&Hit| {
+            h.kind == HitKind::Shared
+                && ((h.step < s_min && h.step >= s_min - reach)
+                    || (h.step > s_max && h.step <= s_max + reach))
+        };
+        let extent: Vec<Hit> = own.iter().chain(hits.iter().filter(shared_end)).copied().collect();
+        let (t_min, t_max) = min_max(self.positions(&extent).map(|p| along(centre, dir, p)));
+        let at = |t: f64| PixelPoint::new(centre.1 + t * dir.1, centre.0 + t * dir.0);
+        let segment = Segment { start: at(t_min), end: at(t_max), pixels: own.len() };
+        if segment.length_px() < self.params.min_length_px {
+            return None;
         }
         // Remove the line's own pixels, and the other corridor pixels away from its ends (a
         // thick edge must not give a second, parallel segment, but the end of a crossing line
         // must stay for that line).
-        let (s_min, s_max) = hits.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), h| {
-            if h.primary { (a.min(h.step), b.max(h.step)) } else { (a, b) }
-        });
-        let end_guard = self.params.corridor_px.ceil() + 1.0;
         for h in &hits {
-            if h.primary || (h.step >= s_min + end_guard && h.step <= s_max - end_guard) {
+            let interior = h.step >= s_min + reach && h.step <= s_max - reach;
+            if h.kind == HitKind::Primary || (h.kind == HitKind::Corridor && interior) {
                 if self.status[h.pixel] == 2 {
                     self.acc.vote(h.pixel % cols, h.pixel / cols, -1);
                 }
                 self.status[h.pixel] = 0;
             }
         }
-        let at = |t: f64| PixelPoint::new(centre.1 + t * dir.1, centre.0 + t * dir.0);
-        let segment = Segment { start: at(t_min), end: at(t_max), pixels: primary.len() };
-        (segment.length_px() >= self.params.min_length_px).then_some(segment)
+        let support = self.positions(&own).map(|(x, y)| PixelPoint::new(y, x)).collect();
+        Some((segment, support))
     }
 
     /// Sub-pixel positions `(x, y)` of the given hits.
-    fn positions<'b>(&'b self, hits: impl Iterator<Item = &'b Hit> + 'b) -> impl Iterator<Item = (f64, f64)> + 'b {
+    fn positions<'b>(&'b self, hits: &'b [Hit]) -> impl Iterator<Item = (f64, f64)> + 'b {
         let cols = self.edges.cols;
-        hits.map(move |h| match self.edges.points[h.pixel] {
+        hits.iter().map(move |h| match self.edges.points[h.pixel] {
             Some(p) => (p.col, p.row),
             None => ((h.pixel % cols) as f64, (h.pixel / cols) as f64),
         })
     }
 
-    /// Remaining edge pixels along the line through `origin` (x, y) with unit direction `dir`,
-    /// walked both ways until a gap longer than `max_gap_px` or the image border. At each step the
-    /// pixel nearest the line (and any within half a pixel of it) is primary; the other corridor
-    /// pixels only keep the walk going.
+    /// Edge pixels along the line through `origin` (x, y) with unit direction `dir`, walked both
+    /// ways until a gap longer than `max_gap_px` or the image border. At each step the remaining
+    /// pixel nearest the line (and any within half a pixel of it) is primary, the other remaining
+    /// corridor pixels only keep the walk going, and so do pixels taken by earlier lines.
     fn walk(&self, origin: (f64, f64), dir: (f64, f64)) -> Vec<Hit> {
         let (rows, cols) = (self.edges.rows as isize, self.edges.cols as isize);
         let major = dir.0.abs().max(dir.1.abs());
         if major < 1e-12 {
             return Vec::new();
         }
-        // One step moves one pixel along the major axis; the corridor is scanned along the minor one.
+        // One step moves one pixel along the major axis; the corridor is scanned along the minor
+        // one.
         let step = (dir.0 / major, dir.1 / major);
         let x_major = dir.0.abs() >= dir.1.abs();
         let corridor = self.params.corridor_px.clamp(0.0, 5.0);
@@ -333,24 +356,32 @@ impl HoughState<'_> {
                 if xi < 0 || yi < 0 || xi >= cols || yi >= rows {
                     break;
                 }
-                let mut here: Vec<(usize, f64)> = Vec::new();
+                let mut here: Vec<(usize, f64, bool)> = Vec::new();
                 for o in -reach..=reach {
                     let (px, py) = if x_major { (xi, yi + o) } else { (xi + o, yi) };
                     if px < 0 || py < 0 || px >= cols || py >= rows {
                         continue;
                     }
                     // Perpendicular distance of the pixel centre to the line.
-                    let off = ((px as f64 - origin.0) * dir.1 - (py as f64 - origin.1) * dir.0).abs();
+                    let off =
+                        ((px as f64 - origin.0) * dir.1 - (py as f64 - origin.1) * dir.0).abs();
                     let i = py as usize * self.edges.cols + px as usize;
-                    if off <= corridor + 1e-9 && self.status[i] != 0 {
-                        here.push((i, off));
+                    if off <= corridor + 1e-9 && self.edges.points[i].is_some() {
+                        here.push((i, off, self.status[i] != 0));
                     }
                 }
-                let nearest = here.iter().map(|h| h.1).fold(f64::INFINITY, f64::min);
-                for &(pixel, off) in &here {
+                let nearest =
+                    here.iter().filter(|h| h.2).map(|h| h.1).fold(f64::INFINITY, f64::min);
+                for &(pixel, off, live) in &here {
                     if seen.insert(pixel) {
-                        let primary = off <= nearest + 1e-9 || off <= 0.5;
-                        hits.push(Hit { pixel, step: t, primary });
+                        let kind = if !live {
+                            HitKind::Shared
+                        } else if off <= nearest + 1e-9 || off <= 0.5 {
+                            HitKind::Primary
+                        } else {
+                            HitKind::Corridor
+                        };
+                        hits.push(Hit { pixel, step: t, kind });
                     }
                 }
                 if here.is_empty() {
@@ -368,12 +399,26 @@ impl HoughState<'_> {
 }
 
 /// An edge pixel met while walking a line.
+#[derive(Debug, Clone, Copy)]
 struct Hit {
     pixel: usize,
     /// Steps from the walk's origin (signed).
     step: f64,
-    /// Nearest the line at its step.
-    primary: bool,
+    kind: HitKind,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum HitKind {
+    /// Remaining, and nearest the line at its step: the line's own pixel.
+    Primary,
+    /// Remaining, inside the corridor but not nearest.
+    Corridor,
+    /// Taken by an earlier line.
+    Shared,
+}
+
+fn min_max(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    values.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)))
 }
 
 /// Total-least-squares line `(centre, unit direction)` of points `(x, y)`; `None` for fewer than
@@ -467,7 +512,10 @@ mod tests {
             let segments = probabilistic_hough(&edges, &params);
             assert_eq!(segments.len(), 4, "seed {seed}: {segments:?}");
             for k in 0..4 {
-                assert!(has_segment(&segments, v[k], v[(k + 1) % 4], 1.5), "seed {seed} side {k}: {segments:?}");
+                assert!(
+                    has_segment(&segments, v[k], v[(k + 1) % 4], 1.5),
+                    "seed {seed} side {k}: {segments:?}"
+                );
             }
         }
     }
@@ -481,7 +529,10 @@ mod tests {
             let segments = probabilistic_hough(&edges, &params);
             assert_eq!(segments.len(), 3, "seed {seed}: {segments:?}");
             for k in 0..3 {
-                assert!(has_segment(&segments, v[k], v[(k + 1) % 3], 2.0), "seed {seed} side {k}: {segments:?}");
+                assert!(
+                    has_segment(&segments, v[k], v[(k + 1) % 3], 2.0),
+                    "seed {seed} side {k}: {segments:?}"
+                );
             }
         }
     }
@@ -596,7 +647,8 @@ mod tests {
     #[test]
     fn agrees_with_the_exhaustive_reference_on_random_segments() {
         let mut rng = SplitMix64::new(42);
-        let mut uniform = move |lo: f64, hi: f64| lo + (hi - lo) * (rng.next_u64() as f64 / 2f64.powi(64));
+        let mut uniform =
+            move |lo: f64, hi: f64| lo + (hi - lo) * (rng.next_u64() as f64 / 2f64.powi(64));
         for case in 0..6 {
             // Three segments that do not touch: one per horizontal band of the image.
             let mut edges = EdgeMap::new(48, 48);
@@ -609,7 +661,6 @@ mod tests {
                 truth.push((a, b));
             }
             let reference = exhaustive_hough(&edges, &HoughParams::default());
-            eprintln!("case {case}: truth {truth:?}\n reference {reference:?}");
             assert_eq!(reference.len(), 3, "case {case}: reference {reference:?}");
             for seed in 0..4 {
                 let params = HoughParams { seed, ..HoughParams::default() };
@@ -620,7 +671,10 @@ mod tests {
                         (s.start.distance(&r.start) < 1.0 && s.end.distance(&r.end) < 1.0)
                             || (s.start.distance(&r.end) < 1.0 && s.end.distance(&r.start) < 1.0)
                     };
-                    assert!(fast.iter().any(near), "case {case} seed {seed}: {r:?} not in {fast:?}");
+                    assert!(
+                        fast.iter().any(near),
+                        "case {case} seed {seed}: {r:?} not in {fast:?}"
+                    );
                 }
                 for (a, b) in &truth {
                     assert!(has_segment(&fast, *a, *b, 1.5), "case {case}: truth {a:?}-{b:?}");

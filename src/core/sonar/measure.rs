@@ -8,7 +8,9 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::associate::{AssociationError, AssociationParams, Correspondence, ViewObservation, associate};
+use super::associate::{
+    AssociationError, AssociationParams, Correspondence, ViewObservation, associate,
+};
 use super::features::{FeatureError, FeatureParams, Features, extract_features};
 use super::geometry::{PolarImage, SonarGeometry};
 use super::triangulate::{TriangulatedPoint, TriangulationError, TriangulationParams, triangulate};
@@ -77,7 +79,11 @@ pub fn measure(views: &[SonarView], params: &MeasureParams) -> Result<Measuremen
     let observations: Vec<ViewObservation> = views
         .iter()
         .zip(&features)
-        .map(|(v, f)| ViewObservation { geometry: v.geometry.clone(), pose: v.pose, features: f.features.clone() })
+        .map(|(v, f)| ViewObservation {
+            geometry: v.geometry.clone(),
+            pose: v.pose,
+            features: f.features.clone(),
+        })
         .collect();
     let correspondences = associate(&observations, &params.association)?;
     timings_ms.push(("associate", clock.elapsed().as_secs_f64() * 1e3));
@@ -99,52 +105,15 @@ pub fn measure(views: &[SonarView], params: &MeasureParams) -> Result<Measuremen
 mod tests {
     use super::*;
     use crate::core::sonar::Spherical;
+    use crate::core::sonar::features::tests::{polygon_image, speckle};
     use crate::core::sonar::triangulate::look_at;
     use nalgebra::Point3;
 
-    /// A crude stand-in for the simulator: the prism's top triangle drawn as a filled,
-    /// anti-aliased polygon between the projections of its three vertices. Enough to exercise the
-    /// chain end to end; the real renderer lives in `synth`.
-    fn render(g: &SonarGeometry, pose: &Pose, vertices: &[Point3<f64>]) -> PolarImage {
-        let px: Vec<(f64, f64)> = vertices
-            .iter()
-            .map(|p| {
-                let s = Spherical::from_point(&pose.to_sensor(p));
-                (g.row_of_range(s.range_m), g.col_of_azimuth(s.azimuth_rad))
-            })
-            .collect();
-        let mut img = PolarImage::zeros(g.rows, g.beams());
-        let inside = |r: f64, c: f64| {
-            let mut sign = 0.0;
-            for k in 0..px.len() {
-                let (a, b) = (px[k], px[(k + 1) % px.len()]);
-                let cross = (b.0 - a.0) * (c - a.1) - (b.1 - a.1) * (r - a.0);
-                if sign == 0.0 {
-                    sign = cross.signum();
-                } else if cross * sign < 0.0 {
-                    return false;
-                }
-            }
-            true
-        };
-        for r in 0..g.rows {
-            for c in 0..g.beams() {
-                let mut hits = 0;
-                for i in 0..6 {
-                    for j in 0..6 {
-                        let (rr, cc) = (r as f64 - 0.5 + (i as f64 + 0.5) / 6.0, c as f64 - 0.5 + (j as f64 + 0.5) / 6.0);
-                        hits += usize::from(inside(rr, cc));
-                    }
-                }
-                img.set(r, c, 0.85 * hits as f32 / 36.0);
-            }
-        }
-        img
-    }
-
-    #[test]
-    fn prism_top_is_measured_end_to_end_from_two_and_three_views() {
-        // ARIS Explorer 3000-like fan at 1.35 m; the paper's 110 mm triangle.
+    /// A crude stand-in for the simulator: the top triangle of the paper's prism (side 110 mm)
+    /// drawn as a filled, anti-aliased polygon between the projections of its vertices, seen
+    /// from three poses around it at about 1.35 m by an ARIS Explorer 3000-like fan. Enough to
+    /// exercise the chain end to end; the real renderer lives in `synth`.
+    fn scene(n: usize, noise_seed: Option<u64>) -> (Vec<SonarView>, Vec<Point3<f64>>) {
         let g = SonarGeometry::uniform(0.7, 2.2, 400, 128, 30f64.to_radians(), 14f64.to_radians());
         let r = 0.11 / 3f64.sqrt();
         let tops: Vec<Point3<f64>> = (0..3)
@@ -159,33 +128,78 @@ mod tests {
             look_at([1.1, -0.5, 0.5], o, 50.0),
             look_at([-0.9, 0.8, 0.6], o, -40.0),
         ];
-        for n in [2usize, 3] {
-            let views: Vec<SonarView> = poses[..n]
-                .iter()
-                .map(|pose| SonarView { image: render(&g, pose, &tops), geometry: g.clone(), pose: *pose })
-                .collect();
+        let views = poses[..n]
+            .iter()
+            .enumerate()
+            .map(|(v, pose)| {
+                let px: Vec<(f64, f64)> = tops
+                    .iter()
+                    .map(|p| {
+                        let s = Spherical::from_point(&pose.to_sensor(p));
+                        (g.row_of_range(s.range_m), g.col_of_azimuth(s.azimuth_rad))
+                    })
+                    .collect();
+                let mut image = polygon_image(g.rows, g.beams(), &px, 0.7);
+                if let Some(seed) = noise_seed {
+                    speckle(&mut image, 0.04, seed * 10 + v as u64);
+                }
+                SonarView { image, geometry: g.clone(), pose: *pose }
+            })
+            .collect();
+        (views, tops)
+    }
+
+    /// Vertex RMSE of a measurement, after checking its shape: three points, each from all views,
+    /// inside every aperture.
+    fn rmse(m: &Measurement, n: usize, truth: &[Point3<f64>], aperture_rad: f64) -> f64 {
+        assert_eq!(m.points.len(), 3, "{n} views: {:?}", m.correspondences);
+        assert!(m.correspondences.iter().all(|c| c.views.len() == n), "{:?}", m.correspondences);
+        let mut sum = 0.0;
+        for p in &m.points {
+            let err = truth.iter().map(|t| (t - p.position_m).norm()).fold(f64::INFINITY, f64::min);
+            sum += err * err;
+            assert!(p.elevations_rad.iter().all(|e| e.abs() <= aperture_rad / 2.0));
+        }
+        (sum / 3.0).sqrt()
+    }
+
+    #[test]
+    fn prism_top_is_measured_end_to_end_from_two_and_three_views() {
+        for (n, limit_mm) in [(2usize, 2.5), (3, 1.5)] {
+            let (views, truth) = scene(n, None);
             let m = measure(&views, &MeasureParams::default()).expect("valid views");
             for (v, f) in m.features.iter().enumerate() {
                 assert_eq!(f.features.len(), 3, "view {v}: {:?}", f.features);
-                for t in &tops {
-                    let s = Spherical::from_point(&poses[v].to_sensor(t));
-                    let (r, c) = (g.row_of_range(s.range_m), g.col_of_azimuth(s.azimuth_rad));
-                    let d = f.features.iter().map(|q| (q.row - r).hypot(q.col - c)).fold(f64::INFINITY, f64::min);
-                    eprintln!("view {v} vertex at ({r:.2}, {c:.2}) el {:.2}°: feature off by {d:.3} px", s.elevation_rad.to_degrees());
-                }
+                assert_eq!(f.edges.len(), 3, "view {v}: {:?}", f.edges);
             }
-            for p in &m.points { eprintln!("{:?} {:?} res {:.2e}", p.position_m, p.elevations_rad, p.residual_m); }
-            assert_eq!(m.points.len(), 3, "{n} views: {:?}", m.correspondences);
-            let mut sum = 0.0;
-            for p in &m.points {
-                let err = tops.iter().map(|t| (t - p.position_m).norm()).fold(f64::INFINITY, f64::min);
-                sum += err * err;
-                assert!(p.elevations_rad.iter().all(|e| e.abs() <= g.elevation_fov_rad / 2.0));
-            }
-            let rmse = (sum / 3.0).sqrt();
-            eprintln!("{n} views, rendered triangle: vertex RMSE {:.2} mm", rmse * 1e3);
-            assert!(rmse < 0.004, "{n} views: RMSE {rmse}");
-            assert!(m.correspondences.iter().all(|c| c.views.len() == n));
+            let e = rmse(&m, n, &truth, views[0].geometry.elevation_fov_rad) * 1e3;
+            eprintln!("{n} views, clean triangle: vertex RMSE {e:.2} mm, {:?}", m.timings_ms);
+            assert!(e < limit_mm, "{n} views: RMSE {e:.2} mm");
         }
+    }
+
+    #[test]
+    fn speckled_prism_top_is_still_measured() {
+        for (n, limit_mm) in [(2usize, 10.0), (3, 5.0)] {
+            let mut sum = 0.0;
+            for seed in 1..=3 {
+                let (views, truth) = scene(n, Some(seed));
+                let m = measure(&views, &MeasureParams::default()).expect("valid views");
+                sum += rmse(&m, n, &truth, views[0].geometry.elevation_fov_rad).powi(2);
+            }
+            let e = (sum / 3.0).sqrt() * 1e3;
+            eprintln!("{n} views, speckled triangle: vertex RMSE {e:.2} mm over 3 seeds");
+            assert!(e < limit_mm, "{n} views: RMSE {e:.2} mm");
+        }
+    }
+
+    #[test]
+    fn a_mismatched_frame_is_reported_with_its_view() {
+        let (mut views, _) = scene(2, None);
+        views[1].image = PolarImage::zeros(10, 10);
+        assert!(matches!(
+            measure(&views, &MeasureParams::default()),
+            Err(MeasureError::Features { view: 1, .. })
+        ));
     }
 }

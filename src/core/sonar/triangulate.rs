@@ -41,7 +41,12 @@ impl ArcObservation {
     }
 
     /// The observation of a point at `(range_m, azimuth_rad)`.
-    pub fn from_polar(geometry: &SonarGeometry, pose: &Pose, range_m: f64, azimuth_rad: f64) -> Self {
+    pub fn from_polar(
+        geometry: &SonarGeometry,
+        pose: &Pose,
+        range_m: f64,
+        azimuth_rad: f64,
+    ) -> Self {
         Self {
             pose: *pose,
             range_m,
@@ -79,7 +84,8 @@ impl ArcObservation {
     /// point: `sqrt(Δr² + (r Δθ)²)` (elevation ignored: the image has none).
     pub fn image_distance_m(&self, p_in_world: &Point3<f64>) -> f64 {
         let s = self.spherical_of(p_in_world);
-        (s.range_m - self.range_m).hypot(self.range_m * wrap_angle(s.azimuth_rad - self.azimuth_rad))
+        (s.range_m - self.range_m)
+            .hypot(self.range_m * wrap_angle(s.azimuth_rad - self.azimuth_rad))
     }
 }
 
@@ -116,11 +122,12 @@ pub struct ArcApproach {
 /// best pair of `samples` × `samples` discrete arc points (paper eq. 7), then a bounded
 /// Gauss–Newton refinement on the two continuous elevations.
 pub fn closest_approach(a: &ArcObservation, b: &ArcObservation, samples: usize) -> ArcApproach {
-    let n = samples.max(2);
+    let n = samples.clamp(2, 512);
     let grid = |o: &ArcObservation| -> Vec<(f64, Point3<f64>)> {
         (0..n)
             .map(|i| {
-                let phi = -o.half_aperture_rad + 2.0 * o.half_aperture_rad * i as f64 / (n - 1) as f64;
+                let phi =
+                    -o.half_aperture_rad + 2.0 * o.half_aperture_rad * i as f64 / (n - 1) as f64;
                 (phi, o.point_at(phi))
             })
             .collect()
@@ -146,9 +153,12 @@ pub fn closest_approach(a: &ArcObservation, b: &ArcObservation, samples: usize) 
         let jte = Vector2::new(ta.dot(&e), tb.dot(&e));
         let mut improved = false;
         for _ in 0..8 {
-            let h = jtj + Matrix2::from_diagonal(&jtj.diagonal()) * lambda + Matrix2::identity() * 1e-30;
+            let h = jtj
+                + Matrix2::from_diagonal(&jtj.diagonal()) * lambda
+                + Matrix2::identity() * 1e-30;
             let Some(step) = h.lu().solve(&(-jte)) else { break };
-            let next = ((phis.0 + step.x).clamp(-lim_a, lim_a), (phis.1 + step.y).clamp(-lim_b, lim_b));
+            let next =
+                ((phis.0 + step.x).clamp(-lim_a, lim_a), (phis.1 + step.y).clamp(-lim_b, lim_b));
             let cost = (a.point_at(next.0) - b.point_at(next.1)).norm_squared();
             if cost < best {
                 let moved = (next.0 - phis.0).abs() + (next.1 - phis.1).abs();
@@ -176,9 +186,9 @@ pub fn closest_approach(a: &ArcObservation, b: &ArcObservation, samples: usize) 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TriangulationParams {
-    /// Elevation samples per arc for the discrete closest approach (paper's N).
+    /// Elevation samples per arc for the discrete closest approach (paper's N; 2 to 512).
     pub arc_samples: usize,
-    /// Levenberg–Marquardt iteration limit.
+    /// Levenberg–Marquardt iteration limit (at most 10 000).
     pub max_iterations: usize,
     /// Elevation violations are penalised as if measured with this fraction of a resolution
     /// cell as their scale (smaller = stiffer).
@@ -274,7 +284,9 @@ pub fn correspondence_arcs(
         .views
         .iter()
         .map(|&(view, feature)| {
-            let v = views.get(view).ok_or(TriangulationError::ViewOutOfRange { view, views: views.len() })?;
+            let v = views
+                .get(view)
+                .ok_or(TriangulationError::ViewOutOfRange { view, views: views.len() })?;
             let f = v.features.get(feature).ok_or(TriangulationError::FeatureOutOfRange {
                 view,
                 feature,
@@ -320,7 +332,8 @@ pub fn triangulate_arcs(
             if !start.midpoint_m.iter().all(|v| v.is_finite()) {
                 continue;
             }
-            let (x, iterations) = refine(arcs, start.midpoint_m, params.max_iterations, penalty);
+            let (x, iterations) =
+                refine(arcs, start.midpoint_m, params.max_iterations.min(10_000), penalty);
             let x = project_into_apertures(arcs, x);
             let cost = residuals(arcs, &x, penalty).0.norm_squared();
             if best.as_ref().is_none_or(|(c, _)| cost < *c) && cost.is_finite() {
@@ -332,9 +345,15 @@ pub fn triangulate_arcs(
     best.map(|(_, p)| p).ok_or(TriangulationError::NotFinite)
 }
 
-fn describe(arcs: &[ArcObservation], x: Point3<f64>, start: ArcApproach, iterations: usize) -> TriangulatedPoint {
+fn describe(
+    arcs: &[ArcObservation],
+    x: Point3<f64>,
+    start: ArcApproach,
+    iterations: usize,
+) -> TriangulatedPoint {
     let view_residuals_m: Vec<f64> = arcs.iter().map(|o| o.image_distance_m(&x)).collect();
-    let residual_m = (view_residuals_m.iter().map(|r| r * r).sum::<f64>() / arcs.len() as f64).sqrt();
+    let residual_m =
+        (view_residuals_m.iter().map(|r| r * r).sum::<f64>() / arcs.len() as f64).sqrt();
     TriangulatedPoint {
         position_m: x,
         initial_m: start.midpoint_m,
@@ -347,7 +366,11 @@ fn describe(arcs: &[ArcObservation], x: Point3<f64>, start: ArcApproach, iterati
 }
 
 /// Whitened residuals (range, azimuth, elevation penalty per observation) and their Jacobian.
-fn residuals(arcs: &[ArcObservation], x: &Point3<f64>, penalty: f64) -> (nalgebra::DVector<f64>, nalgebra::DMatrix<f64>) {
+fn residuals(
+    arcs: &[ArcObservation],
+    x: &Point3<f64>,
+    penalty: f64,
+) -> (nalgebra::DVector<f64>, nalgebra::DMatrix<f64>) {
     let mut e = nalgebra::DVector::zeros(3 * arcs.len());
     let mut jac = nalgebra::DMatrix::zeros(3 * arcs.len(), 3);
     for (k, o) in arcs.iter().enumerate() {
@@ -361,7 +384,8 @@ fn residuals(arcs: &[ArcObservation], x: &Point3<f64>, penalty: f64) -> (nalgebr
         // Gradients with respect to the sensor-frame point, rotated into the world frame.
         let d_r = rot * (p / r);
         let d_theta = rot * Vector3::new(p.y / h2, -p.x / h2, 0.0);
-        let d_phi = rot * Vector3::new(-p.x * p.z / (r * r * h), -p.y * p.z / (r * r * h), h / (r * r));
+        let d_phi =
+            rot * Vector3::new(-p.x * p.z / (r * r * h), -p.y * p.z / (r * r * h), h / (r * r));
         e[3 * k] = (r - o.range_m) / o.range_scale_m;
         e[3 * k + 1] = wrap_angle(theta - o.azimuth_rad) / o.azimuth_scale_rad;
         jac.set_row(3 * k, &(d_r / o.range_scale_m).transpose());
@@ -377,7 +401,12 @@ fn residuals(arcs: &[ArcObservation], x: &Point3<f64>, penalty: f64) -> (nalgebr
 }
 
 /// Levenberg–Marquardt on the 3D point; returns the point and the iterations used.
-fn refine(arcs: &[ArcObservation], start: Point3<f64>, max_iterations: usize, penalty: f64) -> (Point3<f64>, usize) {
+fn refine(
+    arcs: &[ArcObservation],
+    start: Point3<f64>,
+    max_iterations: usize,
+    penalty: f64,
+) -> (Point3<f64>, usize) {
     let mut x = start;
     let (mut e, mut jac) = residuals(arcs, &x, penalty);
     let mut cost = e.norm_squared();
@@ -487,7 +516,10 @@ mod tests {
         let mut k = 0u32;
         while out.len() < 60 && k < 100_000 {
             k += 1;
-            let u = |s: u32| ((k.wrapping_mul(2_654_435_761).wrapping_add(s * 40_503) % 10_007) as f64) / 10_007.0;
+            let u = |s: u32| {
+                ((k.wrapping_mul(2_654_435_761).wrapping_add(s * 40_503) % 10_007) as f64)
+                    / 10_007.0
+            };
             let p = Point3::new(0.3 * (u(1) - 0.5), 0.3 * (u(2) - 0.5), 0.25 * (u(3) - 0.5));
             if poses().iter().all(|q| g.contains(&q.to_sensor(&p))) {
                 out.push(p);
@@ -537,8 +569,14 @@ mod tests {
                 count += 1.0;
             }
             let (rms_lm, rms_mid) = ((sum_lm / count).sqrt(), (sum_mid / count).sqrt());
-            eprintln!("{n} views, quantised: rms {rms_lm:.5} m (paper midpoint {rms_mid:.5} m), worst {worst:.5} m");
-            assert!(rms_lm < rms_mid, "{n} views: LM {rms_lm} not better than midpoint {rms_mid}");
+            eprintln!(
+                "{n} views, quantised: rms {rms_lm:.5} m (paper midpoint {rms_mid:.5} m), \
+                 worst {worst:.5} m"
+            );
+            // With two views both use the same four numbers and do about equally well; with three,
+            // the midpoint of one pair ignores a view and the least-squares point must win.
+            let bound = if n == 2 { 1.05 * rms_mid } else { 0.9 * rms_mid };
+            assert!(rms_lm < bound, "{n} views: LM {rms_lm} vs midpoint {rms_mid}");
         }
     }
 
@@ -549,7 +587,8 @@ mod tests {
         let half = g.elevation_fov_rad / 2.0;
         // A point 1° above the aperture of view 0; its measurements are consistent but the
         // bounded solution has to sit on the aperture edge.
-        let s0 = Spherical { range_m: 1.35, azimuth_rad: 0.05, elevation_rad: half + 1f64.to_radians() };
+        let s0 =
+            Spherical { range_m: 1.35, azimuth_rad: 0.05, elevation_rad: half + 1f64.to_radians() };
         let p = ps[0].to_world(&s0.to_point());
         let arcs: Vec<_> = ps[..2].iter().map(|q| observe(&g, q, &p, false)).collect();
         let x = triangulate_arcs(&arcs, &TriangulationParams::default()).expect("ok");
@@ -557,7 +596,11 @@ mod tests {
             let lim = arcs[k].half_aperture_rad;
             assert!(e.abs() <= lim + 1e-12, "view {k}: elevation {e} beyond {lim}");
         }
-        assert!((x.elevations_rad[0] - half).abs() < 1e-6, "sits on the edge: {:?}", x.elevations_rad);
+        assert!(
+            (x.elevations_rad[0] - half).abs() < 1e-6,
+            "sits on the edge: {:?}",
+            x.elevations_rad
+        );
         assert!(x.residual_m > 1e-4, "inconsistent data cannot fit exactly");
         // Range and azimuth of the constrained view are still honoured.
         assert!((arcs[0].spherical_of(&x.position_m).range_m - 1.35).abs() < 0.01);
@@ -577,9 +620,13 @@ mod tests {
             let n = 1500;
             let mut dense = f64::INFINITY;
             for i in 0..=n {
-                let pa = a.point_at(-a.half_aperture_rad + 2.0 * a.half_aperture_rad * i as f64 / n as f64);
+                let pa = a.point_at(
+                    -a.half_aperture_rad + 2.0 * a.half_aperture_rad * i as f64 / n as f64,
+                );
                 for j in 0..=n {
-                    let pb = b.point_at(-b.half_aperture_rad + 2.0 * b.half_aperture_rad * j as f64 / n as f64);
+                    let pb = b.point_at(
+                        -b.half_aperture_rad + 2.0 * b.half_aperture_rad * j as f64 / n as f64,
+                    );
                     dense = dense.min((pa - pb).norm());
                 }
             }
@@ -602,7 +649,10 @@ mod tests {
         let views = vec![view.clone(), view];
         let params = TriangulationParams::default();
         let c = |v: Vec<(usize, usize)>| Correspondence { views: v };
-        assert_eq!(triangulate(&views, &c(vec![(0, 0)]), &params), Err(TriangulationError::TooFewViews(1)));
+        assert_eq!(
+            triangulate(&views, &c(vec![(0, 0)]), &params),
+            Err(TriangulationError::TooFewViews(1))
+        );
         assert!(matches!(
             triangulate(&views, &c(vec![(0, 0), (2, 0)]), &params),
             Err(TriangulationError::ViewOutOfRange { view: 2, .. })

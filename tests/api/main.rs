@@ -1,0 +1,8 @@
+//! API tests: the real app on 127.0.0.1:0 with a temporary data folder.
+
+mod bad_input;
+mod lifecycle;
+mod openapi;
+mod pipelines;
+mod restart;
+mod support;
