@@ -1,2 +1,4 @@
 //! Seeded scene renderers and simulators: each returns a capture (the files a lab would upload)
 //! together with the truth it was rendered from (SPEC §5).
+
+pub mod sonar;

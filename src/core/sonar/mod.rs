@@ -4,6 +4,11 @@
 
 pub mod aris;
 pub mod aris_beams;
+pub mod associate;
+pub mod features;
 pub mod geometry;
+pub mod hough;
+pub mod measure;
+pub mod triangulate;
 
 pub use geometry::{PolarImage, SonarGeometry, Spherical};
