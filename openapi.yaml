@@ -512,6 +512,21 @@ components:
         source_m: { oneOf: [ { type: 'null' }, { $ref: '#/components/schemas/Vec3' } ] }
         points_m: { type: array, items: { $ref: '#/components/schemas/Vec3' } }
         edges: { type: array, items: { type: array, items: { type: integer }, minItems: 2, maxItems: 2 } }
+        objects:
+          type: array
+          description: Which points belong to which scene object.
+          items:
+            type: object
+            additionalProperties: false
+            required: [object, type, points]
+            properties:
+              object: { type: integer }
+              type: { type: string }
+              points: { type: array, items: { type: integer } }
+        views:
+          type: array
+          description: Where each truth point projects in each view (row, col, range_m, azimuth_deg, elevation_deg, in_fan).
+          items: { type: object }
     RoomManifest:
       type: object
       additionalProperties: false
@@ -595,14 +610,75 @@ components:
         timings_ms: { $ref: '#/components/schemas/Timings' }
     SonarResult:
       type: object
-      description: SPEC §4 sonar result.
+      description: SPEC §4 sonar result; positions in the world frame of the view poses.
+      additionalProperties: false
       required: [features, correspondences, points, evaluation, timings_ms]
       properties:
-        features: { type: array, items: { type: object } }
-        correspondences: { type: array, items: { type: object } }
-        points: { type: array, items: { type: object } }
-        evaluation: { type: [object, 'null'] }
+        features:
+          type: array
+          items:
+            type: object
+            additionalProperties: false
+            required: [view, id, row, col, range_m, azimuth_deg]
+            properties:
+              view: { type: integer, minimum: 0 }
+              id: { type: integer, minimum: 0, description: Index among the view's features. }
+              row: { type: number, description: Sub-pixel row (range bin). }
+              col: { type: number, description: Sub-pixel column (beam). }
+              range_m: { type: number }
+              azimuth_deg: { type: number }
+        correspondences:
+          type: array
+          items:
+            type: object
+            additionalProperties: false
+            required: [views]
+            properties:
+              views:
+                type: array
+                description: '[view, feature id] pairs seeing the same 3D point; a feature is used at most once.'
+                items: { type: array, items: { type: integer }, minItems: 2, maxItems: 2 }
+        points:
+          type: array
+          description: One per correspondence, same order.
+          items:
+            type: object
+            additionalProperties: false
+            required: [position_m, views, elevations_deg, residual_m]
+            properties:
+              position_m: { $ref: '#/components/schemas/Vec3' }
+              views: { type: array, items: { type: integer } }
+              elevations_deg: { type: array, items: { type: number }, description: The elevation the point implies in each of its views. }
+              residual_m: { type: number, minimum: 0, description: RMS of the range and azimuth residuals over its views, metres. }
+              initial_m: { $ref: '#/components/schemas/Vec3' }
+              arc_distance_m: { type: number, description: Closest approach of the elevation arcs (paper eq. 6–7), the starting value. }
+        evaluation:
+          oneOf:
+            - { type: 'null' }
+            - $ref: '#/components/schemas/SonarEvaluation'
         timings_ms: { $ref: '#/components/schemas/Timings' }
+    SonarEvaluation:
+      type: object
+      additionalProperties: false
+      description: With truth points, each matched to its nearest estimate (closest pairs first, each used once).
+      required: [points, rmse_m, matched, missed, extra]
+      properties:
+        points:
+          type: array
+          items:
+            type: object
+            additionalProperties: false
+            required: [truth, truth_m, point, estimate_m, error_m]
+            properties:
+              truth: { type: integer }
+              truth_m: { $ref: '#/components/schemas/Vec3' }
+              point: { type: [integer, 'null'] }
+              estimate_m: { oneOf: [ { type: 'null' }, { $ref: '#/components/schemas/Vec3' } ] }
+              error_m: { type: [number, 'null'] }
+        rmse_m: { type: [number, 'null'] }
+        matched: { type: integer }
+        missed: { type: integer }
+        extra: { type: integer }
     Timings:
       type: object
       description: Milliseconds per stage.

@@ -8,6 +8,8 @@
 //! - [`http`]: the router, one file per resource, and the one place errors become problem+json.
 //! - [`jobs`]: the job model and state machine, the pipeline interface and registry, upload
 //!   validation, the worker pool with leases, and the event hub behind SSE.
+//! - [`pipelines`]: the shipped job kinds, turning manifests and inputs into core calls and
+//!   core answers into results, models and artifacts.
 //! - [`storage`]: SQLite through sqlx, one file of typed queries per table; inputs and artifacts
 //!   are BLOBs written in the same transaction as their rows.
 //! - [`core`]: pure, synchronous algorithms and file-format parsers; it never imports axum, sqlx or
@@ -22,6 +24,7 @@ pub mod core;
 pub mod http;
 pub mod jobs;
 pub mod metrics;
+pub mod pipelines;
 pub mod problem;
 pub mod storage;
 pub mod synth;

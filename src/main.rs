@@ -24,6 +24,9 @@ fn main() -> ExitCode {
                 })
                 .map_err(anyhow::Error::from)
         }
+        Some(Command::Synth(args)) => avrecon::cli::synth::run(&args)
+            .map(|written| println!("wrote {}", written.join(", ")))
+            .map_err(anyhow::Error::msg),
     };
     match outcome {
         Ok(()) => ExitCode::SUCCESS,

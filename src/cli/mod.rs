@@ -2,6 +2,7 @@
 //! offline on local files, `avrecon synth` renders synthetic captures.
 
 pub mod reconstruct;
+pub mod synth;
 
 use crate::config::ServeArgs;
 
@@ -26,4 +27,6 @@ pub enum Command {
     Serve(ServeArgs),
     /// Run a reconstruction offline: the same validation and pipeline as the service.
     Reconstruct(reconstruct::ReconstructArgs),
+    /// Render a synthetic capture with known truth (SPEC §5).
+    Synth(synth::SynthArgs),
 }

@@ -135,7 +135,9 @@ impl std::fmt::Debug for Registry {
 impl Registry {
     /// The pipelines this build ships: only real reconstructions.
     pub fn shipped() -> Self {
-        Self::default()
+        let mut registry = Self::default();
+        registry.register(Arc::new(crate::pipelines::sonar::SonarPipeline));
+        registry
     }
 
     pub fn register(&mut self, pipeline: Arc<dyn Pipeline>) -> &mut Self {

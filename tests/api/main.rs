@@ -5,4 +5,5 @@ mod lifecycle;
 mod openapi;
 mod pipelines;
 mod restart;
+mod sonar_jobs;
 mod support;

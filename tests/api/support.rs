@@ -310,3 +310,26 @@ fn check(value: &Value, schema: &Value, at: &str, errors: &mut Vec<String>) {
         }
     }
 }
+
+/// Run the Khronos glTF validator on `glb`: `Some(report)` (numErrors, messages…), or `None`
+/// with a message when node or `tests/js/node_modules` is missing — unless
+/// `AVRECON_REQUIRE_GLTF_VALIDATOR` is set, as in CI, when that fails the test.
+pub fn validate_glb(glb: &[u8]) -> Option<Value> {
+    let js = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/js");
+    if !js.join("node_modules/gltf-validator").exists() {
+        let why = "tests/js/node_modules is missing (npm ci --prefix tests/js)";
+        assert!(std::env::var_os("AVRECON_REQUIRE_GLTF_VALIDATOR").is_none(), "{why}");
+        eprintln!("skipped the glTF validator: {why}");
+        return None;
+    }
+    let dir = tempfile::tempdir().expect("dir");
+    let file = dir.path().join("model.glb");
+    std::fs::write(&file, glb).expect("write glb");
+    let out = std::process::Command::new("node")
+        .arg(js.join("validate-gltf.mjs"))
+        .arg(&file)
+        .output()
+        .expect("node runs");
+    let line = String::from_utf8_lossy(&out.stdout);
+    Some(serde_json::from_str(line.lines().next().unwrap_or("{}")).expect("validator report"))
+}

@@ -69,6 +69,11 @@ pub struct AssociationParams {
     pub arc_samples: usize,
     /// Used for the pair and track fits.
     pub triangulation: TriangulationParams,
+    /// Pairs are only made when unambiguous: a candidate is kept when every other candidate that
+    /// shares one of its features scores at least this much worse (score = arc distance / σ,
+    /// 0..1). `None`: every candidate goes to the optimal assignment. A wrong pair costs more than
+    /// a missing one, so the default drops features that could go two ways.
+    pub ambiguity_margin: Option<f64>,
 }
 
 impl Default for AssociationParams {
@@ -77,6 +82,7 @@ impl Default for AssociationParams {
             sigma: Sigma::ResolutionCells { cells: 3.0 },
             arc_samples: 64,
             triangulation: TriangulationParams::default(),
+            ambiguity_margin: Some(0.5),
         }
     }
 }
@@ -151,7 +157,11 @@ pub fn associate(
         }
     }
     for cands in &candidates {
-        for (a, b) in assign_pairs(cands, &used) {
+        let cands = match params.ambiguity_margin {
+            Some(margin) => unambiguous(cands, &used, margin),
+            None => cands.clone(),
+        };
+        for (a, b) in assign_pairs(&cands, &used) {
             used[a.0][a.1] = true;
             used[b.0][b.1] = true;
             out.push(Correspondence { views: vec![a, b] });
@@ -482,6 +492,24 @@ fn distance_to_curves(range_m: f64, azimuth_rad: f64, curves: &[Vec<(f64, f64)>]
         }
     }
     best
+}
+
+/// The candidates among unused features whose every rival (another unused candidate sharing
+/// feature `a` or `b`) scores at least `margin` worse.
+fn unambiguous(candidates: &[Candidate], used: &[Vec<bool>], margin: f64) -> Vec<Candidate> {
+    let live: Vec<&Candidate> =
+        candidates.iter().filter(|c| !used[c.a.0][c.a.1] && !used[c.b.0][c.b.1]).collect();
+    let score = |c: &Candidate| (c.arc_distance_m / c.sigma_m.max(1e-12)).min(1.0);
+    live.iter()
+        .filter(|c| {
+            live.iter().all(|o| {
+                std::ptr::eq(**c, *o)
+                    || (o.a != c.a && o.b != c.b)
+                    || score(o) >= score(c) + margin.max(0.0)
+            })
+        })
+        .map(|c| **c)
+        .collect()
 }
 
 /// Optimal pairs among the unused features of one view pair: as many pairs as possible, then the

@@ -132,6 +132,40 @@ pub struct Truth {
     /// Sonar: object edges as pairs of indices into `points_m`.
     #[serde(default)]
     pub edges: Vec<[usize; 2]>,
+    /// Sonar: which points belong to which object of the scene.
+    #[serde(default)]
+    pub objects: Vec<TruthObject>,
+    /// Sonar: where each point projects in each view.
+    #[serde(default)]
+    pub views: Vec<TruthView>,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct TruthObject {
+    pub object: usize,
+    #[serde(rename = "type")]
+    pub kind: String,
+    pub points: Vec<usize>,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct TruthView {
+    pub frame: usize,
+    pub points: Vec<TruthProjection>,
+}
+
+/// A truth point as one view sees it.
+#[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct TruthProjection {
+    pub row: f64,
+    pub col: f64,
+    pub range_m: f64,
+    pub azimuth_deg: f64,
+    pub elevation_deg: f64,
+    pub in_fan: bool,
 }
 
 /// Collects field errors so a client sees all of them at once.
