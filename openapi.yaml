@@ -534,7 +534,7 @@ components:
       description: A room job needs `vision`, `audio`, or both. Unknown fields are refused by name.
       properties:
         kind: { const: room }
-        name: { type: [string, 'null'], maxLength: 200 }
+        name: { type: [string, 'null'], maxLength: 1000 }
         vision:
           type: object
           additionalProperties: false
@@ -570,7 +570,7 @@ components:
       required: [kind, views]
       properties:
         kind: { const: sonar }
-        name: { type: [string, 'null'], maxLength: 200 }
+        name: { type: [string, 'null'], maxLength: 1000 }
         sensor:
           type: object
           additionalProperties: false

@@ -91,6 +91,7 @@ impl App {
         let service = self.state.service.clone();
         let pool = (service.workers > 0)
             .then(|| WorkerPool::start(service.clone(), tokio::runtime::Handle::current()));
+        let reaper = tokio::spawn(worker::reap_expired_leases(service.clone()));
         let router = http::router(self.state);
         let (stop_tx, mut stop_rx) = tokio::sync::watch::channel(false);
         let server = axum::serve(self.listener, router).with_graceful_shutdown(async move {
@@ -104,6 +105,7 @@ impl App {
                 tokio::time::sleep(SHUTDOWN_GRACE).await;
             } => tracing::info!("closing connections still open after the grace period"),
         }
+        reaper.abort();
         if let Some(pool) = pool {
             pool.shutdown().await;
         }

@@ -111,6 +111,9 @@ pub fn run(
         DirSink { out: args.out.clone(), quiet: args.quiet, written: Mutex::new(Vec::new()) };
     let ctx = JobContext::new(&sink);
     let result = pipeline.run(&inputs, &ctx);
+    if result.is_ok() {
+        let _ = sink.report("done", 1.0, &ctx.finish_timings());
+    }
     if !args.quiet {
         eprintln!();
     }

@@ -6,6 +6,9 @@ use crate::jobs::pipeline::{Registry, Upload, UploadedPart};
 use crate::problem::{FieldError, Problem};
 use crate::storage::NewInput;
 
+/// Longest accepted job name (a label, sometimes with a sentence of description).
+pub const MAX_NAME_CHARS: usize = 1000;
+
 /// A validated upload.
 #[derive(Debug)]
 pub struct Accepted {
@@ -54,11 +57,13 @@ pub fn accept(
     };
     let name = match object.get("name") {
         None | Some(serde_json::Value::Null) => None,
-        Some(serde_json::Value::String(name)) if name.chars().count() <= 200 => Some(name.clone()),
+        Some(serde_json::Value::String(name)) if name.chars().count() <= MAX_NAME_CHARS => {
+            Some(name.clone())
+        }
         Some(_) => {
             return Err(Problem::invalid(
                 "/name",
-                "name must be a string of at most 200 characters",
+                format!("name must be a string of at most {MAX_NAME_CHARS} characters"),
             ));
         }
     };

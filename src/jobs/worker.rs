@@ -21,13 +21,12 @@ use crate::storage::NewArtifact;
 /// The running pool; stop it with [`WorkerPool::shutdown`].
 pub struct WorkerPool {
     threads: Vec<JoinHandle<()>>,
-    reaper: tokio::task::JoinHandle<()>,
     stop: Arc<AtomicBool>,
     service: Arc<JobService>,
 }
 
 impl WorkerPool {
-    /// Start `service.workers` threads and the lease reaper.
+    /// Start `service.workers` threads.
     pub fn start(service: Arc<JobService>, runtime: Handle) -> Self {
         let stop = Arc::new(AtomicBool::new(false));
         let threads = (0..service.workers)
@@ -52,14 +51,12 @@ impl WorkerPool {
                     .expect("spawning a worker thread")
             })
             .collect();
-        let reaper = runtime.spawn(reap_expired_leases(service.clone()));
-        Self { threads, reaper, stop, service }
+        Self { threads, stop, service }
     }
 
     /// Stop taking jobs, let running ones reach their next check, and join the threads.
     pub async fn shutdown(self) {
         self.stop.store(true, Ordering::SeqCst);
-        self.reaper.abort();
         self.service.wake.notify_waiters();
         let threads = self.threads;
         let _ = tokio::task::spawn_blocking(move || {
@@ -71,8 +68,9 @@ impl WorkerPool {
     }
 }
 
-/// Every half lease, put jobs whose lease ran out back in the queue.
-async fn reap_expired_leases(service: Arc<JobService>) {
+/// Every half lease, put jobs whose lease ran out back in the queue (runs as a task for the
+/// service's lifetime, with or without workers).
+pub async fn reap_expired_leases(service: Arc<JobService>) {
     let period = (service.limits.lease() / 2).max(Duration::from_millis(100));
     loop {
         tokio::time::sleep(period).await;

@@ -398,3 +398,48 @@ async fn operations_endpoints_report_the_service() {
     let _ = job;
     app.stop().await;
 }
+
+#[tokio::test]
+async fn a_job_whose_lease_expires_is_requeued_and_finishes() {
+    let app = TestApp::spawn_with(0, |l| l.lease_seconds = 1).await;
+    let created = app.submit(form(&test_manifest(1, 0, json!({})), &[])).await;
+    let id = created["id"].as_str().expect("id").to_owned();
+    // A worker of a dead process claims the job and is never heard of again.
+    let ghost = app
+        .service
+        .store
+        .claim_next("ghost/0", avrecon::jobs::model::now_ms() + 200)
+        .await
+        .expect("db");
+    assert_eq!(ghost.map(|j| j.attempts), Some(1));
+    let requeued = app.wait_for(&id, |s| s == avrecon::jobs::JobStatus::Queued).await;
+    assert_eq!(requeued["attempts"], 1);
+    app.drain().await;
+    let done = app.get_json(&format!("/v1/jobs/{id}")).await;
+    assert_eq!(done["status"], "succeeded", "{done}");
+    assert_eq!(done["attempts"], 2, "{done}");
+    let job = avrecon::jobs::JobId::parse(&id).expect("id");
+    let transitions = app.service.store.job_transitions(&job).await.expect("db");
+    let statuses: Vec<&str> = transitions.iter().map(|(_, s, _)| s.as_str()).collect();
+    assert_eq!(
+        statuses,
+        ["queued", "running", "queued", "running", "succeeded"],
+        "{transitions:?}"
+    );
+    app.stop().await;
+}
+
+#[tokio::test]
+async fn the_shipped_build_refuses_kinds_it_cannot_run() {
+    let registry = avrecon::jobs::Registry::shipped();
+    assert!(registry.kinds().contains(&"sonar"));
+    let limits = avrecon::config::Limits::default();
+    for kind in ["room", "test", "lidar"] {
+        let manifest = json!({"kind": kind}).to_string();
+        let problem = avrecon::jobs::intake::accept(&registry, manifest.as_bytes(), &[], &limits)
+            .expect_err("refused");
+        assert_eq!(problem.status, 422);
+        assert_eq!(problem.errors[0].field, "/kind", "{problem:?}");
+        assert!(problem.detail.contains("this service runs: sonar"), "{problem:?}");
+    }
+}

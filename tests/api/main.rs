@@ -1,6 +1,7 @@
 //! API tests: the real app on 127.0.0.1:0 with a temporary data folder.
 
 mod bad_input;
+mod cli;
 mod lifecycle;
 mod openapi;
 mod pipelines;

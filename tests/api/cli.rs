@@ -1,0 +1,114 @@
+//! The `avrecon` binary: `serve` configured by flags and `AVRECON_*` variables (seen in
+//! `/v1/info`), `synth sonar` and `reconstruct` offline with a progress line.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+
+const BIN: &str = env!("CARGO_BIN_EXE_avrecon");
+
+#[tokio::test]
+async fn serve_takes_flags_and_environment() {
+    let dir = tempfile::tempdir().expect("dir");
+    let mut child = Command::new(BIN)
+        .args(["serve", "--addr", "127.0.0.1:0", "--workers", "3"])
+        .env("AVRECON_DATA_DIR", dir.path())
+        .env("AVRECON_MAX_IMAGE_PIXELS", "12345")
+        .env("AVRECON_MAX_QUEUE", "7")
+        .env("NO_COLOR", "1")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn avrecon");
+    let stderr = child.stderr.take().expect("stderr");
+    let mut lines = BufReader::new(stderr).lines();
+    let addr = loop {
+        let line = lines.next().expect("a log line").expect("utf-8");
+        if let Some((_, rest)) = line.split_once("addr=") {
+            break rest.split_whitespace().next().expect("address").to_owned();
+        }
+    };
+    std::thread::spawn(move || for _ in lines {});
+    let info: serde_json::Value = reqwest::get(format!("http://{addr}/v1/info"))
+        .await
+        .expect("info")
+        .json()
+        .await
+        .expect("json");
+    let _ = child.kill();
+    let _ = child.wait();
+    assert_eq!(info["workers"], 3);
+    assert_eq!(info["limits"]["max_image_pixels"], 12345);
+    assert_eq!(info["limits"]["max_queue"], 7);
+    assert_eq!(info["data_dir"], dir.path().display().to_string());
+    assert!(dir.path().join("avrecon.db").exists(), "the database lives in the data folder");
+}
+
+#[test]
+fn bad_configuration_is_refused_at_start() {
+    let out = Command::new(BIN).args(["serve", "--workers", "0"]).output().expect("run");
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--workers must be at least 1"));
+    let out = Command::new(BIN).args(["serve", "--max-queue", "lots"]).output().expect("run");
+    assert!(!out.status.success());
+}
+
+#[test]
+fn synth_then_reconstruct_offline() {
+    let dir = tempfile::tempdir().expect("dir");
+    let capture = dir.path().join("capture");
+    let scene = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("examples/sonar-prism-2views/scene.json");
+    let out = Command::new(BIN)
+        .args(["synth", "sonar", "--scene"])
+        .arg(&scene)
+        .arg("--out")
+        .arg(&capture)
+        .output()
+        .expect("synth");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for f in ["frame_0.png", "frame_1.png", "manifest.json", "truth.json"] {
+        assert!(capture.join(f).exists(), "{f}");
+    }
+    let result_dir = dir.path().join("out");
+    let out = Command::new(BIN)
+        .args(["reconstruct", "--manifest"])
+        .arg(capture.join("manifest.json"))
+        .arg("--input")
+        .arg(format!("frame={}", capture.join("frame_0.png").display()))
+        .arg("--input")
+        .arg(format!("frame={}", capture.join("frame_1.png").display()))
+        .arg("--out")
+        .arg(&result_dir)
+        .output()
+        .expect("reconstruct");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("% features") && stderr.contains("100% done"),
+        "a progress line: {stderr}"
+    );
+    for f in ["result.json", "model.glb", "features_view0.png", "features_view1.png"] {
+        assert!(result_dir.join(f).exists(), "{f}");
+    }
+    let result: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(result_dir.join("result.json")).expect("result"))
+            .expect("json");
+    assert!(result["evaluation"]["rmse_m"].is_number(), "{result}");
+
+    // The same validation as the service: one frame missing is refused, naming the field.
+    let out = Command::new(BIN)
+        .args(["reconstruct", "--manifest"])
+        .arg(capture.join("manifest.json"))
+        .arg("--input")
+        .arg(format!("frame={}", capture.join("frame_0.png").display()))
+        .arg("--out")
+        .arg(dir.path().join("bad"))
+        .output()
+        .expect("reconstruct");
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("/views/1/frame"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
