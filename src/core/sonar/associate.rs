@@ -71,9 +71,13 @@ pub struct AssociationParams {
     pub triangulation: TriangulationParams,
     /// Pairs are only made when unambiguous: a candidate is kept when every other candidate that
     /// shares one of its features scores at least this much worse (score = arc distance / σ,
-    /// 0..1). `None`: every candidate goes to the optimal assignment. A wrong pair costs more than
-    /// a missing one, so the default drops features that could go two ways.
+    /// 0..1). `None`: every candidate goes to the optimal assignment. Off by default: on exact
+    /// projections of nearby vertices (top and bottom of one prism edge) it drops true pairs the
+    /// assignment gets right; `Some(0.5)` gave no wrong pair on the simulated prism scenes.
     pub ambiguity_margin: Option<f64>,
+    /// With three or more views, a pair (two-view correspondence) is dropped when its point
+    /// falls inside the fan of a view that did not confirm it.
+    pub pairs_must_be_unseen_elsewhere: bool,
 }
 
 impl Default for AssociationParams {
@@ -82,7 +86,8 @@ impl Default for AssociationParams {
             sigma: Sigma::ResolutionCells { cells: 3.0 },
             arc_samples: 64,
             triangulation: TriangulationParams::default(),
-            ambiguity_margin: Some(0.5),
+            ambiguity_margin: None,
+            pairs_must_be_unseen_elsewhere: false,
         }
     }
 }
@@ -162,6 +167,10 @@ pub fn associate(
             None => cands.clone(),
         };
         for (a, b) in assign_pairs(&cands, &used) {
+            if views.len() >= 3 && params.pairs_must_be_unseen_elsewhere && ctx.seen_elsewhere(a, b)
+            {
+                continue;
+            }
             used[a.0][a.1] = true;
             used[b.0][b.1] = true;
             out.push(Correspondence { views: vec![a, b] });
@@ -321,8 +330,23 @@ impl<'a> Context<'a> {
             })
             .collect();
         let mut seen = HashSet::new();
-        let mut heap: BinaryHeap<Track> =
+        let grown: Vec<Track> =
             grown.into_iter().filter(|t| seen.insert(t.members.clone())).collect();
+        let mut heap: BinaryHeap<Track> = match self.params.ambiguity_margin {
+            Some(margin) => grown
+                .iter()
+                .filter(|t| {
+                    grown.iter().all(|o| {
+                        o.members == t.members
+                            || o.members.len() < t.members.len()
+                            || !o.members.iter().any(|m| t.members.contains(m))
+                            || o.score >= t.score + margin.max(0.0)
+                    })
+                })
+                .cloned()
+                .collect(),
+            None => grown.into_iter().collect(),
+        };
         let mut accepted = Vec::new();
         while let Some(track) = heap.pop() {
             let free: Vec<(usize, usize)> =
@@ -339,6 +363,19 @@ impl<'a> Context<'a> {
             }
         }
         accepted
+    }
+
+    /// Whether the point of pair `(a, b)` lies inside the fan (range window, beams, aperture) of
+    /// another view, which should then have seen it.
+    fn seen_elsewhere(&self, a: (usize, usize), b: (usize, usize)) -> bool {
+        let arcs = [self.arcs[a.0][a.1], self.arcs[b.0][b.1]];
+        let Ok(point) = triangulate_arcs(&arcs, &self.params.triangulation) else {
+            return false;
+        };
+        (0..self.views.len()).filter(|&v| v != a.0 && v != b.0).any(|v| {
+            let view = &self.views[v];
+            view.geometry.contains(&view.pose.to_sensor(&point.position_m))
+        })
     }
 
     /// The feature of `view` nearest (image plane) to where `p` projects, if within its σ and the
@@ -800,6 +837,53 @@ mod tests {
             assert_valid(&out, &truth);
             assert_eq!(out.len(), pts.len(), "{n} views: {out:?}");
         }
+    }
+
+    #[test]
+    fn a_feature_that_could_go_two_ways_is_left_unpaired() {
+        // Two views; view 1 also shows a twin of point 0 placed on point 0's elevation arc of
+        // view 0, so feature 0 of view 0 fits both equally: with the ambiguity rule it stays
+        // unpaired, without it the assignment must guess.
+        let pts = prism();
+        let poses = poses();
+        let (mut views, mut truth) = views_of(&pts[3..], &poses[..2]);
+        let a = truth[0].iter().position(|l| *l == Some(0)).expect("point 0 in view 0");
+        let arc = ArcObservation::new(&views[0].geometry, &views[0].pose, &views[0].features[a]);
+        let s = Spherical::from_point(&views[0].pose.to_sensor(&pts[3]));
+        let twin = arc.point_at(s.elevation_rad - 4f64.to_radians());
+        let t = Spherical::from_point(&views[1].pose.to_sensor(&twin));
+        let decoy = Feature::from_polar(&views[1].geometry, t.range_m, t.azimuth_rad);
+        views[1].features.push(decoy);
+        truth[1].push(None);
+        let strict_params =
+            AssociationParams { ambiguity_margin: Some(0.5), ..AssociationParams::default() };
+        let strict = associate(&views, &strict_params).expect("valid views");
+        assert_valid(&strict, &truth);
+        assert!(strict.iter().all(|c| !c.views.contains(&(0, a))), "{strict:?}");
+        assert_eq!(strict.len(), 2, "the other two points are still paired: {strict:?}");
+        assert_eq!(associate(&views, &AssociationParams::default()).expect("valid").len(), 3);
+    }
+
+    #[test]
+    fn a_pair_that_a_third_view_should_have_seen_is_dropped() {
+        // Point 0 is missing from view 2 although it lies in its fan: its pair from views 0 and
+        // 1 is unconfirmed and dropped; the other points form full tracks.
+        let pts = prism();
+        let (mut views, mut truth) = views_of(&pts[3..], &poses());
+        let k = truth[2].iter().position(|l| *l == Some(0)).expect("point 0 in view 2");
+        views[2].features.remove(k);
+        truth[2].remove(k);
+        let strict = AssociationParams {
+            pairs_must_be_unseen_elsewhere: true,
+            ..AssociationParams::default()
+        };
+        let out = associate(&views, &strict).expect("valid views");
+        assert_valid(&out, &truth);
+        assert_eq!(out.len(), 2, "{out:?}");
+        assert!(out.iter().all(|c| c.views.len() == 3), "{out:?}");
+        let out = associate(&views, &AssociationParams::default()).expect("valid views");
+        assert_valid(&out, &truth);
+        assert_eq!(out.len(), 3, "{out:?}");
     }
 
     #[test]
