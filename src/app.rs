@@ -15,7 +15,8 @@ use crate::jobs::{JobService, Registry};
 use crate::metrics::Metrics;
 use crate::storage::Store;
 
-/// How long open connections (SSE streams above all) get to finish after a stop signal.
+/// How long open connections (SSE streams above all) and running jobs get to finish after a
+/// stop signal.
 const SHUTDOWN_GRACE: Duration = Duration::from_secs(5);
 
 pub struct App {
@@ -107,7 +108,7 @@ impl App {
         }
         reaper.abort();
         if let Some(pool) = pool {
-            pool.shutdown().await;
+            pool.shutdown(SHUTDOWN_GRACE).await;
         }
         service.store.close().await;
         Ok(())

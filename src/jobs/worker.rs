@@ -54,17 +54,20 @@ impl WorkerPool {
         Self { threads, stop, service }
     }
 
-    /// Stop taking jobs, let running ones reach their next check, and join the threads.
-    pub async fn shutdown(self) {
+    /// Stop taking jobs and give running ones `grace` to finish. A job still running after that
+    /// is left to the lease: the next start (or another process's reaper) re-queues it.
+    pub async fn shutdown(self, grace: Duration) {
         self.stop.store(true, Ordering::SeqCst);
         self.service.wake.notify_waiters();
         let threads = self.threads;
-        let _ = tokio::task::spawn_blocking(move || {
+        let joined = tokio::task::spawn_blocking(move || {
             for t in threads {
                 let _ = t.join();
             }
-        })
-        .await;
+        });
+        if tokio::time::timeout(grace, joined).await.is_err() {
+            tracing::warn!("jobs still running at shutdown; they resume at the next start");
+        }
     }
 }
 
