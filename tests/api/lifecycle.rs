@@ -430,6 +430,29 @@ async fn a_job_whose_lease_expires_is_requeued_and_finishes() {
 }
 
 #[tokio::test]
+async fn a_job_whose_workers_keep_dying_fails_with_worker_lost() {
+    let app = TestApp::spawn_with(0, |l| {
+        l.lease_seconds = 1;
+        l.max_attempts = 1;
+    })
+    .await;
+    let created = app.submit(form(&test_manifest(1, 0, json!({})), &[])).await;
+    let id = created["id"].as_str().expect("id").to_owned();
+    let ghost = app
+        .service
+        .store
+        .claim_next("ghost/0", avrecon::jobs::model::now_ms() + 100)
+        .await
+        .expect("db");
+    assert!(ghost.is_some());
+    let done = app.wait_final(&id).await;
+    assert_eq!(done["status"], "failed", "{done}");
+    assert_eq!(done["error"]["type"], "/problems/worker-lost", "{done}");
+    assert_eq!(app.drain().await, 0, "a failed job is not run again");
+    app.stop().await;
+}
+
+#[tokio::test]
 async fn the_shipped_build_refuses_kinds_it_cannot_run() {
     let registry = avrecon::jobs::Registry::shipped();
     assert!(registry.kinds().contains(&"sonar"));
