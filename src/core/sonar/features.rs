@@ -1,13 +1,17 @@
 //! Feature points of a polar sonar image (paper §IV.A) and the overlay drawn for the
 //! `features_view{k}.png` artifact.
 //!
-//! Steps: region of interest (ROI) = the brightest connected regions of the smoothed image, holes
-//! filled, everything else black; Canny edges of the masked image (smoothed as much as its
-//! speckle needs), each moved to its sub-pixel position along the gradient; edges near the border
-//! of the fan (first/last beams and rows) dropped; segments by our probabilistic Hough transform
+//! Steps: optionally the per-range background (median over beams) subtracted; region of interest
+//! (ROI) = the brightest connected regions of the smoothed image, holes filled, grown into the
+//! dimmer pixels connected to it (the edge region); Canny edges of the image (smoothed as much
+//! as its speckle needs) kept where their bright side lies in the edge region, so that steps
+//! inside it (faces adding up in the same range bins) are edges and the seabed's or background's
+//! are not, each moved to its sub-pixel position along the gradient; edges near the border of
+//! the fan (first/last beams and rows) dropped; segments by our probabilistic Hough transform
 //! ([`super::hough`]); segment endpoints merged into features, a corner where two segments meet
-//! placed at the intersection of their lines refitted away from the blurred corner; features near
-//! the fan border dropped.
+//! (or where one ends on another) placed at the intersection of their lines refitted away from
+//! the blurred corner, corner angles measured in metres rather than pixels; features near the
+//! fan border dropped.
 //!
 //! Pixel coordinates are `(row, col)` with integers at pixel centres, as [`SonarGeometry`]
 //! expects. Association and 3D measurement live in [`super::associate`] and
@@ -93,9 +97,19 @@ pub struct FeatureParams {
     pub roi_min_area_px: usize,
     /// Components smaller than this fraction of the largest one are dropped.
     pub roi_min_relative_area: f64,
-    /// Dilation of the ROI before masking, so its true intensity edge stays inside, pixels (at
-    /// most 32).
+    /// Dilation of the edge region (see `edge_region_fraction`) within which Canny edges are
+    /// kept, so the true intensity edge at its border stays inside, pixels (at most 32).
     pub roi_margin_px: usize,
+    /// Subtract, row by row (one range), the median across beams of the smoothed image before
+    /// anything else: the seabed and the background are returns spread over the whole fan at a
+    /// range, an object covers a few beams, so the seabed arc leaves no edge and a face standing
+    /// on the seabed keeps only its own contrast.
+    pub subtract_range_background: bool,
+    /// Edges are searched on the unmasked image, and kept where their bright side lies in the
+    /// edge region: the pixels at least this fraction of the ROI threshold connected to the ROI
+    /// (1 = the ROI itself). Steps inside the region (two faces adding up in the same range bins)
+    /// are edges too; the edge of the seabed or of a dark background never is.
+    pub edge_region_fraction: f64,
     /// Canny hysteresis thresholds as fractions of the gradient of a full-contrast step edge
     /// (0 → peak of the ROI).
     pub canny_low: f32,
@@ -108,7 +122,13 @@ pub struct FeatureParams {
     /// Endpoints closer than this are one feature; so are two endpoints both within this of
     /// the intersection of their segments' lines, pixels.
     pub merge_radius_px: f64,
-    /// Segments meeting at a smaller angle are not intersected to place a corner, degrees.
+    /// Two segment ends that both lie within this of the crossing of their lines (at an angle of
+    /// at least `min_corner_angle_deg`) are one corner, pixels: an inner edge fades out a few
+    /// blur widths before it meets the outline.
+    pub corner_reach_px: f64,
+    /// Segments meeting at a smaller angle are not intersected to place a corner, degrees,
+    /// measured in metres (range × arc length at the ROI's mean range), not in pixels: a range
+    /// bin is often a third of a beam wide, so a sharp corner can look blunt in pixels.
     pub min_corner_angle_deg: f64,
     /// A corner is refined by refitting its lines on the edge points farther from it than this
     /// many blur σ (image smoothing and Canny's σ = 1.4 combined) divided by the sine of the
@@ -130,12 +150,15 @@ impl Default for FeatureParams {
             roi_min_area_px: 16,
             roi_min_relative_area: 0.05,
             roi_margin_px: 3,
+            subtract_range_background: false,
+            edge_region_fraction: 0.6,
             canny_low: 0.15,
             canny_high: 0.35,
             fan_margin_px: 2,
             feature_margin_px: 4.0,
             hough: HoughParams::default(),
             merge_radius_px: 4.0,
+            corner_reach_px: 4.0,
             min_corner_angle_deg: 20.0,
             corner_clearance_sigmas: 2.5,
             max_features: 64,
@@ -216,9 +239,16 @@ pub fn extract_features(
     if rows < MIN_SIDE_PX || cols < MIN_SIDE_PX {
         return Err(FeatureError::TooSmall { rows, cols });
     }
-    let clean: Vec<f32> =
+    let mut clean: Vec<f32> =
         image.data.iter().map(|&v| if v.is_finite() { v.clamp(0.0, 1.0) } else { 0.0 }).collect();
-    let smoothed = gaussian(rows, cols, clean.clone(), params.roi_smoothing_sigma_px);
+    let mut smoothed = gaussian(rows, cols, clean.clone(), params.roi_smoothing_sigma_px);
+    if params.subtract_range_background {
+        let background = range_background(rows, cols, &smoothed);
+        for (i, (v, s)) in clean.iter_mut().zip(smoothed.iter_mut()).enumerate() {
+            *v = (*v - background[i / cols]).max(0.0);
+            *s = (*s - background[i / cols]).max(0.0);
+        }
+    }
 
     let (roi_mask, roi_threshold) = region_of_interest(rows, cols, &smoothed, params);
     let mut found = Features {
@@ -240,13 +270,25 @@ pub fn extract_features(
         None => (0.5 + speckle_contrast(rows, cols, &clean, &found.roi_mask)).clamp(0.5, 2.0),
     };
     let for_edges = gaussian(rows, cols, clean, edge_sigma);
-    let edges = subpixel_edges(rows, cols, &for_edges, &found.roi_mask, params);
+    let region = edge_region(
+        rows,
+        cols,
+        &smoothed,
+        &found.roi_mask,
+        roi_threshold * params.edge_region_fraction.clamp(0.0, 1.0) as f32,
+    );
+    let edges = subpixel_edges(rows, cols, &for_edges, &found.roi_mask, &region, params);
     found.edge_mask = edges.points.iter().map(Option::is_some).collect();
     let (segments, support): (Vec<Segment>, Vec<Vec<PixelPoint>>) =
         probabilistic_hough_with_support(&edges, &params.hough).into_iter().unzip();
     found.segments = segments;
     let blur_px = edge_sigma.hypot(CANNY_SIGMA);
-    let lines = Lines { segments: &found.segments, support: &support, blur_px: f64::from(blur_px) };
+    let lines = Lines {
+        segments: &found.segments,
+        support: &support,
+        blur_px: f64::from(blur_px),
+        aspect: metric_aspect(geometry, &found.roi_mask, cols),
+    };
     let (points, edges) = merge_endpoints(rows, cols, &lines, params);
     found.features =
         points.into_iter().map(|p| Feature::from_pixel(geometry, p.row, p.col)).collect();
@@ -263,6 +305,53 @@ fn gaussian(rows: usize, cols: usize, data: Vec<f32>, sigma: f32) -> Vec<f32> {
         Some(img) => imageproc::filter::gaussian_blur_f32(&img, sigma.min(20.0)).into_raw(),
         None => vec![0.0; rows * cols],
     }
+}
+
+/// Per row (range), the median over beams of `smoothed`: the seabed and background level there.
+fn range_background(rows: usize, cols: usize, smoothed: &[f32]) -> Vec<f32> {
+    (0..rows).map(|r| quantile(&smoothed[r * cols..(r + 1) * cols], 0.5)).collect()
+}
+
+/// Width of a beam over the depth of a range bin at the ROI's mean range: how much longer a
+/// pixel step across beams is, in metres, than one along range (1 when unknown).
+fn metric_aspect(geometry: &SonarGeometry, roi: &[bool], cols: usize) -> f64 {
+    let (sum, n) = roi
+        .iter()
+        .enumerate()
+        .filter(|(_, m)| **m)
+        .fold((0.0, 0usize), |(s, n), (i, _)| (s + (i / cols) as f64, n + 1));
+    if n == 0 || cols < 2 {
+        return 1.0;
+    }
+    let range_m = geometry.range_of_row(sum / n as f64);
+    let beam_rad = (geometry.azimuth_of_col((cols - 1) as f64) - geometry.azimuth_of_col(0.0))
+        .abs()
+        / (cols - 1) as f64;
+    let aspect = range_m * beam_rad / geometry.range_step_m();
+    if aspect.is_finite() && aspect > 0.0 { aspect } else { 1.0 }
+}
+
+/// The ROI grown into the pixels of `smoothed` at least `threshold` that connect to it, holes
+/// filled: where an edge's bright side must lie.
+fn edge_region(
+    rows: usize,
+    cols: usize,
+    smoothed: &[f32],
+    roi: &[bool],
+    threshold: f32,
+) -> Vec<bool> {
+    let mut region = roi.to_vec();
+    let bright: Vec<bool> =
+        smoothed.iter().zip(roi).map(|(&v, &m)| m || (threshold > 0.0 && v >= threshold)).collect();
+    for c in components(rows, cols, &bright) {
+        if c.iter().any(|&i| roi[i]) {
+            for i in c {
+                region[i] = true;
+            }
+        }
+    }
+    fill_holes(rows, cols, &mut region);
+    region
 }
 
 /// The ROI mask and its threshold: bright components of the smoothed image, holes filled.
@@ -445,26 +534,24 @@ const CANNY_FULL_STEP: f32 = 8.0 * 255.0 / (2.506_628 * 1.4);
 /// σ of the blur inside imageproc's Canny.
 const CANNY_SIGMA: f32 = 1.4;
 
-/// Canny edges of the ROI-masked image, moved to sub-pixel positions and cleared near the fan
-/// border.
+/// Canny edges of the image near the edge region whose bright side lies in it, moved to
+/// sub-pixel positions and cleared near the fan border.
 fn subpixel_edges(
     rows: usize,
     cols: usize,
     smoothed: &[f32],
     roi: &[bool],
+    region: &[bool],
     params: &FeatureParams,
 ) -> EdgeMap {
-    let keep = dilate(rows, cols, roi, params.roi_margin_px.min(32));
+    let margin = params.roi_margin_px.min(32);
+    let keep = dilate(rows, cols, region, margin);
     let peak = quantile(
         &smoothed.iter().zip(roi).filter(|(_, m)| **m).map(|(v, _)| *v).collect::<Vec<_>>(),
         0.99,
     )
     .max(1e-6);
-    let scaled: Vec<f32> = smoothed
-        .iter()
-        .zip(&keep)
-        .map(|(&v, &k)| if k { (v / peak * 255.0).clamp(0.0, 255.0) } else { 0.0 })
-        .collect();
+    let scaled: Vec<f32> = smoothed.iter().map(|&v| (v / peak * 255.0).clamp(0.0, 255.0)).collect();
     let gray: Vec<u8> = scaled.iter().map(|&v| v.round() as u8).collect();
     let mut map = EdgeMap::new(rows, cols);
     let Some(gray) = image::GrayImage::from_raw(cols as u32, rows as u32, gray) else {
@@ -495,11 +582,26 @@ fn subpixel_edges(
     let m = params.fan_margin_px;
     for r in m..rows.saturating_sub(m) {
         for c in m..cols.saturating_sub(m) {
-            if canny.get_pixel(c as u32, r as u32)[0] == 0 {
+            if canny.get_pixel(c as u32, r as u32)[0] == 0 || !keep[r * cols + c] {
                 continue;
             }
             let (gr, gc) = grad(r, c);
             let norm = gr.hypot(gc);
+            // The bright side (up the gradient) must reach the edge region within the margin.
+            let bright_side = norm > 0.0
+                && (0..=margin.max(1)).any(|k| {
+                    let t = k as f32 / norm;
+                    let (rr, cc) = (r as f32 + t * gr, c as f32 + t * gc);
+                    let (ri, ci) = (rr.round() as isize, cc.round() as isize);
+                    ri >= 0
+                        && ci >= 0
+                        && (ri as usize) < rows
+                        && (ci as usize) < cols
+                        && region[ri as usize * cols + ci as usize]
+                });
+            if !bright_side {
+                continue;
+            }
             let mut offset = 0.0;
             if norm > 0.0 {
                 let (nr, nc) = (f64::from(gr / norm), f64::from(gc / norm));
@@ -538,6 +640,17 @@ struct Lines<'a> {
     segments: &'a [Segment],
     support: &'a [Vec<PixelPoint>],
     blur_px: f64,
+    /// Metres across a beam per metre along a range bin (see [`metric_aspect`]): corner angles
+    /// are measured after stretching columns by it.
+    aspect: f64,
+}
+
+/// Sine of the angle between pixel directions `a` and `b` `(d_row, d_col)` once columns are
+/// stretched `aspect` times (metric image plane).
+fn metric_sin(a: (f64, f64), b: (f64, f64), aspect: f64) -> f64 {
+    let (a, b) = ((a.0, a.1 * aspect), (b.0, b.1 * aspect));
+    let n = a.0.hypot(a.1) * b.0.hypot(b.1);
+    if n > 0.0 { (a.0 * b.1 - a.1 * b.0).abs() / n } else { 0.0 }
 }
 
 /// A line through `point` with unit direction `(d_row, d_col)`.
@@ -556,6 +669,7 @@ fn merge_endpoints(
         segments.iter().enumerate().flat_map(|(s, seg)| [(s, seg.start), (s, seg.end)]).collect();
     let min_sin = params.min_corner_angle_deg.to_radians().sin().abs();
     let radius = params.merge_radius_px.max(0.0);
+    let reach = params.corner_reach_px.max(radius);
     let line_of = |s: usize| -> Line { (segments[s].start, segments[s].direction()) };
     let mut parent: Vec<usize> = (0..ends.len()).collect();
     for i in 0..ends.len() {
@@ -565,8 +679,8 @@ fn merge_endpoints(
                 continue;
             }
             let close = pi.distance(&pj) <= radius
-                || intersection(&[line_of(si), line_of(sj)], min_sin)
-                    .is_some_and(|x| x.distance(&pi) <= radius && x.distance(&pj) <= radius);
+                || intersection(&[line_of(si), line_of(sj)], min_sin, lines.aspect)
+                    .is_some_and(|x| x.distance(&pi) <= reach && x.distance(&pj) <= reach);
             if close {
                 let (a, b) = (find(&mut parent, i), find(&mut parent, j));
                 parent[a.max(b)] = a.min(b);
@@ -600,9 +714,13 @@ fn merge_endpoints(
         let mean = members.iter().fold(PixelPoint::new(0.0, 0.0), |acc, &i| {
             PixelPoint::new(acc.row + ends[i].1.row / n, acc.col + ends[i].1.col / n)
         });
-        let segs: Vec<usize> = members.iter().map(|&i| ends[i].0).collect();
+        let mut segs: Vec<usize> = members.iter().map(|&i| ends[i].0).collect();
+        if let [only] = members.as_slice() {
+            // A lone end on another segment (an inner edge ending on the outline): a corner too.
+            segs.extend(crossed_segment(lines, ends[*only], min_sin, reach));
+        }
         let at = refine_corner(lines, &segs, min_sin, params.corner_clearance_sigmas)
-            .filter(|x| x.distance(&mean) <= 2.0 * radius);
+            .filter(|x| x.distance(&mean) <= 2.0 * reach);
         let p = at.unwrap_or(mean);
         if inside(&p) {
             kept.push((p, *support, k));
@@ -628,6 +746,31 @@ fn merge_endpoints(
     (kept.into_iter().map(|(p, _, _)| p).collect(), edges)
 }
 
+/// The segment, other than `end`'s own, whose line `end`'s segment crosses (at an angle whose
+/// metric sine reaches `min_sin`) within `reach` of `end` and between its two ends; the nearest
+/// such crossing.
+fn crossed_segment(
+    lines: &Lines,
+    end: (usize, PixelPoint),
+    min_sin: f64,
+    reach: f64,
+) -> Option<usize> {
+    let (own, at) = end;
+    let line_of = |s: usize| -> Line { (lines.segments[s].start, lines.segments[s].direction()) };
+    (0..lines.segments.len())
+        .filter(|&t| t != own)
+        .filter_map(|t| {
+            let x = intersection(&[line_of(own), line_of(t)], min_sin, lines.aspect)?;
+            let seg = &lines.segments[t];
+            let (d, len) = (seg.direction(), seg.length_px());
+            let along = (x.row - seg.start.row) * d.0 + (x.col - seg.start.col) * d.1;
+            let d_end = x.distance(&at);
+            (d_end <= reach && along >= 0.0 && along <= len).then_some((t, d_end))
+        })
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(t, _)| t)
+}
+
 /// The corner where segments `segs` meet: the intersection of their lines, each line refitted on
 /// its edge points away from the corner (and from its far end) where the blur bends the edge.
 /// `None` when no two of them cross at an angle whose sine reaches `min_sin`.
@@ -639,18 +782,21 @@ fn refine_corner(
 ) -> Option<PixelPoint> {
     let base: Vec<Line> =
         segs.iter().map(|&s| (lines.segments[s].start, lines.segments[s].direction())).collect();
-    let mut corner = intersection(&base, min_sin)?;
+    let mut corner = intersection(&base, min_sin, lines.aspect)?;
     for _ in 0..3 {
         let refitted: Vec<Line> = segs
             .iter()
             .zip(&base)
             .map(|(&s, line)| {
                 // The sharpest angle this line makes with the others sets how far the blur reaches.
+                // The sharpest angle (in pixels, where the blur acts) this line makes with the
+                // others it forms a corner with sets how far the blur reaches.
                 let sin = base
                     .iter()
+                    .filter(|o| metric_sin(line.1, o.1, lines.aspect) >= min_sin)
                     .map(|o| (line.1.0 * o.1.1 - line.1.1 * o.1.0).abs())
-                    .filter(|v| *v >= min_sin)
-                    .fold(1.0f64, f64::min);
+                    .fold(1.0f64, f64::min)
+                    .max(0.05);
                 let seg = &lines.segments[s];
                 let clear = (clearance_sigmas.max(0.0) * lines.blur_px / sin)
                     .min(seg.length_px() / 2.0 - 1.5);
@@ -666,7 +812,7 @@ fn refine_corner(
                 fit_points(&pts).unwrap_or(*line)
             })
             .collect();
-        corner = intersection(&refitted, min_sin)?;
+        corner = intersection(&refitted, min_sin, lines.aspect)?;
     }
     Some(corner)
 }
@@ -701,13 +847,10 @@ fn find(parent: &mut [usize], mut i: usize) -> usize {
 }
 
 /// Least-squares intersection of lines, if at least two of them cross at an angle whose sine is
-/// at least `min_sin`.
-fn intersection(lines: &[Line], min_sin: f64) -> Option<PixelPoint> {
+/// at least `min_sin` once columns are stretched `aspect` times.
+fn intersection(lines: &[Line], min_sin: f64, aspect: f64) -> Option<PixelPoint> {
     let crossing = (0..lines.len()).any(|i| {
-        (i + 1..lines.len()).any(|j| {
-            let (a, b) = (lines[i].1, lines[j].1);
-            (a.0 * b.1 - a.1 * b.0).abs() >= min_sin
-        })
+        (i + 1..lines.len()).any(|j| metric_sin(lines[i].1, lines[j].1, aspect) >= min_sin)
     });
     if !crossing {
         return None;
@@ -969,6 +1112,64 @@ pub(crate) mod tests {
             extract_features(&tiny, &geometry(4, 4), &FeatureParams::default()),
             Err(FeatureError::TooSmall { .. })
         ));
+    }
+
+    #[test]
+    fn an_inner_brightness_step_ending_on_the_outline_is_a_corner() {
+        // A dim face with a bright one over its upper part (two faces adding up in the same
+        // range bins): the outline is straight through the end of the step, which only the step
+        // reveals.
+        let outline = [(20.0, 20.3), (90.0, 20.3), (90.0, 70.6), (20.0, 70.6)];
+        let bright = [(20.0, 20.3), (60.4, 20.3), (30.2, 70.6), (20.0, 70.6)];
+        let (g, dim, top) = (geometry(120, 96), polygon_image(120, 96, &outline, 0.35), {
+            polygon_image(120, 96, &bright, 0.55)
+        });
+        let mut img = dim.clone();
+        for (d, t) in img.data.iter_mut().zip(&top.data) {
+            *d += *t;
+        }
+        let found = extract_features(&img, &g, &FeatureParams::default()).expect("valid image");
+        let d = nearest(&found.features, (60.4, 20.3));
+        eprintln!("inner corner missed by {d:.2} px: {:?}", found.features);
+        assert!(d < 1.0, "inner corner missed by {d:.2} px: {:?}", found.features);
+        // With the edge region shrunk to the ROI (the old behaviour) the dim face is lost: its
+        // far corner is not found.
+        let old = FeatureParams { edge_region_fraction: 1.0, ..FeatureParams::default() };
+        let found = extract_features(&img, &g, &old).expect("valid image");
+        assert!(nearest(&found.features, (90.0, 20.3)) > 3.0, "{:?}", found.features);
+    }
+
+    #[test]
+    fn a_corner_blunt_in_pixels_but_sharp_in_metres_is_found() {
+        // ARIS-like cells: 2 mm range bins, 0.25° beams at 1.5 m (6.5 mm): the outline turns by
+        // 15° in pixels at (200, 40) but by ~42° in metres.
+        let g = SonarGeometry::uniform(1.0, 2.0, 512, 128, 32f64.to_radians(), 14f64.to_radians());
+        let v = [(100.0, 40.0), (200.0, 40.0), (300.0, 67.0), (300.0, 90.0), (100.0, 90.0)];
+        let img = polygon_image(512, 128, &v, 0.8);
+        let found = extract_features(&img, &g, &FeatureParams::default()).expect("valid image");
+        let d = nearest(&found.features, (200.0, 40.0));
+        assert!(d < 1.5, "blunt-in-pixels corner missed by {d:.2} px: {:?}", found.features);
+        // Measured in pixels (aspect 1: a geometry whose range bins are as wide as its beams),
+        // the same 15° turn is no corner.
+        let square = SonarGeometry::uniform(1.0, 2.0, 512, 128, 0.166, 0.24);
+        let found = extract_features(&img, &square, &FeatureParams::default()).expect("valid");
+        assert!(nearest(&found.features, (200.0, 40.0)) > 3.0, "{:?}", found.features);
+    }
+
+    #[test]
+    fn corners_of_a_blurred_polygon_are_unbiased() {
+        // Each vertex within 0.3 px although the blur (σ = 1.5 px) rounds every corner.
+        let v = [(30.3, 20.6), (82.7, 34.2), (75.4, 80.1), (35.1, 70.4)];
+        let g = geometry(120, 110);
+        let sharp = polygon_image(120, 110, &v, 0.8);
+        let img = PolarImage { data: gaussian(120, 110, sharp.data, 1.5), ..sharp };
+        let found = extract_features(&img, &g, &FeatureParams::default()).expect("valid image");
+        assert_eq!(found.features.len(), 4, "{:?}", found.features);
+        for p in v {
+            let d = nearest(&found.features, p);
+            eprintln!("blurred polygon: vertex {p:?} off by {d:.3} px");
+            assert!(d < 0.3, "vertex {p:?} off by {d:.3} px: {:?}", found.features);
+        }
     }
 
     #[test]
