@@ -11,11 +11,10 @@ use serde_json::{Value, json};
 
 use crate::core::export::glb::{NodeId, Rgba, SceneBuilder, Shape};
 use crate::core::formats::{ARIS_MEDIA_TYPE, image_header};
-use crate::core::geometry::Pose;
 use crate::core::sonar::aris::ArisRecording;
-use crate::core::sonar::associate::{Correspondence, ViewObservation, associate};
+use crate::core::sonar::associate::{Correspondence, associate};
 use crate::core::sonar::features::{Features, draw_features, extract_features};
-use crate::core::sonar::measure::MeasureParams;
+use crate::core::sonar::measure::{MeasureParams, SonarView, observations};
 use crate::core::sonar::triangulate::{TriangulatedPoint, triangulate};
 use crate::core::sonar::{PolarImage, SonarGeometry, Spherical};
 use crate::jobs::manifest::sonar::{self as manifest, SonarManifest};
@@ -24,13 +23,6 @@ use crate::jobs::pipeline::{JobContext, JobInputs, Pipeline, PipelineError, Uplo
 use crate::problem::Problem;
 
 pub struct SonarPipeline;
-
-/// One view ready to measure.
-struct View {
-    image: PolarImage,
-    geometry: SonarGeometry,
-    pose: Pose,
-}
 
 impl Pipeline for SonarPipeline {
     fn kind(&self) -> &'static str {
@@ -71,15 +63,7 @@ impl Pipeline for SonarPipeline {
         }
 
         ctx.stage("associate")?;
-        let observations: Vec<ViewObservation> = views
-            .iter()
-            .zip(&features)
-            .map(|(v, f)| ViewObservation {
-                geometry: v.geometry.clone(),
-                pose: v.pose,
-                features: f.features.clone(),
-            })
-            .collect();
+        let observations = observations(&views, &features);
         let correspondences = associate(&observations, &params.association)
             .map_err(|e| PipelineError::failed("associate", e.to_string()))?;
 
@@ -118,7 +102,7 @@ fn png(image: &image::RgbImage, stage: &str) -> Result<Vec<u8>, PipelineError> {
     Ok(out.into_inner())
 }
 
-fn decode_views(m: &SonarManifest, inputs: &JobInputs) -> Result<Vec<View>, PipelineError> {
+fn decode_views(m: &SonarManifest, inputs: &JobInputs) -> Result<Vec<SonarView>, PipelineError> {
     let frames: Vec<_> = inputs.files_named("frame").collect();
     let deg = f64::to_radians;
     let mut views = Vec::with_capacity(m.views.len());
@@ -172,7 +156,7 @@ fn decode_views(m: &SonarManifest, inputs: &JobInputs) -> Result<Vec<View>, Pipe
         if let Some(e) = m.sensor.elevation_fov_deg {
             geometry.elevation_fov_rad = deg(e);
         }
-        views.push(View { image, geometry, pose });
+        views.push(SonarView { image, geometry, pose });
     }
     Ok(views)
 }
@@ -257,7 +241,7 @@ fn evaluate(truth: &Truth, points: &[TriangulatedPoint]) -> Value {
 }
 
 fn model(
-    views: &[View],
+    views: &[SonarView],
     features: &[Features],
     correspondences: &[Correspondence],
     points: &[TriangulatedPoint],

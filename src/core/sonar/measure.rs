@@ -56,6 +56,19 @@ pub enum MeasureError {
     Triangulation { index: usize, source: TriangulationError },
 }
 
+/// What association and triangulation see of each view: its geometry, pose and features.
+pub fn observations(views: &[SonarView], features: &[Features]) -> Vec<ViewObservation> {
+    views
+        .iter()
+        .zip(features)
+        .map(|(v, f)| ViewObservation {
+            geometry: v.geometry.clone(),
+            pose: v.pose,
+            features: f.features.clone(),
+        })
+        .collect()
+}
+
 /// Features, correspondences and 3D points from two or more views.
 ///
 /// # Errors
@@ -76,15 +89,7 @@ pub fn measure(views: &[SonarView], params: &MeasureParams) -> Result<Measuremen
     timings_ms.push(("features", clock.elapsed().as_secs_f64() * 1e3));
 
     let clock = Instant::now();
-    let observations: Vec<ViewObservation> = views
-        .iter()
-        .zip(&features)
-        .map(|(v, f)| ViewObservation {
-            geometry: v.geometry.clone(),
-            pose: v.pose,
-            features: f.features.clone(),
-        })
-        .collect();
+    let observations = observations(views, &features);
     let correspondences = associate(&observations, &params.association)?;
     timings_ms.push(("associate", clock.elapsed().as_secs_f64() * 1e3));
 
