@@ -1,6 +1,7 @@
 //! Pure, synchronous algorithms: geometry, file formats, sonar, export. No I/O, no async, no
 //! knowledge of HTTP or storage; errors are `thiserror` enums per module.
 
+pub mod audio;
 pub mod export;
 pub mod formats;
 pub mod geometry;

@@ -1,0 +1,826 @@
+//! From picked arrivals to acoustic reflectors (paper §3.4, corrected): image sources, reflector
+//! planes, specular points, higher-order echoes kept but rejected, a planar array's up/down
+//! ambiguity, and the audio-only room box.
+//!
+//! All positions are in the **array frame** (origin at the array centre, axes of the array,
+//! metres); `source_m` is the loudspeaker there. A reflection arriving `toa_s` after the
+//! emission from unit direction `u` comes from the image source `I = c · toa · u`.
+//!
+//! - **Plane** ([`PlaneModel::Bisector`], default): the image source is the loudspeaker `S`
+//!   mirrored in the reflector, so the reflector is the perpendicular bisector of `S` and `I`:
+//!   normal `n = (I − S)/|I − S|` (pointing away from the room, toward the reflector), offset
+//!   `n·(I + S)/2`, so `n·p = offset` on the plane. Exact for any loudspeaker position.
+//!   [`PlaneModel::MidpointToArray`] is the paper's: the plane through `I/2` with normal `I/|I|`,
+//!   right only when the loudspeaker sits at the array centre.
+//! - **Reflection point**: the specular point of the path `S → X → R` (receiver `R` = array
+//!   centre). For `X` on the plane `|S − X| = |I − X|`, so the path length `|I − X| + |X − R|`
+//!   is least, and the law of reflection holds, where the segment `R → I` crosses the plane:
+//!   `X = R + s (I − R)`, `s = (offset − n·R) / (n·(I − R))`. (The paper's midpoint `I/2` is
+//!   this point only when `S = R`.)
+//! - **Higher orders**: peaks are taken in order of arrival; one whose delay and direction match
+//!   (within tolerances) an image of `S` mirrored in a sequence of 2…`max_order` accepted
+//!   planes is kept with `accepted: false` and reason `second_order` / `third_order`, and builds
+//!   no geometry.
+//! - **Up/down**: a planar array gives `|el|` only. Of the two candidates, the one whose plane
+//!   is axis-aligned (within `axis_tolerance_rad`) wins when only one is, the less tilted one
+//!   when both are near the same wall axis (the room's axes are the array's); for two horizontal
+//!   candidates `array_height_m` decides (the downward one is the floor if it lands at
+//!   `−array_height_m`, impossible if below it); otherwise the upward one is kept and the
+//!   reflector is marked [`ElevationSign::Ambiguous`].
+//! - **Room** ([`audio_room`]): per axis direction the farthest accepted axis-aligned plane is
+//!   the boundary, nearer or unaligned ones are object planes.
+//!
+//! Not here: beamforming, peak picking, the room frame transform (the caller rotates and
+//! translates to the room frame).
+
+use std::f64::consts::PI;
+
+use serde::Serialize;
+
+use super::beamformer::direction_vector;
+use super::peaks::Peak;
+
+/// How a reflector plane is placed from its image source.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum PlaneModel {
+    /// Perpendicular bisector of loudspeaker and image source (exact).
+    #[default]
+    Bisector,
+    /// The paper's: through the midpoint of image source and array centre.
+    MidpointToArray,
+}
+
+/// Tunables of reflector localisation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReflectorParams {
+    pub plane_model: PlaneModel,
+    /// Delay tolerance of the higher-order test, seconds (default 0.15 ms ≈ 5 cm of path).
+    pub order_delay_tolerance_s: f64,
+    /// Direction tolerance of the higher-order test, radians (default 5°).
+    pub order_angle_tolerance_rad: f64,
+    /// Highest order tested (default 3; 1 disables the test).
+    pub max_order: usize,
+    /// A plane is axis-aligned when its normal is within this of an axis, radians (default 10°).
+    pub axis_tolerance_rad: f64,
+    /// How close a downward horizontal plane must be to `−array_height_m` to be the floor,
+    /// metres (default 0.10).
+    pub floor_tolerance_m: f64,
+}
+
+impl Default for ReflectorParams {
+    fn default() -> Self {
+        Self {
+            plane_model: PlaneModel::Bisector,
+            order_delay_tolerance_s: 0.15e-3,
+            order_angle_tolerance_rad: 5.0_f64.to_radians(),
+            max_order: 3,
+            axis_tolerance_rad: 10.0_f64.to_radians(),
+            floor_tolerance_m: 0.10,
+        }
+    }
+}
+
+/// The measurement setup in the array frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Setup {
+    /// Loudspeaker position, metres, array frame.
+    pub source_m: [f64; 3],
+    pub speed_of_sound_mps: f64,
+    /// Height of the array centre above the floor, metres (SPEC §3), if known.
+    pub array_height_m: Option<f64>,
+}
+
+/// A plane `normal · p = offset_m`, `normal` a unit vector.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Plane {
+    pub normal: [f64; 3],
+    pub offset_m: f64,
+}
+
+/// Why a reflector builds no geometry.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Reason {
+    /// Explained as a second-order image of accepted planes.
+    SecondOrder,
+    /// Explained as a third-order image.
+    ThirdOrder,
+    /// The plane would put the array centre behind the reflector.
+    BehindArray,
+    /// The image source coincides with the loudspeaker.
+    Degenerate,
+}
+
+impl Reason {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::SecondOrder => "second_order",
+            Self::ThirdOrder => "third_order",
+            Self::BehindArray => "behind_array",
+            Self::Degenerate => "degenerate",
+        }
+    }
+}
+
+/// How the elevation's sign was settled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ElevationSign {
+    /// The array measured it (3D array, or a peak in the array plane).
+    Measured,
+    /// Only one of the two candidates gives an axis-aligned plane.
+    ByAxisAlignment,
+    /// Settled with `array_height_m`.
+    ByArrayHeight,
+    /// Matched as a higher-order image with that sign.
+    ByHigherOrderMatch,
+    /// Not settled; the upward candidate is reported.
+    Ambiguous,
+}
+
+/// One reflection turned into geometry.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Reflector {
+    /// From the emission, seconds.
+    pub toa_s: f64,
+    pub azimuth_rad: f64,
+    /// With its sign as settled (see `elevation_sign`).
+    pub elevation_rad: f64,
+    pub amplitude: f64,
+    pub image_source_m: [f64; 3],
+    /// Specular reflection point on the plane; `None` when the geometry has none.
+    pub point_m: Option<[f64; 3]>,
+    pub plane: Plane,
+    pub accepted: bool,
+    pub reason: Option<Reason>,
+    pub elevation_sign: ElevationSign,
+    /// For a higher-order echo, the indices (into the returned list) of the planes, in order.
+    pub explained_by: Vec<usize>,
+}
+
+/// The SPEC §4 `reflectors` entry (degrees at the API edge).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ReflectorRecord {
+    pub toa_s: f64,
+    pub azimuth_deg: f64,
+    pub elevation_deg: f64,
+    pub amplitude: f64,
+    pub image_source_m: [f64; 3],
+    pub point_m: Option<[f64; 3]>,
+    pub plane: Plane,
+    pub accepted: bool,
+    pub reason: Option<Reason>,
+}
+
+impl Reflector {
+    pub fn record(&self) -> ReflectorRecord {
+        ReflectorRecord {
+            toa_s: self.toa_s,
+            azimuth_deg: self.azimuth_rad.to_degrees(),
+            elevation_deg: self.elevation_rad.to_degrees(),
+            amplitude: self.amplitude,
+            image_source_m: self.image_source_m,
+            point_m: self.point_m,
+            plane: self.plane,
+            accepted: self.accepted,
+            reason: self.reason,
+        }
+    }
+}
+
+/// What can go wrong.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ReflectorError {
+    #[error("invalid {field}: {why}")]
+    BadSetup { field: &'static str, why: String },
+}
+
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+fn add(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+}
+fn scale(a: [f64; 3], s: f64) -> [f64; 3] {
+    [a[0] * s, a[1] * s, a[2] * s]
+}
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+fn norm(a: [f64; 3]) -> f64 {
+    dot(a, a).sqrt()
+}
+fn angle(a: [f64; 3], b: [f64; 3]) -> f64 {
+    let n = norm(a) * norm(b);
+    if n > 0.0 { (dot(a, b) / n).clamp(-1.0, 1.0).acos() } else { PI }
+}
+
+/// The emission time, seconds from sample 0, when the direct sound arrives at the array centre
+/// at `direct_arrival_s` from a loudspeaker `source_distance_m` away.
+pub fn emission_time_from_direct_s(
+    direct_arrival_s: f64,
+    source_distance_m: f64,
+    speed_of_sound_mps: f64,
+) -> f64 {
+    direct_arrival_s - source_distance_m / speed_of_sound_mps
+}
+
+/// A time measured from the direct sound's arrival, referred to the emission.
+pub fn toa_from_direct_reference_s(
+    after_direct_s: f64,
+    source_distance_m: f64,
+    speed_of_sound_mps: f64,
+) -> f64 {
+    after_direct_s + source_distance_m / speed_of_sound_mps
+}
+
+/// The image source `c · toa · u(az, el)`, metres, array frame.
+pub fn image_source_m(
+    toa_s: f64,
+    azimuth_rad: f64,
+    elevation_rad: f64,
+    speed_of_sound_mps: f64,
+) -> [f64; 3] {
+    scale(direction_vector(azimuth_rad, elevation_rad), speed_of_sound_mps * toa_s)
+}
+
+/// The perpendicular bisector of `source_m` and `image_m`, normal toward the image; `None` when
+/// they coincide.
+pub fn bisector_plane(source_m: [f64; 3], image_m: [f64; 3]) -> Option<Plane> {
+    let d = sub(image_m, source_m);
+    let len = norm(d);
+    if len <= 1e-9 {
+        return None;
+    }
+    let normal = scale(d, 1.0 / len);
+    Some(Plane { normal, offset_m: dot(normal, scale(add(image_m, source_m), 0.5)) })
+}
+
+/// The paper's plane: through `image/2`, normal along `image`; `None` for an image at the
+/// array centre.
+pub fn midpoint_plane(image_m: [f64; 3]) -> Option<Plane> {
+    let len = norm(image_m);
+    if len <= 1e-9 {
+        return None;
+    }
+    Some(Plane { normal: scale(image_m, 1.0 / len), offset_m: 0.5 * len })
+}
+
+/// `p` mirrored in `plane`.
+pub fn mirror(plane: &Plane, p: [f64; 3]) -> [f64; 3] {
+    sub(p, scale(plane.normal, 2.0 * (dot(plane.normal, p) - plane.offset_m)))
+}
+
+/// The specular point of the path source → plane → `receiver_m` given the source's image
+/// `image_m` in the plane: where the segment receiver → image crosses it (module docs); `None`
+/// when the segment does not cross the plane.
+pub fn specular_point(plane: &Plane, receiver_m: [f64; 3], image_m: [f64; 3]) -> Option<[f64; 3]> {
+    let dir = sub(image_m, receiver_m);
+    let den = dot(plane.normal, dir);
+    if den.abs() <= 1e-12 {
+        return None;
+    }
+    let s = (plane.offset_m - dot(plane.normal, receiver_m)) / den;
+    (0.0..=1.0).contains(&s).then(|| add(receiver_m, scale(dir, s)))
+}
+
+fn axis_index(normal: [f64; 3], tolerance_rad: f64) -> Option<usize> {
+    (0..3).find(|&i| normal[i].abs() >= tolerance_rad.cos())
+}
+
+/// One candidate reading of a peak (one elevation sign).
+#[derive(Debug, Clone, Copy)]
+struct Candidate {
+    elevation_rad: f64,
+    image_m: [f64; 3],
+    plane: Option<Plane>,
+}
+
+fn candidate(peak: &Peak, elevation_rad: f64, setup: &Setup, model: PlaneModel) -> Candidate {
+    let image =
+        image_source_m(peak.toa_s, peak.azimuth_rad, elevation_rad, setup.speed_of_sound_mps);
+    let plane = match model {
+        PlaneModel::Bisector => bisector_plane(setup.source_m, image),
+        PlaneModel::MidpointToArray => midpoint_plane(image),
+    };
+    Candidate { elevation_rad, image_m: image, plane }
+}
+
+/// Images of the source in sequences of 2…`max_order` planes (no plane twice in a row), with
+/// the sequence.
+fn higher_order_images(
+    planes: &[(usize, Plane)],
+    source: [f64; 3],
+    max_order: usize,
+) -> Vec<([f64; 3], Vec<usize>)> {
+    let mut out = Vec::new();
+    let mut frontier: Vec<([f64; 3], Vec<usize>)> =
+        planes.iter().map(|(i, p)| (mirror(p, source), vec![*i])).collect();
+    for _ in 2..=max_order {
+        let mut next = Vec::new();
+        for (image, seq) in &frontier {
+            for (i, p) in planes {
+                if seq.last() != Some(i) {
+                    let mut s = seq.clone();
+                    s.push(*i);
+                    next.push((mirror(p, *image), s));
+                }
+            }
+        }
+        out.extend(next.iter().cloned());
+        frontier = next;
+    }
+    out
+}
+
+/// Turn reflections (times from the emission, see `peaks::separate_direct`) into reflectors,
+/// in order of arrival.
+///
+/// # Errors
+/// [`ReflectorError::BadSetup`] for a non-finite source or height, or a non-positive speed of
+/// sound.
+pub fn locate_reflectors(
+    reflections: &[Peak],
+    setup: &Setup,
+    params: &ReflectorParams,
+) -> Result<Vec<Reflector>, ReflectorError> {
+    if setup.source_m.iter().any(|v| !v.is_finite()) {
+        return Err(ReflectorError::BadSetup { field: "source_m", why: "not finite".into() });
+    }
+    if !(setup.speed_of_sound_mps.is_finite() && setup.speed_of_sound_mps > 0.0) {
+        return Err(ReflectorError::BadSetup {
+            field: "speed_of_sound_mps",
+            why: "must be positive".into(),
+        });
+    }
+    if setup.array_height_m.is_some_and(|h| !(h.is_finite() && h > 0.0)) {
+        return Err(ReflectorError::BadSetup {
+            field: "array_height_m",
+            why: "must be > 0".into(),
+        });
+    }
+    let c = setup.speed_of_sound_mps;
+    let mut peaks: Vec<Peak> = reflections.to_vec();
+    peaks.sort_by(|a, b| a.toa_s.total_cmp(&b.toa_s));
+    let mut out: Vec<Reflector> = Vec::with_capacity(peaks.len());
+    let mut accepted: Vec<(usize, Plane)> = Vec::new();
+    for peak in &peaks {
+        let ambiguous = peak.elevation_ambiguous && peak.elevation_rad.abs() > 1e-9;
+        let el = peak.elevation_rad.abs();
+        let cands: Vec<Candidate> = if ambiguous {
+            vec![
+                candidate(peak, el, setup, params.plane_model),
+                candidate(peak, -el, setup, params.plane_model),
+            ]
+        } else {
+            vec![candidate(peak, peak.elevation_rad, setup, params.plane_model)]
+        };
+        let build = |cand: &Candidate, sign: ElevationSign| {
+            let plane = cand.plane.unwrap_or(Plane { normal: [0.0, 0.0, 1.0], offset_m: 0.0 });
+            Reflector {
+                toa_s: peak.toa_s,
+                azimuth_rad: peak.azimuth_rad,
+                elevation_rad: cand.elevation_rad,
+                amplitude: peak.amplitude,
+                image_source_m: cand.image_m,
+                point_m: cand.plane.and_then(|p| specular_point(&p, [0.0; 3], cand.image_m)),
+                plane,
+                accepted: true,
+                reason: None,
+                elevation_sign: sign,
+                explained_by: Vec::new(),
+            }
+        };
+
+        // Higher-order test.
+        let images = higher_order_images(&accepted, setup.source_m, params.max_order);
+        let matched = images.iter().find_map(|(image, seq)| {
+            let delay = norm(*image) / c;
+            if (delay - peak.toa_s).abs() > params.order_delay_tolerance_s {
+                return None;
+            }
+            cands
+                .iter()
+                .find(|cd| angle(cd.image_m, *image) <= params.order_angle_tolerance_rad)
+                .map(|cd| (*cd, seq.clone()))
+        });
+        if let Some((cand, seq)) = matched {
+            let sign =
+                if ambiguous { ElevationSign::ByHigherOrderMatch } else { ElevationSign::Measured };
+            let mut r = build(&cand, sign);
+            r.accepted = false;
+            r.reason = Some(if seq.len() == 2 { Reason::SecondOrder } else { Reason::ThirdOrder });
+            r.explained_by = seq;
+            out.push(r);
+            continue;
+        }
+
+        let (cand, sign) = if ambiguous {
+            resolve_sign(&cands, setup, params)
+        } else {
+            (cands[0], ElevationSign::Measured)
+        };
+        let mut r = build(&cand, sign);
+        match cand.plane {
+            None => {
+                r.accepted = false;
+                r.reason = Some(Reason::Degenerate);
+            }
+            Some(p) if p.offset_m <= 0.0 || r.point_m.is_none() => {
+                r.accepted = false;
+                r.reason = Some(Reason::BehindArray);
+            }
+            Some(p) => accepted.push((out.len(), p)),
+        }
+        out.push(r);
+    }
+    Ok(out)
+}
+
+/// Choose between the upward (`cands[0]`) and downward (`cands[1]`) readings.
+fn resolve_sign(
+    cands: &[Candidate],
+    setup: &Setup,
+    params: &ReflectorParams,
+) -> (Candidate, ElevationSign) {
+    let (up, down) = (cands[0], cands[1]);
+    let axis =
+        |c: &Candidate| c.plane.and_then(|p| axis_index(p.normal, params.axis_tolerance_rad));
+    match (axis(&up), axis(&down)) {
+        (Some(_), None) => (up, ElevationSign::ByAxisAlignment),
+        (None, Some(_)) => (down, ElevationSign::ByAxisAlignment),
+        (Some(2), Some(2)) => {
+            let Some(h) = setup.array_height_m else { return (up, ElevationSign::Ambiguous) };
+            let Some(p) = down.plane else { return (up, ElevationSign::Ambiguous) };
+            let z_down = p.offset_m / p.normal[2];
+            if (z_down + h).abs() <= params.floor_tolerance_m {
+                (down, ElevationSign::ByArrayHeight)
+            } else if z_down < -h - params.floor_tolerance_m {
+                (up, ElevationSign::ByArrayHeight)
+            } else {
+                (up, ElevationSign::Ambiguous)
+            }
+        }
+        // Both near the same vertical-plane axis: the right sign gives the exact normal.
+        (Some(_), Some(_)) => {
+            let tilt = |c: &Candidate| {
+                c.plane.map_or(PI, |p| p.normal.iter().map(|v| v.abs()).fold(0.0, f64::max).acos())
+            };
+            if tilt(&down) < tilt(&up) {
+                (down, ElevationSign::ByAxisAlignment)
+            } else {
+                (up, ElevationSign::ByAxisAlignment)
+            }
+        }
+        (None, None) => (up, ElevationSign::Ambiguous),
+    }
+}
+
+/// A side of the room box.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Side {
+    #[serde(rename = "-x")]
+    NegX,
+    #[serde(rename = "+x")]
+    PosX,
+    #[serde(rename = "-y")]
+    NegY,
+    #[serde(rename = "+y")]
+    PosY,
+    #[serde(rename = "-z")]
+    NegZ,
+    #[serde(rename = "+z")]
+    PosZ,
+}
+
+impl Side {
+    pub const ALL: [Side; 6] =
+        [Side::NegX, Side::PosX, Side::NegY, Side::PosY, Side::NegZ, Side::PosZ];
+    pub fn as_str(self) -> &'static str {
+        ["-x", "+x", "-y", "+y", "-z", "+z"][self as usize]
+    }
+    /// 0, 1, 2 for x, y, z.
+    pub fn axis(self) -> usize {
+        self as usize / 2
+    }
+    /// −1 or +1.
+    pub fn sign(self) -> f64 {
+        if (self as usize).is_multiple_of(2) { -1.0 } else { 1.0 }
+    }
+}
+
+/// One wall, floor or ceiling.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Boundary {
+    pub side: Side,
+    /// Coordinate of the plane on its axis, metres (negative for the − sides).
+    pub offset_m: f64,
+    /// The reflector it comes from; `None` for a floor placed from `array_height_m`.
+    pub reflector: Option<usize>,
+}
+
+/// The room as audio alone sees it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AudioRoom {
+    /// In [`Side::ALL`] order; `None` where no reflector was found.
+    pub boundaries: [Option<Boundary>; 6],
+    /// Accepted reflectors that are not boundaries (nearer, or not axis-aligned).
+    pub object_planes: Vec<usize>,
+    /// Accepted reflectors whose elevation sign is unknown (planar array, no `array_height_m`
+    /// or not decisive); they build no boundary.
+    pub ambiguous: Vec<usize>,
+}
+
+impl AudioRoom {
+    pub fn boundary(&self, side: Side) -> Option<&Boundary> {
+        self.boundaries[side as usize].as_ref()
+    }
+    /// `(min_m, max_m)` when all six boundaries are known.
+    pub fn box_m(&self) -> Option<([f64; 3], [f64; 3])> {
+        let mut min = [0.0; 3];
+        let mut max = [0.0; 3];
+        for side in Side::ALL {
+            let b = self.boundary(side)?;
+            if side.sign() < 0.0 {
+                min[side.axis()] = b.offset_m
+            } else {
+                max[side.axis()] = b.offset_m
+            }
+        }
+        Some((min, max))
+    }
+}
+
+/// The audio-only room: per axis direction the farthest accepted axis-aligned plane (module
+/// docs). A missing floor is placed at `−array_height_m` when that is known.
+pub fn audio_room(reflectors: &[Reflector], setup: &Setup, params: &ReflectorParams) -> AudioRoom {
+    let mut boundaries: [Option<Boundary>; 6] = [None; 6];
+    let mut aligned: Vec<(usize, Side, f64)> = Vec::new();
+    let mut object_planes = Vec::new();
+    let mut ambiguous = Vec::new();
+    for (i, r) in reflectors.iter().enumerate().filter(|(_, r)| r.accepted) {
+        if r.elevation_sign == ElevationSign::Ambiguous {
+            ambiguous.push(i);
+            continue;
+        }
+        let n = r.plane.normal;
+        let Some(axis) = axis_index(n, params.axis_tolerance_rad) else {
+            object_planes.push(i);
+            continue;
+        };
+        let side = Side::ALL[2 * axis + usize::from(n[axis] > 0.0)];
+        // Where the plane crosses its axis.
+        let coordinate = r.plane.offset_m / n[axis];
+        aligned.push((i, side, coordinate));
+        let slot = &mut boundaries[side as usize];
+        if slot.is_none_or(|b| coordinate.abs() > b.offset_m.abs()) {
+            *slot = Some(Boundary { side, offset_m: coordinate, reflector: Some(i) });
+        }
+    }
+    for (i, side, _) in aligned {
+        if boundaries[side as usize].and_then(|b| b.reflector) != Some(i) {
+            object_planes.push(i);
+        }
+    }
+    object_planes.sort_unstable();
+    if boundaries[Side::NegZ as usize].is_none()
+        && let Some(h) = setup.array_height_m
+    {
+        boundaries[Side::NegZ as usize] =
+            Some(Boundary { side: Side::NegZ, offset_m: -h, reflector: None });
+    }
+    AudioRoom { boundaries, object_planes, ambiguous }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::beamformer::direction_angles;
+    use super::*;
+
+    const C: f64 = 343.0;
+
+    fn axis_plane(side: Side, coordinate: f64) -> Plane {
+        let mut normal = [0.0; 3];
+        normal[side.axis()] = side.sign();
+        Plane { normal, offset_m: coordinate * side.sign() }
+    }
+
+    /// The exact arrival of the image of `source` in `planes` (in order).
+    fn peak_of(source: [f64; 3], planes: &[Plane], ambiguous: bool) -> Peak {
+        let image = planes.iter().fold(source, |p, pl| mirror(pl, p));
+        let (az, el) = direction_angles(image);
+        let toa = norm(image) / C;
+        Peak {
+            arrival_s: toa,
+            toa_s: toa,
+            azimuth_rad: az,
+            elevation_rad: if ambiguous { el.abs() } else { el },
+            elevation_ambiguous: ambiguous && el.abs() > 1e-6,
+            energy: 1.0,
+            level: 1.0,
+            amplitude: 0.9,
+        }
+    }
+
+    fn setup(source_m: [f64; 3], array_height_m: Option<f64>) -> Setup {
+        Setup { source_m, speed_of_sound_mps: C, array_height_m }
+    }
+
+    #[test]
+    fn bisector_is_exact_and_midpoint_is_not_for_an_offset_loudspeaker() {
+        let source = [0.3, -1.2, 0.1];
+        let walls = [(Side::PosX, 2.0), (Side::NegY, -2.5), (Side::NegZ, -1.1)];
+        let peaks: Vec<Peak> =
+            walls.iter().map(|&(s, o)| peak_of(source, &[axis_plane(s, o)], false)).collect();
+        let exact = locate_reflectors(&peaks, &setup(source, None), &ReflectorParams::default())
+            .expect("reflectors");
+        let paper = ReflectorParams {
+            plane_model: PlaneModel::MidpointToArray,
+            ..ReflectorParams::default()
+        };
+        let midpoint = locate_reflectors(&peaks, &setup(source, None), &paper).expect("reflectors");
+        let mut worst_midpoint = 0.0_f64;
+        for r in &exact {
+            let (side, coord) = walls
+                .iter()
+                .copied()
+                .find(|(s, _)| (r.plane.normal[s.axis()] - s.sign()).abs() < 1e-9)
+                .expect("an axis-aligned normal");
+            assert!((r.plane.offset_m / r.plane.normal[side.axis()] - coord).abs() < 1e-9);
+            // The specular point: on the plane, path length = image distance, equal angles.
+            let x = r.point_m.expect("point");
+            assert!((dot(r.plane.normal, x) - r.plane.offset_m).abs() < 1e-9);
+            let path = norm(sub(x, source)) + norm(x);
+            assert!((path - norm(r.image_source_m)).abs() < 1e-9);
+            let n = r.plane.normal;
+            let incidence = angle(sub(x, source), n);
+            let reflection = angle(n, sub([0.0; 3], x));
+            assert!((incidence - (PI - reflection)).abs() < 1e-9);
+        }
+        for r in &midpoint {
+            let (side, coord) = walls
+                .iter()
+                .copied()
+                .max_by(|a, b| {
+                    r.plane.normal[a.0.axis()].abs().total_cmp(&r.plane.normal[b.0.axis()].abs())
+                })
+                .expect("walls");
+            let at = r.plane.offset_m / r.plane.normal[side.axis()];
+            worst_midpoint = worst_midpoint.max((at - coord).abs());
+        }
+        // The paper's midpoint is off by decimetres here (and tilted).
+        assert!(worst_midpoint > 0.1, "midpoint error {worst_midpoint} m");
+        // With the loudspeaker at the array centre both agree.
+        let centred: Vec<Peak> =
+            walls.iter().map(|&(s, o)| peak_of([0.0; 3], &[axis_plane(s, o)], false)).collect();
+        let a = locate_reflectors(&centred, &setup([0.0; 3], None), &paper).expect("r");
+        let b = locate_reflectors(&centred, &setup([0.0; 3], None), &ReflectorParams::default())
+            .expect("r");
+        for (x, y) in a.iter().zip(&b) {
+            assert!((x.plane.offset_m - y.plane.offset_m).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn a_second_order_echo_is_flagged() {
+        let source = [0.4, -0.6, 0.0];
+        let px = axis_plane(Side::PosX, 2.0);
+        let py = axis_plane(Side::PosY, 1.5);
+        let nx = axis_plane(Side::NegX, -1.8);
+        let mut second = peak_of(source, &[px, py], false);
+        second.toa_s += 0.05e-3; // measurement error within the tolerance
+        let peaks = vec![
+            peak_of(source, &[px], false),
+            peak_of(source, &[py], false),
+            peak_of(source, &[nx], false),
+            second,
+        ];
+        let out = locate_reflectors(&peaks, &setup(source, None), &ReflectorParams::default())
+            .expect("reflectors");
+        let flagged: Vec<&Reflector> = out.iter().filter(|r| !r.accepted).collect();
+        assert_eq!(flagged.len(), 1, "{out:#?}");
+        assert_eq!(flagged[0].reason, Some(Reason::SecondOrder));
+        assert_eq!(flagged[0].explained_by.len(), 2);
+        let json = serde_json::to_string(&flagged[0].record()).expect("json");
+        assert!(json.contains(r#""reason":"second_order""#), "{json}");
+        assert!(json.contains(r#""accepted":false"#));
+        assert_eq!(out.iter().filter(|r| r.accepted).count(), 3);
+        // Without the test it would have built a phantom plane.
+        let off = ReflectorParams { max_order: 1, ..ReflectorParams::default() };
+        let out = locate_reflectors(&peaks, &setup(source, None), &off).expect("reflectors");
+        assert!(out.iter().all(|r| r.accepted));
+    }
+
+    #[test]
+    fn audio_only_room_from_six_boundaries_and_an_object() {
+        let source = [0.4, -0.9, 0.2];
+        let room = [
+            (Side::NegX, -2.0),
+            (Side::PosX, 2.5),
+            (Side::NegY, -1.5),
+            (Side::PosY, 3.0),
+            (Side::NegZ, -1.2),
+            (Side::PosZ, 1.6),
+        ];
+        let table = axis_plane(Side::NegZ, -0.45);
+        let mut peaks: Vec<Peak> =
+            room.iter().map(|&(s, o)| peak_of(source, &[axis_plane(s, o)], false)).collect();
+        peaks.push(peak_of(source, &[table], false));
+        let params = ReflectorParams::default();
+        let out = locate_reflectors(&peaks, &setup(source, None), &params).expect("r");
+        let found = audio_room(&out, &setup(source, None), &params);
+        for (side, coord) in room {
+            let b = found.boundary(side).expect("boundary");
+            assert!((b.offset_m - coord).abs() < 1e-9, "{side:?}: {}", b.offset_m);
+        }
+        assert_eq!(found.object_planes.len(), 1);
+        let obj = &out[found.object_planes[0]];
+        assert!((obj.plane.offset_m - 0.45).abs() < 1e-9);
+        let (min, max) = found.box_m().expect("box");
+        for (got, want) in min.iter().chain(&max).zip([-2.0, -1.5, -1.2, 2.5, 3.0, 1.6]) {
+            assert!((got - want).abs() < 1e-9);
+        }
+        assert!(found.ambiguous.is_empty());
+    }
+
+    #[test]
+    fn a_planar_arrays_up_down_ambiguity() {
+        let source = [0.4, -0.9, 0.2];
+        let floor = axis_plane(Side::NegZ, -1.2);
+        let ceiling = axis_plane(Side::PosZ, 1.6);
+        let wall = axis_plane(Side::PosX, 2.5);
+        let peaks: Vec<Peak> =
+            [floor, ceiling, wall].iter().map(|p| peak_of(source, &[*p], true)).collect();
+        assert!(peaks.iter().all(|p| p.elevation_ambiguous));
+        let params = ReflectorParams::default();
+        // The wall: only the right sign gives a vertical plane.
+        // With the array height, floor and ceiling are settled.
+        let known = setup(source, Some(1.2));
+        let out = locate_reflectors(&peaks, &known, &params).expect("r");
+        let room = audio_room(&out, &known, &params);
+        assert!((room.boundary(Side::NegZ).expect("floor").offset_m + 1.2).abs() < 1e-9);
+        assert!((room.boundary(Side::PosZ).expect("ceiling").offset_m - 1.6).abs() < 1e-9);
+        assert!((room.boundary(Side::PosX).expect("wall").offset_m - 2.5).abs() < 1e-9);
+        let signs: Vec<ElevationSign> = out.iter().map(|r| r.elevation_sign).collect();
+        assert!(signs.contains(&ElevationSign::ByArrayHeight));
+        assert!(signs.contains(&ElevationSign::ByAxisAlignment));
+        // Without it, floor and ceiling are reported, not guessed.
+        let unknown = setup(source, None);
+        let out = locate_reflectors(&peaks, &unknown, &params).expect("r");
+        let room = audio_room(&out, &unknown, &params);
+        assert_eq!(room.ambiguous.len(), 2);
+        assert!(room.boundary(Side::NegZ).is_none() && room.boundary(Side::PosZ).is_none());
+        assert!(room.boundary(Side::PosX).is_some());
+    }
+
+    #[test]
+    fn time_references() {
+        let (d, c) = (1.5, 343.0);
+        let emission = emission_time_from_direct_s(0.010, d, c);
+        assert!((emission - (0.010 - d / c)).abs() < 1e-15);
+        // An echo 4 ms after the direct sound arrives d/c + 4 ms after the emission.
+        assert!((toa_from_direct_reference_s(0.004, d, c) - (0.004 + d / c)).abs() < 1e-15);
+        assert!(bisector_plane([1.0, 0.0, 0.0], [1.0, 0.0, 0.0]).is_none());
+        let bad =
+            Setup { source_m: [f64::NAN, 0.0, 0.0], speed_of_sound_mps: c, array_height_m: None };
+        assert!(locate_reflectors(&[], &bad, &ReflectorParams::default()).is_err());
+    }
+}
+
+/// The whole chain on spherical waves: beamformer → peaks → reflectors → room.
+#[cfg(test)]
+mod chain_tests {
+    use super::super::beamformer::test_support::{dual_circle_48, point_source_rirs};
+    use super::super::beamformer::{Beamformer, BeamformerParams};
+    use super::super::peaks::{PeakParams, TimeZero, pick_peaks};
+    use super::*;
+
+    #[test]
+    fn walls_floor_and_ceiling_from_simulated_responses() {
+        let (fs, c) = (48_000, 343.0);
+        let source = [0.5, -0.8, 0.0];
+        let walls = [(Side::PosX, 2.0), (Side::NegY, -1.6), (Side::NegZ, -1.0), (Side::PosZ, 1.3)];
+        let mut sources = vec![(source, 1.0)];
+        for (side, coord) in walls {
+            let mut normal = [0.0; 3];
+            normal[side.axis()] = side.sign();
+            let plane = Plane { normal, offset_m: coord * side.sign() };
+            sources.push((mirror(&plane, source), 0.9));
+        }
+        let mics = dual_circle_48();
+        let rirs = point_source_rirs(&mics, fs, c, 1800, &sources);
+        let bf = Beamformer::new(&mics, fs, c, &BeamformerParams::default()).expect("bf");
+        let map = bf.energy_map(&rirs).expect("map");
+        let tz = TimeZero::Emission { emission_s: 0.0 };
+        let set = pick_peaks(&map, Some((&bf, &rirs)), tz, &PeakParams::default()).expect("peaks");
+        let setup = Setup { source_m: source, speed_of_sound_mps: c, array_height_m: Some(1.0) };
+        let params = ReflectorParams::default();
+        let found = locate_reflectors(&set.reflections, &setup, &params).expect("reflectors");
+        let room = audio_room(&found, &setup, &params);
+        for (side, coord) in walls {
+            let b = room.boundary(side).unwrap_or_else(|| panic!("{side:?}: {found:#?}"));
+            assert!(b.reflector.is_some(), "{side:?} from a reflector");
+            assert!((b.offset_m - coord).abs() < 0.02, "{side:?}: {} vs {coord}", b.offset_m);
+        }
+    }
+}
