@@ -20,7 +20,8 @@
 //! - **Higher orders**: peaks are taken in order of arrival; one whose delay and direction match
 //!   (within tolerances) an image of `S` mirrored in a sequence of 2…`max_order` accepted
 //!   planes is kept with `accepted: false` and reason `second_order` / `third_order`, and builds
-//!   no geometry.
+//!   no geometry. With `array_height_m` the floor at `−array_height_m` counts as such a plane
+//!   even when no floor reflection was picked (a table may shadow it).
 //! - **Up/down**: a planar array gives `|el|` only. Of the two candidates, the one whose plane
 //!   is axis-aligned (within `axis_tolerance_rad`) wins when only one is, the less tilted one
 //!   when both are near the same wall axis (the room's axes are the array's); for two horizontal
@@ -154,9 +155,13 @@ pub struct Reflector {
     pub accepted: bool,
     pub reason: Option<Reason>,
     pub elevation_sign: ElevationSign,
-    /// For a higher-order echo, the indices (into the returned list) of the planes, in order.
+    /// For a higher-order echo, the indices (into the returned list) of the planes, in order;
+    /// [`ASSUMED_FLOOR`] stands for the floor placed from `array_height_m`.
     pub explained_by: Vec<usize>,
 }
+
+/// In [`Reflector::explained_by`], the floor at `−array_height_m` (no reflector of its own).
+pub const ASSUMED_FLOOR: usize = usize::MAX;
 
 /// The SPEC §4 `reflectors` entry (degrees at the API edge).
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -392,8 +397,13 @@ pub fn locate_reflectors(
             }
         };
 
-        // Higher-order test.
-        let images = higher_order_images(&accepted, setup.source_m, params.max_order);
+        // Higher-order test, over the accepted planes and the floor known from the array
+        // height (a floor shadowed at first order still makes floor–ceiling echoes).
+        let mut known = accepted.clone();
+        if let Some(h) = setup.array_height_m {
+            known.push((ASSUMED_FLOOR, Plane { normal: [0.0, 0.0, -1.0], offset_m: h }));
+        }
+        let images = higher_order_images(&known, setup.source_m, params.max_order);
         let matched = images.iter().find_map(|(image, seq)| {
             let delay = norm(*image) / c;
             if (delay - peak.toa_s).abs() > params.order_delay_tolerance_s {
