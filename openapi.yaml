@@ -596,18 +596,154 @@ components:
         options: { type: object, additionalProperties: false, description: No options are accepted yet. }
     RoomResult:
       type: object
-      description: SPEC §4 room result; all coordinates in the room frame.
+      description: |
+        SPEC §4 room result; all coordinates in the room frame. In an audio-only job the room
+        frame is the array frame (origin `array_centre`, identity rotation). A boundary no
+        reflector was found for is null in `room.boundaries` and in the matching coordinates of
+        `room.min_m`, `max_m`, `size_m`. `elements` rows are `[type, x_min, x_max, y_min, y_max,
+        z_min, z_max, label, materials]` (type 1 plane, 2 cuboid; label index 0 = unknown;
+        material mask bits wood, painted, paper, glass, brick, metal, flat, plastic, textured,
+        glossy, shiny from bit 0), one per plane in the order of `planes`.
+      additionalProperties: false
       required: [frame, room, planes, cuboids, reflectors, elements, sensors, evaluation, timings_ms]
       properties:
-        frame: { type: object }
-        room: { type: object }
-        planes: { type: array, items: { type: object } }
-        cuboids: { type: array, items: { type: object } }
-        reflectors: { type: array, items: { type: object } }
-        elements: { type: array, items: { type: array } }
-        sensors: { type: object }
-        evaluation: { type: [object, 'null'] }
+        frame:
+          type: object
+          additionalProperties: false
+          required: [origin]
+          properties:
+            origin: { type: string, enum: [array_centre, top_camera] }
+            room_from_array_rotation: { $ref: '#/components/schemas/Matrix3' }
+            room_from_camera_rotation: { $ref: '#/components/schemas/Matrix3' }
+        room:
+          type: object
+          additionalProperties: false
+          required: [min_m, max_m, size_m, boundaries]
+          properties:
+            min_m: { $ref: '#/components/schemas/PartialVec3' }
+            max_m: { $ref: '#/components/schemas/PartialVec3' }
+            size_m: { $ref: '#/components/schemas/PartialVec3' }
+            boundaries:
+              type: object
+              additionalProperties: false
+              required: ['-x', '+x', '-y', '+y', '-z', '+z']
+              properties:
+                '-x': { $ref: '#/components/schemas/RoomBoundary' }
+                '+x': { $ref: '#/components/schemas/RoomBoundary' }
+                '-y': { $ref: '#/components/schemas/RoomBoundary' }
+                '+y': { $ref: '#/components/schemas/RoomBoundary' }
+                '-z': { $ref: '#/components/schemas/RoomBoundary' }
+                '+z': { $ref: '#/components/schemas/RoomBoundary' }
+        planes:
+          type: array
+          items:
+            type: object
+            additionalProperties: false
+            required: [id, axis, offset_m, normal, bounds_min_m, bounds_max_m, role, label, materials, sources, confidence]
+            properties:
+              id: { type: integer, minimum: 0 }
+              axis: { type: string, enum: [x, y, z], description: 'The axis nearest the normal.' }
+              offset_m: { type: number, description: 'normal · p = offset_m on the plane.' }
+              normal: { $ref: '#/components/schemas/Vec3' }
+              bounds_min_m: { $ref: '#/components/schemas/Vec3' }
+              bounds_max_m: { $ref: '#/components/schemas/Vec3' }
+              role: { type: string, enum: [boundary, object] }
+              boundary: { type: [string, 'null'], enum: ['-x', '+x', '-y', '+y', '-z', '+z', null] }
+              reflector: { type: [integer, 'null'], description: 'Index into reflectors; null for a floor placed from array_height_m.' }
+              label: { type: [string, 'null'] }
+              materials: { type: array, items: { type: string } }
+              sources: { type: array, items: { type: string, enum: [audio, vision] } }
+              confidence: { type: number, minimum: 0, maximum: 1 }
+        cuboids:
+          type: array
+          items:
+            type: object
+            required: [id, min_m, max_m, label, materials, sources]
+            properties:
+              id: { type: integer, minimum: 0 }
+              min_m: { $ref: '#/components/schemas/Vec3' }
+              max_m: { $ref: '#/components/schemas/Vec3' }
+              label: { type: [string, 'null'] }
+              materials: { type: array, items: { type: string } }
+              sources: { type: array, items: { type: string } }
+        reflectors:
+          type: array
+          description: Every picked reflection in order of arrival; rejected ones build no geometry.
+          items:
+            type: object
+            additionalProperties: false
+            required: [toa_s, azimuth_deg, elevation_deg, amplitude, image_source_m, point_m, plane, accepted, reason]
+            properties:
+              toa_s: { type: number, description: Time of arrival from the emission. }
+              azimuth_deg: { type: number }
+              elevation_deg: { type: number }
+              amplitude: { type: number, minimum: 0, description: Level relative to the direct sound, spreading compensated. }
+              image_source_m: { $ref: '#/components/schemas/Vec3' }
+              point_m: { oneOf: [ { type: 'null' }, { $ref: '#/components/schemas/Vec3' } ] }
+              plane:
+                type: object
+                additionalProperties: false
+                required: [normal, offset_m]
+                properties:
+                  normal: { $ref: '#/components/schemas/Vec3' }
+                  offset_m: { type: number }
+              accepted: { type: boolean }
+              reason: { type: [string, 'null'], enum: [second_order, third_order, behind_array, degenerate, null] }
+        elements:
+          type: array
+          items: { type: array, items: { type: number } }
+        sensors:
+          type: object
+          additionalProperties: false
+          required: [array_centre_m, source_m, top_camera_m, bottom_camera_m]
+          properties:
+            array_centre_m: { oneOf: [ { type: 'null' }, { $ref: '#/components/schemas/Vec3' } ] }
+            source_m: { oneOf: [ { type: 'null' }, { $ref: '#/components/schemas/Vec3' } ] }
+            top_camera_m: { oneOf: [ { type: 'null' }, { $ref: '#/components/schemas/Vec3' } ] }
+            bottom_camera_m: { oneOf: [ { type: 'null' }, { $ref: '#/components/schemas/Vec3' } ] }
+        evaluation:
+          oneOf:
+            - type: 'null'
+            - type: object
+              description: Present when the manifest's truth has a room.
+              additionalProperties: false
+              required: [boundaries, found, max_error_m, size_error_m]
+              properties:
+                boundaries:
+                  type: object
+                  additionalProperties:
+                    type: object
+                    additionalProperties: false
+                    required: [truth_m, estimate_m, error_m]
+                    properties:
+                      truth_m: { type: number }
+                      estimate_m: { type: [number, 'null'] }
+                      error_m: { type: [number, 'null'], minimum: 0 }
+                found: { type: integer, minimum: 0, maximum: 6 }
+                max_error_m: { type: [number, 'null'] }
+                size_error_m: { $ref: '#/components/schemas/PartialVec3' }
         timings_ms: { $ref: '#/components/schemas/Timings' }
+    RoomBoundary:
+      oneOf:
+        - type: 'null'
+        - type: object
+          additionalProperties: false
+          required: [offset_m, sources, materials, confidence]
+          properties:
+            offset_m: { type: number, description: Coordinate of the plane on its axis. }
+            sources: { type: array, items: { type: string, enum: [audio, vision] } }
+            materials: { type: array, items: { type: string } }
+            confidence: { type: number, minimum: 0, maximum: 1 }
+    PartialVec3:
+      type: array
+      minItems: 3
+      maxItems: 3
+      items: { type: [number, 'null'] }
+    Matrix3:
+      type: array
+      minItems: 3
+      maxItems: 3
+      items: { $ref: '#/components/schemas/Vec3' }
     SonarResult:
       type: object
       description: SPEC §4 sonar result; positions in the world frame of the view poses.

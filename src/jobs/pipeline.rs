@@ -136,6 +136,7 @@ impl Registry {
     /// The pipelines this build ships: only real reconstructions.
     pub fn shipped() -> Self {
         let mut registry = Self::default();
+        registry.register(Arc::new(crate::pipelines::room::RoomPipeline));
         registry.register(Arc::new(crate::pipelines::sonar::SonarPipeline));
         registry
     }

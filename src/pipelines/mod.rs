@@ -2,4 +2,5 @@
 //! calls of `core`, and the core's answers into the result JSON, the model and the artifacts.
 //! This is where the pure core meets the job context; nothing here does HTTP or SQL.
 
+pub mod room;
 pub mod sonar;

@@ -457,12 +457,13 @@ async fn the_shipped_build_refuses_kinds_it_cannot_run() {
     let registry = avrecon::jobs::Registry::shipped();
     assert!(registry.kinds().contains(&"sonar"));
     let limits = avrecon::config::Limits::default();
-    for kind in ["room", "test", "lidar"] {
+    assert!(registry.kinds().contains(&"room"));
+    for kind in ["test", "lidar"] {
         let manifest = json!({"kind": kind}).to_string();
         let problem = avrecon::jobs::intake::accept(&registry, manifest.as_bytes(), &[], &limits)
             .expect_err("refused");
         assert_eq!(problem.status, 422);
         assert_eq!(problem.errors[0].field, "/kind", "{problem:?}");
-        assert!(problem.detail.contains("this service runs: sonar"), "{problem:?}");
+        assert!(problem.detail.contains("this service runs: room, sonar"), "{problem:?}");
     }
 }

@@ -6,5 +6,6 @@ mod lifecycle;
 mod openapi;
 mod pipelines;
 mod restart;
+mod room_jobs;
 mod sonar_jobs;
 mod support;

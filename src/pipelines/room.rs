@@ -1,0 +1,517 @@
+//! The audio-only `room` kind: acoustic reflectors and the room box from microphone-array
+//! impulse responses (SPEC §3 room job, §4 room result; the audio-visual paper §3.3–3.4).
+//! Vision is not in this build: a manifest with a `vision` block is refused at validation.
+//!
+//! Stages: `read_audio` (one multichannel WAV, or one mono WAV per mic in mic order), or
+//! `deconvolve` (a `recording` per mic plus the `sweep`, by regularised spectral division),
+//! `preprocess` (zero-phase high-pass), `beamform` (super-directive energy map), `peaks` (picked
+//! arrivals; artifacts `energy_azimuth_time.png` with the peaks marked and
+//! `elevation_profiles.json`), `reflectors` (image sources → planes → the audio room), `export`
+//! (result JSON, `model.glb`).
+//!
+//! In an audio-only job the room frame is the array frame (SPEC §3): origin at the array
+//! centre, axes the array's, which the lab aligns with the walls; `array_rotation` is not applied.
+//! A boundary no reflector was found for is `null` in `room.boundaries`, and `null` in the
+//! matching coordinates of `room.min_m`, `max_m` and `size_m`.
+//!
+//! `elements` (eq. 7 of the layout paper): `[1, x_min, x_max, y_min, y_max, z_min, z_max,
+//! label, materials]` per plane, in the order of `planes`. Label index table: 0 = unknown (audio
+//! names nothing). The material mask is 0 (audio measures no materials).
+
+use serde_json::{Value, json};
+
+use crate::core::audio::beamformer::{
+    Beamformer, BeamformerParams, RenderParams, render_azimuth_time_png,
+};
+use crate::core::audio::deconvolve::{DeconvolutionMethod, DeconvolveParams, deconvolve};
+use crate::core::audio::filter::{HighPassParams, high_pass_zero_phase};
+use crate::core::audio::peaks::{PeakParams, PeakSet, TimeZero, pick_peaks};
+use crate::core::audio::reflectors::{
+    AudioRoom, Reflector, ReflectorParams, Setup, Side, audio_room, locate_reflectors,
+};
+use crate::core::audio::rir::Rir;
+use crate::core::export::glb::{NodeId, Rgba, SceneBuilder, Shape};
+use crate::core::formats::wav;
+use crate::jobs::manifest::room::{self as manifest, RoomManifest, TimeZero as ManifestTimeZero};
+use crate::jobs::manifest::{Truth, parse_typed};
+use crate::jobs::pipeline::{InputFile, JobContext, JobInputs, Pipeline, PipelineError, Upload};
+use crate::problem::{FieldError, Problem};
+
+/// What validation says to a manifest with vision in it.
+const NO_VISION: &str = "vision is not in this build yet; submit the audio block alone";
+
+/// Tunables of a room job, one struct per stage.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RoomParams {
+    /// Regularisation of the spectral division of `recording` by `sweep` (relative to the
+    /// sweep's peak power spectrum; default 1e-6).
+    pub deconvolution_epsilon: f64,
+    pub high_pass: HighPassParams,
+    pub beamformer: BeamformerParams,
+    pub peaks: PeakParams,
+    pub reflectors: ReflectorParams,
+    pub render: RenderParams,
+    /// Half the side of an object plane's patch around its reflection point, metres
+    /// (default 0.25).
+    pub object_patch_half_m: f64,
+    /// Extent of a boundary along an axis whose walls were not found, metres from the array
+    /// centre (default 1.0).
+    pub unknown_extent_m: f64,
+    /// Size of the reflector and sensor markers in the model, metres (default 0.05).
+    pub marker_m: f64,
+}
+
+impl Default for RoomParams {
+    fn default() -> Self {
+        Self {
+            deconvolution_epsilon: 1e-6,
+            high_pass: HighPassParams::default(),
+            beamformer: BeamformerParams::default(),
+            peaks: PeakParams::default(),
+            reflectors: ReflectorParams::default(),
+            render: RenderParams::default(),
+            object_patch_half_m: 0.25,
+            unknown_extent_m: 1.0,
+            marker_m: 0.05,
+        }
+    }
+}
+
+pub struct RoomPipeline;
+
+impl Pipeline for RoomPipeline {
+    fn kind(&self) -> &'static str {
+        "room"
+    }
+
+    fn validate(&self, upload: &Upload<'_>) -> Result<(), Problem> {
+        let has_vision = upload.manifest.get("vision").is_some_and(|v| !v.is_null());
+        let refusal = || FieldError::new("/vision", NO_VISION);
+        match manifest::validate(upload) {
+            Ok(_) if has_vision => Err(Problem::invalid_fields(vec![refusal()])),
+            Ok(_) => Ok(()),
+            Err(mut problem) if has_vision => {
+                problem.errors.push(refusal());
+                Err(problem)
+            }
+            Err(problem) => Err(problem),
+        }
+    }
+
+    fn run(&self, inputs: &JobInputs, ctx: &JobContext<'_>) -> Result<(), PipelineError> {
+        let m: RoomManifest = parse_typed(&inputs.manifest).map_err(PipelineError::Failed)?;
+        let audio = m.audio.as_ref().ok_or_else(|| {
+            PipelineError::failed("read_audio", "the manifest has no audio block")
+        })?;
+        let params = RoomParams::default();
+        let recorded = inputs.files_named("rir").next().is_none();
+        let first = if recorded { "deconvolve" } else { "read_audio" };
+        ctx.plan(&[
+            (first, 1.0),
+            ("preprocess", 1.0),
+            ("beamform", 6.0),
+            ("peaks", 2.0),
+            ("reflectors", 1.0),
+            ("export", 1.0),
+        ]);
+
+        ctx.stage(first)?;
+        let rir = read_rir(inputs, recorded, &params)?;
+        let mics = audio.array.positions_m();
+        if rir.channel_count() != mics.len() {
+            return Err(PipelineError::failed(
+                first,
+                format!(
+                    "{} channels for an array of {} microphones",
+                    rir.channel_count(),
+                    mics.len()
+                ),
+            ));
+        }
+
+        ctx.stage("preprocess")?;
+        let rir = high_pass_zero_phase(&rir, &params.high_pass)
+            .map_err(|e| PipelineError::failed("preprocess", e.to_string()))?;
+
+        ctx.stage("beamform")?;
+        let c = audio.speed_of_sound_mps();
+        let bf = Beamformer::new(&mics, rir.sample_rate_hz, c, &params.beamformer)
+            .map_err(|e| PipelineError::failed("beamform", e.to_string()))?;
+        let map = bf
+            .energy_map(&rir.channels)
+            .map_err(|e| PipelineError::failed("beamform", e.to_string()))?;
+
+        ctx.stage("peaks")?;
+        let source_m = audio.source_position_m.unwrap_or([0.0; 3]);
+        let time_zero = match audio.time_zero {
+            ManifestTimeZero::Emission => TimeZero::Emission { emission_s: 0.0 },
+            ManifestTimeZero::DirectPath => {
+                TimeZero::DirectPath { source_distance_m: norm(source_m), speed_of_sound_mps: c }
+            }
+        };
+        let peaks =
+            pick_peaks(&map, Some((&bf, rir.channels.as_slice())), time_zero, &params.peaks)
+                .map_err(|e| PipelineError::failed("peaks", e.to_string()))?;
+        let markers: Vec<(f64, f64)> = std::iter::once(&peaks.direct)
+            .chain(&peaks.reflections)
+            .map(|p| (p.azimuth_rad, p.arrival_s))
+            .collect();
+        let png = render_azimuth_time_png(&map.azimuth_time_slice(), &markers, &params.render)
+            .map_err(|e| PipelineError::failed("peaks", e.to_string()))?;
+        ctx.artifact("energy_azimuth_time.png", "image/png", png)?;
+        let profiles = elevation_profiles(&map, &peaks);
+        ctx.artifact("elevation_profiles.json", "application/json", to_json_bytes(&profiles)?)?;
+
+        ctx.stage("reflectors")?;
+        let setup = Setup { source_m, speed_of_sound_mps: c, array_height_m: audio.array_height_m };
+        let reflectors = locate_reflectors(&peaks.reflections, &setup, &params.reflectors)
+            .map_err(|e| PipelineError::failed("reflectors", e.to_string()))?;
+        let room = audio_room(&reflectors, &setup, &params.reflectors);
+
+        ctx.stage("export")?;
+        let layout = Layout::new(&room, &reflectors, &params);
+        let model = model(&layout, &reflectors, source_m, &params)
+            .map_err(|e| PipelineError::failed("export", e))?;
+        ctx.write_model(model)?;
+        let evaluation = m.truth.as_ref().and_then(|t| evaluate(t, &room));
+        ctx.write_result(result_json(&layout, &reflectors, source_m, evaluation))
+    }
+}
+
+fn to_json_bytes(value: &Value) -> Result<Vec<u8>, PipelineError> {
+    serde_json::to_vec_pretty(value)
+        .map_err(|e| PipelineError::Storage(format!("not serialisable: {e}")))
+}
+
+fn norm(p: [f64; 3]) -> f64 {
+    (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt()
+}
+
+/// Decode the channels of `files` (one multichannel file, or one mono file per mic).
+fn decode_channels(
+    files: &[&InputFile],
+    stage: &str,
+    name: &str,
+) -> Result<(u32, Vec<Vec<f64>>), PipelineError> {
+    let mut rate = None;
+    let mut channels = Vec::new();
+    for f in files {
+        let w = wav::decode(&f.data)
+            .map_err(|e| PipelineError::failed(stage, format!("{name}[{}]: {e}", f.index)))?;
+        if rate.is_some_and(|r| r != w.info.sample_rate_hz) {
+            return Err(PipelineError::failed(
+                stage,
+                format!("{name}[{}]: sample rate differs from the first file", f.index),
+            ));
+        }
+        rate = Some(w.info.sample_rate_hz);
+        channels.extend(w.channels);
+    }
+    let rate =
+        rate.ok_or_else(|| PipelineError::failed(stage, format!("no {name} part was uploaded")))?;
+    Ok((rate, channels))
+}
+
+fn read_rir(inputs: &JobInputs, recorded: bool, params: &RoomParams) -> Result<Rir, PipelineError> {
+    if !recorded {
+        let files: Vec<&InputFile> = inputs.files_named("rir").collect();
+        let (rate, channels) = decode_channels(&files, "read_audio", "rir")?;
+        return Rir::new(rate, channels)
+            .map_err(|e| PipelineError::failed("read_audio", e.to_string()));
+    }
+    let files: Vec<&InputFile> = inputs.files_named("recording").collect();
+    let (rate, recording) = decode_channels(&files, "deconvolve", "recording")?;
+    let sweeps: Vec<&InputFile> = inputs.files_named("sweep").collect();
+    let (_, sweep) = decode_channels(&sweeps, "deconvolve", "sweep")?;
+    let sweep = sweep
+        .into_iter()
+        .next()
+        .ok_or_else(|| PipelineError::failed("deconvolve", "the sweep has no channel"))?;
+    let dp = DeconvolveParams {
+        method: DeconvolutionMethod::Regularised { epsilon: params.deconvolution_epsilon },
+        output_len: None,
+    };
+    deconvolve(&recording, &sweep, rate, &dp)
+        .map_err(|e| PipelineError::failed("deconvolve", e.to_string()))
+}
+
+/// Per picked arrival (the direct sound first), the map's energy over elevation at its azimuth
+/// and time (the paper's Fig. 6).
+fn elevation_profiles(map: &crate::core::audio::beamformer::EnergyMap, peaks: &PeakSet) -> Value {
+    let rows: Vec<Value> = std::iter::once(&peaks.direct)
+        .chain(&peaks.reflections)
+        .enumerate()
+        .map(|(i, p)| {
+            let profile = map.elevation_profile(p.azimuth_rad, p.arrival_s);
+            json!({
+                "peak": i,
+                "direct": i == 0,
+                "toa_s": p.toa_s,
+                "azimuth_deg": p.azimuth_rad.to_degrees(),
+                "elevation_deg": p.elevation_rad.to_degrees(),
+                "elevations_deg": profile.iter().map(|(e, _)| e.to_degrees()).collect::<Vec<_>>(),
+                "energy": profile.iter().map(|(_, v)| f64::from(*v)).collect::<Vec<_>>(),
+            })
+        })
+        .collect();
+    json!({"peaks": rows})
+}
+
+/// One plane of the result: a boundary or an object plane, with its bounding box.
+struct PlaneOut {
+    axis: usize,
+    normal: [f64; 3],
+    offset_m: f64,
+    min_m: [f64; 3],
+    max_m: [f64; 3],
+    boundary: Option<Side>,
+    confidence: f64,
+    reflector: Option<usize>,
+}
+
+/// The room box (partly unknown) and every plane with its extent.
+struct Layout {
+    /// Per side (in [`Side::ALL`] order), the coordinate and confidence when found.
+    sides: [Option<(f64, f64)>; 6],
+    planes: Vec<PlaneOut>,
+}
+
+impl Layout {
+    fn new(room: &AudioRoom, reflectors: &[Reflector], params: &RoomParams) -> Self {
+        let confidence_of = |b: &crate::core::audio::reflectors::Boundary| {
+            // A floor placed from `array_height_m` alone is half trusted.
+            b.reflector.and_then(|i| reflectors.get(i)).map_or(0.5, |r| r.amplitude.clamp(0.0, 1.0))
+        };
+        let mut sides = [None; 6];
+        for side in Side::ALL {
+            if let Some(b) = room.boundary(side) {
+                sides[side as usize] = Some((b.offset_m, confidence_of(b)));
+            }
+        }
+        // Extent of the model along each axis: the found walls, else ± unknown_extent_m.
+        let span = |axis: usize| {
+            let lo = sides[2 * axis].map_or(-params.unknown_extent_m, |s| s.0);
+            let hi = sides[2 * axis + 1].map_or(params.unknown_extent_m, |s| s.0);
+            (lo.min(hi - 0.01), hi.max(lo + 0.01))
+        };
+        let spans = [span(0), span(1), span(2)];
+        let mut planes = Vec::new();
+        for side in Side::ALL {
+            let Some(b) = room.boundary(side) else { continue };
+            let axis = side.axis();
+            let (mut min_m, mut max_m) = ([0.0; 3], [0.0; 3]);
+            for a in 0..3 {
+                (min_m[a], max_m[a]) = if a == axis { (b.offset_m, b.offset_m) } else { spans[a] };
+            }
+            let mut normal = [0.0; 3];
+            normal[axis] = side.sign();
+            planes.push(PlaneOut {
+                axis,
+                normal,
+                offset_m: b.offset_m * side.sign(),
+                min_m,
+                max_m,
+                boundary: Some(side),
+                confidence: confidence_of(b),
+                reflector: b.reflector,
+            });
+        }
+        for &i in &room.object_planes {
+            let Some(r) = reflectors.get(i) else { continue };
+            let n = r.plane.normal;
+            let axis = (0..3).max_by(|&a, &b| n[a].abs().total_cmp(&n[b].abs())).unwrap_or(0);
+            let centre = r.point_m.unwrap_or(r.image_source_m);
+            let (mut min_m, mut max_m) = ([0.0; 3], [0.0; 3]);
+            for a in 0..3 {
+                if a == axis {
+                    (min_m[a], max_m[a]) = (centre[a], centre[a]);
+                } else {
+                    min_m[a] = (centre[a] - params.object_patch_half_m).max(spans[a].0);
+                    max_m[a] = (centre[a] + params.object_patch_half_m).min(spans[a].1);
+                }
+            }
+            planes.push(PlaneOut {
+                axis,
+                normal: n,
+                offset_m: r.plane.offset_m,
+                min_m,
+                max_m,
+                boundary: None,
+                confidence: r.amplitude.clamp(0.0, 1.0),
+                reflector: Some(i),
+            });
+        }
+        Self { sides, planes }
+    }
+}
+
+const AXES: [&str; 3] = ["x", "y", "z"];
+
+fn result_json(
+    layout: &Layout,
+    reflectors: &[Reflector],
+    source_m: [f64; 3],
+    evaluation: Option<Value>,
+) -> Value {
+    let coordinate = |side: Side| layout.sides[side as usize].map(|s| s.0);
+    let min_m: Vec<Option<f64>> =
+        [Side::NegX, Side::NegY, Side::NegZ].into_iter().map(coordinate).collect();
+    let max_m: Vec<Option<f64>> =
+        [Side::PosX, Side::PosY, Side::PosZ].into_iter().map(coordinate).collect();
+    let size_m: Vec<Option<f64>> =
+        min_m.iter().zip(&max_m).map(|(lo, hi)| Some((*hi)? - (*lo)?)).collect();
+    let mut boundaries = serde_json::Map::new();
+    for side in Side::ALL {
+        let b = layout.sides[side as usize].map(|(offset_m, confidence)| {
+            json!({"offset_m": offset_m, "sources": ["audio"], "materials": [], "confidence": confidence})
+        });
+        boundaries.insert(side.as_str().to_owned(), b.unwrap_or(Value::Null));
+    }
+    let planes: Vec<Value> = layout
+        .planes
+        .iter()
+        .enumerate()
+        .map(|(id, p)| {
+            json!({
+                "id": id,
+                "axis": AXES[p.axis],
+                "offset_m": p.offset_m,
+                "normal": p.normal,
+                "bounds_min_m": p.min_m,
+                "bounds_max_m": p.max_m,
+                "role": if p.boundary.is_some() { "boundary" } else { "object" },
+                "boundary": p.boundary.map(Side::as_str),
+                "reflector": p.reflector,
+                "label": null,
+                "materials": [],
+                "sources": ["audio"],
+                "confidence": p.confidence,
+            })
+        })
+        .collect();
+    let elements: Vec<Value> = layout
+        .planes
+        .iter()
+        .map(|p| {
+            json!([1, p.min_m[0], p.max_m[0], p.min_m[1], p.max_m[1], p.min_m[2], p.max_m[2], 0, 0])
+        })
+        .collect();
+    let reflectors: Vec<Value> = reflectors
+        .iter()
+        .map(|r| serde_json::to_value(r.record()).unwrap_or(Value::Null))
+        .collect();
+    json!({
+        "frame": {"origin": "array_centre", "room_from_array_rotation": [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]},
+        "room": {"min_m": min_m, "max_m": max_m, "size_m": size_m, "boundaries": boundaries},
+        "planes": planes,
+        "cuboids": [],
+        "reflectors": reflectors,
+        "elements": elements,
+        "sensors": {"array_centre_m": [0.0, 0.0, 0.0], "source_m": source_m, "top_camera_m": null, "bottom_camera_m": null},
+        "evaluation": evaluation,
+    })
+}
+
+/// Per boundary: truth, estimate and error; per axis the room-size error. `None` without a
+/// truth room.
+fn evaluate(truth: &Truth, room: &AudioRoom) -> Option<Value> {
+    let t = truth.room.as_ref()?;
+    let truth_of =
+        |side: Side| if side.sign() < 0.0 { t.min_m[side.axis()] } else { t.max_m[side.axis()] };
+    let mut boundaries = serde_json::Map::new();
+    let mut errors = Vec::new();
+    for side in Side::ALL {
+        let estimate = room.boundary(side).map(|b| b.offset_m);
+        let error = estimate.map(|e| (e - truth_of(side)).abs());
+        errors.extend(error);
+        boundaries.insert(
+            side.as_str().to_owned(),
+            json!({"truth_m": truth_of(side), "estimate_m": estimate, "error_m": error}),
+        );
+    }
+    let size_error: Vec<Option<f64>> = (0..3)
+        .map(|a| {
+            let lo = room.boundary(Side::ALL[2 * a])?.offset_m;
+            let hi = room.boundary(Side::ALL[2 * a + 1])?.offset_m;
+            Some(((hi - lo) - (t.max_m[a] - t.min_m[a])).abs())
+        })
+        .collect();
+    Some(json!({
+        "boundaries": boundaries,
+        "found": errors.len(),
+        "max_error_m": errors.iter().copied().reduce(f64::max),
+        "size_error_m": size_error,
+    }))
+}
+
+fn model(
+    layout: &Layout,
+    reflectors: &[Reflector],
+    source_m: [f64; 3],
+    params: &RoomParams,
+) -> Result<Vec<u8>, String> {
+    let err = |e: crate::core::export::glb::GlbError| e.to_string();
+    let mut scene = SceneBuilder::new();
+    for (id, p) in layout.planes.iter().enumerate() {
+        let (b, c) = ((p.axis + 1) % 3, (p.axis + 2) % 3);
+        let corner = |ub: f64, uc: f64| {
+            let mut q = [0.0; 3];
+            q[p.axis] = p.min_m[p.axis];
+            q[b] = ub;
+            q[c] = uc;
+            q
+        };
+        let mut corners = [
+            corner(p.min_m[b], p.min_m[c]),
+            corner(p.max_m[b], p.min_m[c]),
+            corner(p.max_m[b], p.max_m[c]),
+            corner(p.min_m[b], p.max_m[c]),
+        ];
+        let extras = json!({"id": id, "axis": AXES[p.axis], "offset_m": p.offset_m, "normal": p.normal,
+                            "confidence": p.confidence, "reflector": p.reflector});
+        let (name, colour, double_sided) = match p.boundary {
+            Some(side) => {
+                // Corners run counter-clockwise about +axis; a + side faces the room from −axis.
+                if side.sign() > 0.0 {
+                    corners.reverse();
+                }
+                (format!("boundary:{}", side.as_str()), Rgba::from_srgb_hex(0xB8_C4_D6), false)
+            }
+            None => (format!("plane:{id}"), Rgba::from_srgb_hex(0xE0_A4_58), true),
+        };
+        scene
+            .add(
+                NodeId::ROOT,
+                &name,
+                Shape::Quad { corners_m: corners, double_sided },
+                colour,
+                extras,
+            )
+            .map_err(err)?;
+    }
+    for (i, r) in reflectors.iter().enumerate() {
+        let Some(point) = r.point_m else { continue };
+        let colour = if r.accepted { 0xE8_4A_27 } else { 0x80_80_80 };
+        scene
+            .add(
+                NodeId::ROOT,
+                &format!("reflector:{i}"),
+                Shape::Marker { centre_m: point, size_m: params.marker_m },
+                Rgba::from_srgb_hex(colour),
+                serde_json::to_value(r.record()).map_err(|e| e.to_string())?,
+            )
+            .map_err(err)?;
+    }
+    for (name, at) in [("sensor:array", [0.0; 3]), ("sensor:source", source_m)] {
+        scene
+            .add(
+                NodeId::ROOT,
+                name,
+                Shape::Marker { centre_m: at, size_m: 2.0 * params.marker_m },
+                Rgba::from_srgb_hex(0x3A_7B_D5),
+                json!({"position_m": at}),
+            )
+            .map_err(err)?;
+    }
+    scene.to_glb().map_err(err)
+}

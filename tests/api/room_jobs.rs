@@ -1,0 +1,99 @@
+//! The audio-only `room` kind end to end through the API: the paper's UR2 room rendered by our
+//! image-source simulator (`examples/room-audio-ur2`), uploaded, reconstructed and checked
+//! against its truth; its model checked by the Khronos validator; vision refused by name.
+
+use serde_json::{Value, json};
+
+use avrecon::cli::synth::room_files;
+use avrecon::synth::room_audio::RoomAudioScene;
+
+use super::support::{TestApp, assert_problem, assert_schema, form, validate_glb};
+
+fn example(name: &str) -> Vec<(String, Vec<u8>)> {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("examples")
+        .join(name)
+        .join("scene.json");
+    let text = std::fs::read_to_string(&path).expect("example scene");
+    let scene: RoomAudioScene = serde_json::from_str(&text).expect("scene parses");
+    room_files(&scene).expect("renders")
+}
+
+fn file<'f>(files: &'f [(String, Vec<u8>)], name: &str) -> &'f [u8] {
+    files.iter().find(|(n, _)| n == name).map(|(_, b)| b.as_slice()).expect(name)
+}
+
+#[tokio::test]
+async fn the_papers_ur2_room_is_measured_from_its_impulse_responses() {
+    let files = example("room-audio-ur2");
+    let manifest = String::from_utf8_lossy(file(&files, "manifest.json")).into_owned();
+    let truth: Value = serde_json::from_slice(file(&files, "truth.json")).expect("truth");
+    let app = TestApp::spawn(0).await;
+    let job = app.submit(form(&manifest, &[("rir", file(&files, "rir.wav").to_vec())])).await;
+    let id = job["id"].as_str().expect("id").to_owned();
+    app.drain().await;
+    let job = app.get_json(&format!("/v1/jobs/{id}")).await;
+    assert_eq!(job["status"], "succeeded", "{job}");
+    assert_eq!(job["progress"], 1.0);
+    let result = app.get_json(&format!("/v1/jobs/{id}/result")).await;
+    assert_schema(&result, "RoomResult");
+    for stage in ["read_audio", "preprocess", "beamform", "peaks", "reflectors", "export"] {
+        assert!(result["timings_ms"][stage].is_u64(), "stage {stage} timed: {result}");
+    }
+    let evaluation = &result["evaluation"];
+    eprintln!("UR2, audio only: {evaluation:#}");
+    // Tolerance: every boundary within 1 cm of the truth (measured: ≤ 1 mm on this scene; issue
+    // 4 asks 2 cm). The floor here comes from array_height_m: the table shadows the floor's
+    // first-order reflection at every mic.
+    assert_eq!(evaluation["found"], 6, "{evaluation}");
+    for side in ["-x", "+x", "-y", "+y", "-z", "+z"] {
+        let b = &evaluation["boundaries"][side];
+        let want = truth["room"][if side.starts_with('-') { "min_m" } else { "max_m" }]
+            [usize::from(side.as_bytes()[1] - b'x')]
+        .as_f64()
+        .expect("truth");
+        assert_eq!(b["truth_m"].as_f64(), Some(want), "{b}");
+        assert!(b["error_m"].as_f64().is_some_and(|e| e <= 0.01), "{side}: {b}");
+        assert_eq!(result["room"]["boundaries"][side]["sources"], json!(["audio"]));
+    }
+    // No phantom boundary: every plane of the result is one of the six walls.
+    let planes = result["planes"].as_array().expect("planes");
+    assert_eq!(planes.iter().filter(|p| p["role"] == "boundary").count(), 6, "{planes:?}");
+    assert_eq!(result["elements"].as_array().map(Vec::len), Some(planes.len()));
+    // Higher-order echoes are reported, not built.
+    let reflectors = result["reflectors"].as_array().expect("reflectors");
+    assert!(reflectors.iter().any(|r| r["reason"] == "second_order"), "{reflectors:?}");
+    let artifacts = app.get_json(&format!("/v1/jobs/{id}/artifacts")).await;
+    let names: Vec<&str> =
+        artifacts.as_array().expect("list").iter().filter_map(|a| a["name"].as_str()).collect();
+    for name in ["energy_azimuth_time.png", "elevation_profiles.json", "model.glb", "result.json"] {
+        assert!(names.contains(&name), "{names:?}");
+    }
+    let glb =
+        app.get(&format!("/v1/jobs/{id}/model.glb")).await.bytes().await.expect("glb").to_vec();
+    let json_len = u32::from_le_bytes([glb[12], glb[13], glb[14], glb[15]]) as usize;
+    let doc: Value = serde_json::from_slice(&glb[20..20 + json_len]).expect("glTF JSON");
+    let nodes: Vec<&str> =
+        doc["nodes"].as_array().expect("nodes").iter().filter_map(|n| n["name"].as_str()).collect();
+    for name in ["boundary:-x", "boundary:+z", "sensor:array", "sensor:source", "reflector:0"] {
+        assert!(nodes.contains(&name), "{name} in {nodes:?}");
+    }
+    if let Some(report) = validate_glb(&glb) {
+        assert_eq!(report["numErrors"], 0, "{report}");
+    }
+    app.stop().await;
+}
+
+#[tokio::test]
+async fn a_room_job_with_vision_is_refused_naming_vision() {
+    let files = example("room-audio-ur2");
+    let mut manifest: Value = serde_json::from_slice(file(&files, "manifest.json")).expect("json");
+    manifest["vision"] = json!({"baseline_m": 0.2});
+    let app = TestApp::spawn(0).await;
+    let response = app
+        .post_job(form(&manifest.to_string(), &[("rir", file(&files, "rir.wav").to_vec())]))
+        .await;
+    let body = assert_problem(response, 422, "/vision").await;
+    assert!(body.to_string().contains("not in this build"), "{body}");
+    app.stop().await;
+}
