@@ -97,3 +97,69 @@ async fn a_room_job_with_vision_is_refused_naming_vision() {
     assert!(body.to_string().contains("not in this build"), "{body}");
     app.stop().await;
 }
+
+/// Submit `parts` with `manifest`, drain, and return the result of the succeeded job.
+async fn result_of(app: &TestApp, manifest: &str, parts: &[(&str, Vec<u8>)]) -> Value {
+    let job = app.submit(form(manifest, parts)).await;
+    let id = job["id"].as_str().expect("id").to_owned();
+    app.drain().await;
+    let job = app.get_json(&format!("/v1/jobs/{id}")).await;
+    assert_eq!(job["status"], "succeeded", "{job}");
+    let result = app.get_json(&format!("/v1/jobs/{id}/result")).await;
+    assert_schema(&result, "RoomResult");
+    result
+}
+
+#[tokio::test]
+async fn mono_files_and_a_sweep_recording_give_the_same_room() {
+    use avrecon::core::formats::wav::{self, SampleFormat};
+    use avrecon::synth::room_audio::{SweepRecordingParams, render_sweep_recording};
+
+    let files = example("room-audio-ur2");
+    let manifest = String::from_utf8_lossy(file(&files, "manifest.json")).into_owned();
+    let rir = wav::decode(file(&files, "rir.wav")).expect("wav");
+    let fs = rir.info.sample_rate_hz;
+    let app = TestApp::spawn(0).await;
+
+    // One mono 64-bit float file per mic, in mic order.
+    let mono: Vec<(&str, Vec<u8>)> = rir
+        .channels
+        .iter()
+        .map(|c| {
+            (
+                "rir",
+                wav::encode(std::slice::from_ref(c), fs, SampleFormat::F64, false).expect("wav"),
+            )
+        })
+        .collect();
+    let result = result_of(&app, &manifest, &mono).await;
+    assert_eq!(result["evaluation"]["found"], 6, "{}", result["evaluation"]);
+    assert!(result["evaluation"]["max_error_m"].as_f64().is_some_and(|e| e <= 0.01));
+
+    // The same room measured with a 0.2 s sweep and deconvolved by the service.
+    let params = SweepRecordingParams {
+        sweep: avrecon::core::audio::deconvolve::SweepParams {
+            duration_s: 0.2,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let rec = render_sweep_recording(&rir.channels, fs, &params).expect("recording");
+    let peak = rec.recording.iter().flatten().fold(0.0_f64, |m, v| m.max(v.abs())).max(1e-12);
+    let scaled: Vec<Vec<f64>> =
+        rec.recording.iter().map(|c| c.iter().map(|v| v / peak * 0.9).collect()).collect();
+    let parts = [
+        ("recording", wav::encode(&scaled, fs, SampleFormat::F32, true).expect("wav")),
+        (
+            "sweep",
+            wav::encode(std::slice::from_ref(&rec.sweep), fs, SampleFormat::F32, false)
+                .expect("wav"),
+        ),
+    ];
+    let result = result_of(&app, &manifest, &parts).await;
+    eprintln!("UR2 from a sweep recording: {}", result["evaluation"]);
+    assert!(result["timings_ms"]["deconvolve"].is_u64(), "{result}");
+    assert_eq!(result["evaluation"]["found"], 6, "{}", result["evaluation"]);
+    assert!(result["evaluation"]["max_error_m"].as_f64().is_some_and(|e| e <= 0.01));
+    app.stop().await;
+}
