@@ -1,6 +1,7 @@
 //! The audio-only `room` kind: acoustic reflectors and the room box from microphone-array
 //! impulse responses (SPEC §3 room job, §4 room result; the audio-visual paper §3.3–3.4).
-//! Vision is not in this build: a manifest with a `vision` block is refused at validation.
+//! Vision is not in this build: a manifest with a `vision` block, or an upload with `top` or
+//! `bottom` images, is refused at validation naming `/vision`.
 //!
 //! Stages: `read_audio` (one multichannel WAV, or one mono WAV per mic in mic order), or
 //! `deconvolve` (a `recording` per mic plus the `sweep`, by regularised spectral division),
@@ -21,13 +22,13 @@
 use serde_json::{Value, json};
 
 use crate::core::audio::beamformer::{
-    Beamformer, BeamformerParams, RenderParams, render_azimuth_time_png,
+    Beamformer, BeamformerParams, EnergyMap, RenderParams, render_azimuth_time_png,
 };
 use crate::core::audio::deconvolve::{DeconvolutionMethod, DeconvolveParams, deconvolve};
 use crate::core::audio::filter::{HighPassParams, high_pass_zero_phase};
 use crate::core::audio::peaks::{PeakParams, PeakSet, TimeZero, pick_peaks};
 use crate::core::audio::reflectors::{
-    AudioRoom, Reflector, ReflectorParams, Setup, Side, audio_room, locate_reflectors,
+    AudioRoom, Boundary, Reflector, ReflectorParams, Setup, Side, audio_room, locate_reflectors,
 };
 use crate::core::audio::rir::Rir;
 use crate::core::export::glb::{NodeId, Rgba, SceneBuilder, Shape};
@@ -85,7 +86,8 @@ impl Pipeline for RoomPipeline {
     }
 
     fn validate(&self, upload: &Upload<'_>) -> Result<(), Problem> {
-        let has_vision = upload.manifest.get("vision").is_some_and(|v| !v.is_null());
+        let has_vision = upload.manifest.get("vision").is_some_and(|v| !v.is_null())
+            || upload.parts.iter().any(|p| p.part == "top" || p.part == "bottom");
         let refusal = || FieldError::new("/vision", NO_VISION);
         match manifest::validate(upload) {
             Ok(_) if has_vision => Err(Problem::invalid_fields(vec![refusal()])),
@@ -237,7 +239,7 @@ fn read_rir(inputs: &JobInputs, recorded: bool, params: &RoomParams) -> Result<R
 
 /// Per picked arrival (the direct sound first), the map's energy over elevation at its azimuth
 /// and time (the paper's Fig. 6).
-fn elevation_profiles(map: &crate::core::audio::beamformer::EnergyMap, peaks: &PeakSet) -> Value {
+fn elevation_profiles(map: &EnergyMap, peaks: &PeakSet) -> Value {
     let rows: Vec<Value> = std::iter::once(&peaks.direct)
         .chain(&peaks.reflections)
         .enumerate()
@@ -278,7 +280,7 @@ struct Layout {
 
 impl Layout {
     fn new(room: &AudioRoom, reflectors: &[Reflector], params: &RoomParams) -> Self {
-        let confidence_of = |b: &crate::core::audio::reflectors::Boundary| {
+        let confidence_of = |b: &Boundary| {
             // A floor placed from `array_height_m` alone is half trusted.
             b.reflector.and_then(|i| reflectors.get(i)).map_or(0.5, |r| r.amplitude.clamp(0.0, 1.0))
         };
