@@ -244,6 +244,10 @@ async fn malformed_requests_are_refused_and_other_jobs_survive() {
     )
     .await;
     expect(&app, &audio, &[("rir", png(64, 32))], 422, "rir").await;
+    let low_rate =
+        wav::encode(&vec![vec![0.1; 800]; 4], 8_000, SampleFormat::I16, true).expect("wav");
+    let body = expect(&app, &audio, &[("rir", low_rate)], 422, "rir").await;
+    assert!(body.to_string().contains("16 kHz"), "{body}");
     let mut absurd = wav_bytes(1, 10, SampleFormat::I16);
     absurd[22..24].copy_from_slice(&u16::MAX.to_le_bytes());
     expect(&app, &audio, &[("rir", absurd)], 422, "rir").await;

@@ -417,11 +417,11 @@ fn check_wavs(
                 ),
             );
         }
-        if info.sample_rate_hz < 8_000 {
+        if info.sample_rate_hz < 16_000 {
             errors.add(
                 &label,
                 format!(
-                    "a sample rate of {} Hz is too low for reflection analysis (need ≥ 8 kHz)",
+                    "a sample rate of {} Hz is too low for reflection analysis (need ≥ 16 kHz)",
                     info.sample_rate_hz
                 ),
             );
