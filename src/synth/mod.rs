@@ -1,5 +1,6 @@
 //! Seeded scene renderers and simulators: each returns a capture (the files a lab would upload)
 //! together with the truth it was rendered from (SPEC §5).
 
+pub mod rng;
 pub mod room_audio;
 pub mod sonar;

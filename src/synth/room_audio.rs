@@ -68,6 +68,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::core::audio::deconvolve::{self, DeconvolveError, SweepParams};
 use crate::core::geometry::{Pose, PoseError};
+use crate::synth::rng::Rng;
 
 const PI: f64 = std::f64::consts::PI;
 
@@ -1212,59 +1213,7 @@ pub fn paper_scene(room: PaperRoom, mics_in_array_m: Vec<[f64; 3]>) -> RoomAudio
 // ---------------------------------------------------------------------------------------------
 // Random numbers
 
-/// xoshiro256++ seeded through SplitMix64, with independent streams per key.
-struct Rng {
-    s: [u64; 4],
-    spare: Option<f64>,
-}
-
-fn splitmix64(state: &mut u64) -> u64 {
-    *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    let mut z = *state;
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
-impl Rng {
-    fn stream(seed: u64, key: &[u64]) -> Self {
-        let mut state = seed;
-        for &k in key {
-            state = splitmix64(&mut state) ^ k.wrapping_mul(0xA24B_AED4_963E_E407);
-        }
-        let s = [0; 4].map(|_| splitmix64(&mut state));
-        Self { s, spare: None }
-    }
-
-    fn next_u64(&mut self) -> u64 {
-        let s = &mut self.s;
-        let out = s[0].wrapping_add(s[3]).rotate_left(23).wrapping_add(s[0]);
-        let t = s[1] << 17;
-        s[2] ^= s[0];
-        s[3] ^= s[1];
-        s[1] ^= s[2];
-        s[0] ^= s[3];
-        s[2] ^= t;
-        s[3] = s[3].rotate_left(45);
-        out
-    }
-
-    /// Uniform in `(0, 1]`.
-    fn uniform_open(&mut self) -> f64 {
-        ((self.next_u64() >> 11) + 1) as f64 / (1u64 << 53) as f64
-    }
-
-    /// Standard normal by Box–Muller, both values of each pair used.
-    fn normal(&mut self) -> f64 {
-        if let Some(v) = self.spare.take() {
-            return v;
-        }
-        let r = (-2.0 * self.uniform_open().ln()).sqrt();
-        let phi = 2.0 * PI * self.uniform_open();
-        self.spare = Some(r * phi.sin());
-        r * phi.cos()
-    }
-}
+// The generator is the simulators' shared one: `crate::synth::rng::Rng`.
 
 #[cfg(test)]
 mod tests {

@@ -78,7 +78,6 @@
 //! the object edges between them, and where each lands in each frame (fractional row and
 //! column per [`SonarGeometry`], without occlusion test).
 
-mod noise;
 mod raycast;
 mod scene;
 mod shapes;
@@ -95,7 +94,7 @@ pub use scene::{
 
 use crate::core::geometry::{Pose, pose::rotation_from_ypr_deg};
 use crate::core::sonar::{PolarImage, SonarGeometry, Spherical};
-use noise::Rng;
+use crate::synth::rng::Rng;
 use raycast::{Tracer, Triangle};
 use shapes::Shape;
 

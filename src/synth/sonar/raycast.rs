@@ -227,7 +227,7 @@ fn slab(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::synth::sonar::noise::Rng;
+    use crate::synth::rng::Rng;
 
     #[test]
     fn bvh_agrees_with_brute_force_on_random_triangles() {

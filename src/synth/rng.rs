@@ -1,4 +1,4 @@
-//! Seeded random numbers for the simulator: a xoshiro256++ generator seeded through SplitMix64
+//! Seeded random numbers for the simulators (sonar frames, room impulse responses): a xoshiro256++ generator seeded through SplitMix64
 //! (own code, no dependency), with the few distributions the renderer needs — uniform, normal
 //! (Box–Muller), unit-mean gamma speckle (Marsaglia–Tsang) and Rayleigh. Independent streams
 //! are derived from `(seed, stream key…)`, so results never depend on thread scheduling.
@@ -51,7 +51,7 @@ impl Rng {
     }
 
     /// Uniform in `(0, 1]`, safe to take the logarithm of.
-    fn uniform_open(&mut self) -> f64 {
+    pub fn uniform_open(&mut self) -> f64 {
         1.0 - self.uniform()
     }
 
