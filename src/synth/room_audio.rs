@@ -271,44 +271,7 @@ impl Default for RenderParams {
 // Output
 
 /// A wall of the room or a face of a box, named by its outward axis direction.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-pub enum Face {
-    #[serde(rename = "-x")]
-    NegX,
-    #[serde(rename = "+x")]
-    PosX,
-    #[serde(rename = "-y")]
-    NegY,
-    #[serde(rename = "+y")]
-    PosY,
-    #[serde(rename = "-z")]
-    NegZ,
-    #[serde(rename = "+z")]
-    PosZ,
-}
-
-impl Face {
-    pub const ALL: [Face; 6] =
-        [Face::NegX, Face::PosX, Face::NegY, Face::PosY, Face::NegZ, Face::PosZ];
-
-    /// 0, 1, 2 for x, y, z.
-    pub fn axis(self) -> usize {
-        match self {
-            Face::NegX | Face::PosX => 0,
-            Face::NegY | Face::PosY => 1,
-            Face::NegZ | Face::PosZ => 2,
-        }
-    }
-
-    /// Whether this is the face at the larger coordinate.
-    pub fn is_max(self) -> bool {
-        matches!(self, Face::PosX | Face::PosY | Face::PosZ)
-    }
-
-    fn of(axis: usize, is_max: bool) -> Face {
-        Face::ALL[2 * axis.min(2) + usize::from(is_max)]
-    }
-}
+pub use crate::core::geometry::Side as Face;
 
 /// The surface a reflection happened on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]

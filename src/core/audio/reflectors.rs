@@ -486,38 +486,7 @@ fn resolve_sign(
     }
 }
 
-/// A side of the room box.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-pub enum Side {
-    #[serde(rename = "-x")]
-    NegX,
-    #[serde(rename = "+x")]
-    PosX,
-    #[serde(rename = "-y")]
-    NegY,
-    #[serde(rename = "+y")]
-    PosY,
-    #[serde(rename = "-z")]
-    NegZ,
-    #[serde(rename = "+z")]
-    PosZ,
-}
-
-impl Side {
-    pub const ALL: [Side; 6] =
-        [Side::NegX, Side::PosX, Side::NegY, Side::PosY, Side::NegZ, Side::PosZ];
-    pub fn as_str(self) -> &'static str {
-        ["-x", "+x", "-y", "+y", "-z", "+z"][self as usize]
-    }
-    /// 0, 1, 2 for x, y, z.
-    pub fn axis(self) -> usize {
-        self as usize / 2
-    }
-    /// −1 or +1.
-    pub fn sign(self) -> f64 {
-        if (self as usize).is_multiple_of(2) { -1.0 } else { 1.0 }
-    }
-}
+pub use crate::core::geometry::Side;
 
 /// One wall, floor or ceiling.
 #[derive(Debug, Clone, Copy, PartialEq)]

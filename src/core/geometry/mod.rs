@@ -4,5 +4,7 @@
 //! and points `p_in_a`. Nothing here knows about images, sound or sonar.
 
 pub mod pose;
+pub mod side;
 
 pub use pose::{Pose, PoseError};
+pub use side::Side;
