@@ -14,14 +14,24 @@ info:
     `invalid-input`, `malformed-manifest`, `malformed-multipart`, `bad-request`, `too-large`,
     `unsupported-media-type`, `idempotency-key-reused`, `queue-full`, `not-found`,
     `method-not-allowed`, `job-not-succeeded`, `job-final`, `range-not-satisfiable`, `not-ready`,
-    `internal`; in a failed job's `error` also `reconstruction-failed`, `pipeline-panic`,
+    `unauthorized`, `too-many-uploads`, `upload-timeout`, `insufficient-storage`, `internal`; in a failed job's `error` also `reconstruction-failed`, `pipeline-panic`,
     `worker-lost`, `no-result`, `storage`, `kind-unavailable`.
 
     Frames and units are those of SPEC §1: right-handed, metres, degrees only in fields named `*_deg`.
+
+    Auth is optional (`AVRECON_TOKENS`, a file of `name:secret` lines). With it on, every `/v1`
+    call needs `Authorization: Bearer <secret>` and answers 401 without a known token; each token
+    sees and touches only the jobs it created (another token's job is a 404). `/metrics` needs a
+    token unless `AVRECON_METRICS_PUBLIC=true`; `/healthz` and `/readyz` are open unless
+    `AVRECON_HEALTH_PUBLIC=false`; `/`, its static files and this document are always open.
+    CORS is off unless `AVRECON_CORS_ORIGINS` lists origins.
   license:
     name: MIT
 servers:
   - url: http://127.0.0.1:8080
+security:
+  - {}
+  - bearer: []
 tags:
   - name: jobs
   - name: outputs
@@ -81,11 +91,24 @@ paths:
             application/json:
               schema: { $ref: '#/components/schemas/Job' }
         '400': { $ref: '#/components/responses/Problem' }
+        '401': { $ref: '#/components/responses/Unauthorized' }
+        '408':
+          description: The upload stalled (nothing for `upload_stall_seconds`) or took longer than `upload_timeout_seconds`.
+          content:
+            application/problem+json:
+              schema: { $ref: '#/components/schemas/Problem' }
         '413': { $ref: '#/components/responses/Problem' }
         '415': { $ref: '#/components/responses/Problem' }
         '422': { $ref: '#/components/responses/Problem' }
         '429':
-          description: The queue is full.
+          description: The queue is full (`queue-full`) or `max_concurrent_uploads` uploads are being received (`too-many-uploads`).
+          headers:
+            Retry-After: { description: Seconds to wait., schema: { type: integer } }
+          content:
+            application/problem+json:
+              schema: { $ref: '#/components/schemas/Problem' }
+        '507':
+          description: The data folder's disk has less free space than `min_free_bytes`; nothing was stored.
           headers:
             Retry-After: { description: Seconds to wait., schema: { type: integer } }
           content:
@@ -352,9 +375,21 @@ components:
     ETag:
       description: Quoted SHA-256 (hex) of the bytes.
       schema: { type: string }
+  securitySchemes:
+    bearer:
+      type: http
+      scheme: bearer
+      description: Only when the service runs with `AVRECON_TOKENS`.
   responses:
     Problem:
       description: An RFC 9457 problem.
+      content:
+        application/problem+json:
+          schema: { $ref: '#/components/schemas/Problem' }
+    Unauthorized:
+      description: Auth is on and the request carries no known bearer token.
+      headers:
+        WWW-Authenticate: { schema: { type: string } }
       content:
         application/problem+json:
           schema: { $ref: '#/components/schemas/Problem' }
@@ -435,7 +470,7 @@ components:
     Limits:
       type: object
       additionalProperties: false
-      required: [max_upload_bytes, max_part_bytes, max_manifest_bytes, max_parts, max_image_pixels, max_channels, max_rir_seconds, max_queue, lease_seconds, max_attempts]
+      required: [max_upload_bytes, max_part_bytes, max_manifest_bytes, max_parts, max_image_pixels, max_channels, max_rir_seconds, max_queue, lease_seconds, max_attempts, max_concurrent_uploads, upload_stall_seconds, upload_timeout_seconds, min_free_bytes, job_ttl_seconds]
       properties:
         max_upload_bytes: { type: integer, description: 'AVRECON_MAX_UPLOAD_BYTES / --max-upload-bytes' }
         max_part_bytes: { type: integer, description: 'AVRECON_MAX_PART_BYTES' }
@@ -447,6 +482,11 @@ components:
         max_queue: { type: integer, description: 'AVRECON_MAX_QUEUE' }
         lease_seconds: { type: integer, description: 'AVRECON_LEASE_SECONDS' }
         max_attempts: { type: integer, description: 'AVRECON_MAX_ATTEMPTS' }
+        max_concurrent_uploads: { type: integer, description: 'AVRECON_MAX_CONCURRENT_UPLOADS: uploads received at once; more answer 429.' }
+        upload_stall_seconds: { type: integer, description: 'AVRECON_UPLOAD_STALL_SECONDS: an upload silent this long answers 408.' }
+        upload_timeout_seconds: { type: integer, description: 'AVRECON_UPLOAD_TIMEOUT_SECONDS: the longest an upload may take.' }
+        min_free_bytes: { type: integer, description: 'AVRECON_MIN_FREE_BYTES: below this much free disk, new jobs answer 507.' }
+        job_ttl_seconds: { type: integer, description: 'AVRECON_JOB_TTL_SECONDS: finished jobs are deleted this long after they finish (0 = never).' }
     Info:
       type: object
       additionalProperties: false

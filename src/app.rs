@@ -64,7 +64,8 @@ pub async fn build(config: Config, registry: Registry) -> anyhow::Result<App> {
     let upload_dir = config.data_dir.join("uploads");
     // Uploads of a previous process that stopped mid-request are garbage now.
     let _ = std::fs::remove_dir_all(&upload_dir);
-    let state = AppState { service, config: Arc::new(config), upload_dir };
+    let uploads = Arc::new(tokio::sync::Semaphore::new(config.limits.max_concurrent_uploads));
+    let state = AppState { service, config: Arc::new(config), upload_dir, uploads };
     Ok(App { listener, state, _lock: lock })
 }
 
@@ -93,6 +94,7 @@ impl App {
         let pool = (service.workers > 0)
             .then(|| WorkerPool::start(service.clone(), tokio::runtime::Handle::current()));
         let reaper = tokio::spawn(worker::reap_expired_leases(service.clone()));
+        let expiry = tokio::spawn(worker::expire_finished_jobs(service.clone()));
         let router = http::router(self.state);
         let (stop_tx, mut stop_rx) = tokio::sync::watch::channel(false);
         let server = axum::serve(self.listener, router).with_graceful_shutdown(async move {
@@ -107,6 +109,7 @@ impl App {
             } => tracing::info!("closing connections still open after the grace period"),
         }
         reaper.abort();
+        expiry.abort();
         if let Some(pool) = pool {
             pool.shutdown(SHUTDOWN_GRACE).await;
         }

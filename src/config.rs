@@ -4,9 +4,13 @@
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::time::Duration;
 
+use axum::http::HeaderValue;
 use serde::Serialize;
+
+use crate::http::auth::Tokens;
 
 /// Flags of `avrecon serve` (and of a bare `avrecon`).
 #[derive(Debug, Clone, clap::Args)]
@@ -20,9 +24,19 @@ pub struct ServeArgs {
     /// Reconstruction worker threads (default: the number of cores).
     #[arg(long, env = "AVRECON_WORKERS")]
     pub workers: Option<usize>,
-    /// File of bearer tokens (not supported yet: the service refuses to start with it set).
+    /// File of bearer tokens, one `name:secret` or `name:sha256:<hex>` per line. With it set,
+    /// every `/v1` call needs `Authorization: Bearer <secret>` and sees only its own jobs.
     #[arg(long, env = "AVRECON_TOKENS")]
     pub tokens: Option<PathBuf>,
+    /// With auth on, serve `/metrics` without a token.
+    #[arg(long, env = "AVRECON_METRICS_PUBLIC", default_value_t = false, action = clap::ArgAction::Set)]
+    pub metrics_public: bool,
+    /// With auth on, serve `/healthz` and `/readyz` without a token.
+    #[arg(long, env = "AVRECON_HEALTH_PUBLIC", default_value_t = true, action = clap::ArgAction::Set)]
+    pub health_public: bool,
+    /// Origins allowed to call the API from a browser (CORS), comma-separated; none by default.
+    #[arg(long, env = "AVRECON_CORS_ORIGINS", value_delimiter = ',')]
+    pub cors_origins: Vec<String>,
     #[command(flatten)]
     pub limits: LimitArgs,
 }
@@ -60,6 +74,21 @@ pub struct LimitArgs {
     /// Attempts before a job whose worker keeps dying is failed.
     #[arg(long, env = "AVRECON_MAX_ATTEMPTS", default_value_t = Limits::default().max_attempts)]
     pub max_attempts: u32,
+    /// Uploads received at the same time; more answer 429.
+    #[arg(long, env = "AVRECON_MAX_CONCURRENT_UPLOADS", default_value_t = Limits::default().max_concurrent_uploads)]
+    pub max_concurrent_uploads: usize,
+    /// An upload that sends nothing for this long is dropped with 408.
+    #[arg(long, env = "AVRECON_UPLOAD_STALL_SECONDS", default_value_t = Limits::default().upload_stall_seconds)]
+    pub upload_stall_seconds: u64,
+    /// An upload that takes longer than this in all is dropped with 408.
+    #[arg(long, env = "AVRECON_UPLOAD_TIMEOUT_SECONDS", default_value_t = Limits::default().upload_timeout_seconds)]
+    pub upload_timeout_seconds: u64,
+    /// New jobs are refused with 507 while the data folder's disk has less free space than this.
+    #[arg(long, env = "AVRECON_MIN_FREE_BYTES", default_value_t = Limits::default().min_free_bytes)]
+    pub min_free_bytes: u64,
+    /// Finished jobs are deleted this long after they finished (0 keeps them for ever).
+    #[arg(long, env = "AVRECON_JOB_TTL_SECONDS", default_value_t = Limits::default().job_ttl_seconds)]
+    pub job_ttl_seconds: u64,
 }
 
 /// Every limit, in the units of its name.
@@ -75,6 +104,11 @@ pub struct Limits {
     pub max_queue: u64,
     pub lease_seconds: u64,
     pub max_attempts: u32,
+    pub max_concurrent_uploads: usize,
+    pub upload_stall_seconds: u64,
+    pub upload_timeout_seconds: u64,
+    pub min_free_bytes: u64,
+    pub job_ttl_seconds: u64,
 }
 
 impl Default for Limits {
@@ -90,6 +124,11 @@ impl Default for Limits {
             max_queue: 64,
             lease_seconds: 30,
             max_attempts: 3,
+            max_concurrent_uploads: 32,
+            upload_stall_seconds: 30,
+            upload_timeout_seconds: 600,
+            min_free_bytes: 512 << 20,
+            job_ttl_seconds: 30 * 24 * 3600,
         }
     }
 }
@@ -98,6 +137,20 @@ impl Limits {
     pub fn lease(&self) -> Duration {
         Duration::from_secs(self.lease_seconds)
     }
+
+    /// How long finished jobs are kept; `None` for ever.
+    pub fn job_ttl(&self) -> Option<Duration> {
+        (self.job_ttl_seconds > 0).then(|| Duration::from_secs(self.job_ttl_seconds))
+    }
+}
+
+/// Bearer-token auth and what it leaves open.
+#[derive(Debug, Clone, Default)]
+pub struct AuthConfig {
+    /// `None`: auth off, every caller is the same owner.
+    pub tokens: Option<Arc<Tokens>>,
+    pub metrics_public: bool,
+    pub health_public: bool,
 }
 
 /// The validated configuration of a running service.
@@ -107,6 +160,9 @@ pub struct Config {
     pub data_dir: PathBuf,
     pub workers: usize,
     pub limits: Limits,
+    pub auth: AuthConfig,
+    /// Origins allowed by CORS; empty = CORS off.
+    pub cors_origins: Vec<HeaderValue>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -123,6 +179,8 @@ impl Config {
             data_dir: data_dir.into(),
             workers,
             limits: Limits::default(),
+            auth: AuthConfig { tokens: None, metrics_public: false, health_public: true },
+            cors_origins: Vec::new(),
         }
     }
 }
@@ -131,13 +189,38 @@ impl TryFrom<ServeArgs> for Config {
     type Error = ConfigError;
 
     fn try_from(args: ServeArgs) -> Result<Self, ConfigError> {
-        if let Some(path) = args.tokens {
-            return Err(ConfigError::Invalid(format!(
-                "AVRECON_TOKENS / --tokens ({}) is set, but bearer-token auth is not implemented in \
-                 this build; refusing to start an unprotected service",
-                path.display()
-            )));
-        }
+        let tokens = match &args.tokens {
+            None => None,
+            Some(path) => {
+                let text = std::fs::read_to_string(path).map_err(|e| {
+                    ConfigError::Invalid(format!("--tokens {}: {e}", path.display()))
+                })?;
+                let tokens = Tokens::parse(&text).map_err(|e| {
+                    ConfigError::Invalid(format!("--tokens {}: {e}", path.display()))
+                })?;
+                Some(Arc::new(tokens))
+            }
+        };
+        let auth = AuthConfig {
+            tokens,
+            metrics_public: args.metrics_public,
+            health_public: args.health_public,
+        };
+        let cors_origins = args
+            .cors_origins
+            .iter()
+            .filter(|o| !o.trim().is_empty())
+            .map(|o| {
+                let o = o.trim();
+                let valid =
+                    (o.starts_with("http://") || o.starts_with("https://")) && !o.ends_with('/');
+                valid.then(|| HeaderValue::from_str(o).ok()).flatten().ok_or_else(|| {
+                    ConfigError::Invalid(format!(
+                        "--cors-origins: {o:?} is not an origin like https://lab.example:8443"
+                    ))
+                })
+            })
+            .collect::<Result<Vec<_>, _>>()?;
         let l = args.limits;
         let limits = Limits {
             max_upload_bytes: l.max_upload_bytes,
@@ -150,6 +233,11 @@ impl TryFrom<ServeArgs> for Config {
             max_queue: l.max_queue,
             lease_seconds: l.lease_seconds,
             max_attempts: l.max_attempts,
+            max_concurrent_uploads: l.max_concurrent_uploads,
+            upload_stall_seconds: l.upload_stall_seconds,
+            upload_timeout_seconds: l.upload_timeout_seconds,
+            min_free_bytes: l.min_free_bytes,
+            job_ttl_seconds: l.job_ttl_seconds,
         };
         let positive = [
             ("max-upload-bytes", limits.max_upload_bytes),
@@ -158,6 +246,9 @@ impl TryFrom<ServeArgs> for Config {
             ("max-image-pixels", limits.max_image_pixels),
             ("max-queue", limits.max_queue),
             ("lease-seconds", limits.lease_seconds),
+            ("upload-stall-seconds", limits.upload_stall_seconds),
+            ("upload-timeout-seconds", limits.upload_timeout_seconds),
+            ("max-concurrent-uploads", limits.max_concurrent_uploads as u64),
         ];
         if let Some((name, _)) = positive.iter().find(|(_, v)| *v == 0) {
             return Err(ConfigError::Invalid(format!("--{name} must be greater than 0")));
@@ -176,6 +267,6 @@ impl TryFrom<ServeArgs> for Config {
         if workers == 0 {
             return Err(ConfigError::Invalid("--workers must be at least 1".into()));
         }
-        Ok(Self { addr: args.addr, data_dir: args.data_dir, workers, limits })
+        Ok(Self { addr: args.addr, data_dir: args.data_dir, workers, limits, auth, cors_origins })
     }
 }

@@ -8,6 +8,7 @@ use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 
 use super::AppState;
+use super::auth::Caller;
 use super::error::ApiError;
 use super::jobs::load;
 use crate::jobs::pipeline::{MODEL_ARTIFACT, RESULT_ARTIFACT};
@@ -33,38 +34,42 @@ fn require_succeeded(job: &JobRecord, what: &str) -> Result<(), ApiError> {
 
 pub async fn result(
     State(state): State<AppState>,
+    caller: Caller,
     Path(id): Path<String>,
     headers: HeaderMap,
 ) -> Result<Response, ApiError> {
-    let job = load(&state, &id).await?;
+    let job = load(&state, &caller, &id).await?;
     require_succeeded(&job, "result")?;
     serve(&state, &job, RESULT_ARTIFACT, &headers).await
 }
 
 pub async fn model(
     State(state): State<AppState>,
+    caller: Caller,
     Path(id): Path<String>,
     headers: HeaderMap,
 ) -> Result<Response, ApiError> {
-    let job = load(&state, &id).await?;
+    let job = load(&state, &caller, &id).await?;
     require_succeeded(&job, "model")?;
     serve(&state, &job, MODEL_ARTIFACT, &headers).await
 }
 
 pub async fn list(
     State(state): State<AppState>,
+    caller: Caller,
     Path(id): Path<String>,
 ) -> Result<Json<Vec<ArtifactMeta>>, ApiError> {
-    let job = load(&state, &id).await?;
+    let job = load(&state, &caller, &id).await?;
     Ok(Json(state.service.store.list_artifacts(&job.id).await?))
 }
 
 pub async fn download(
     State(state): State<AppState>,
+    caller: Caller,
     Path((id, name)): Path<(String, String)>,
     headers: HeaderMap,
 ) -> Result<Response, ApiError> {
-    let job = load(&state, &id).await?;
+    let job = load(&state, &caller, &id).await?;
     serve(&state, &job, &name, &headers).await
 }
 

@@ -10,6 +10,7 @@ use futures_util::Stream;
 use tokio::sync::broadcast::error::RecvError;
 
 use super::AppState;
+use super::auth::Caller;
 use super::error::ApiError;
 use super::jobs::load;
 use crate::jobs::{JobId, JobRecord, JobView};
@@ -19,6 +20,7 @@ const RECHECK: Duration = Duration::from_secs(5);
 
 struct Cursor {
     state: AppState,
+    caller: Caller,
     id: JobId,
     rx: tokio::sync::broadcast::Receiver<JobRecord>,
     pending: Option<JobRecord>,
@@ -35,13 +37,21 @@ fn event(job: &JobRecord) -> Event {
 
 pub async fn stream(
     State(state): State<AppState>,
+    caller: Caller,
     Path(id): Path<String>,
 ) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, ApiError> {
     // Subscribe before reading the job, so no change between the two is missed.
     let rx = state.service.hub.subscribe();
-    let job = load(&state, &id).await?;
-    let cursor =
-        Cursor { state, rx, id: job.id.clone(), pending: Some(job), last: None, done: false };
+    let job = load(&state, &caller, &id).await?;
+    let cursor = Cursor {
+        state,
+        caller,
+        rx,
+        id: job.id.clone(),
+        pending: Some(job),
+        last: None,
+        done: false,
+    };
     let stream = futures_util::stream::unfold(cursor, |mut c| async move {
         loop {
             if c.done {
@@ -76,7 +86,7 @@ async fn next_change(c: &mut Cursor) -> Option<JobRecord> {
             Ok(Ok(_)) => {}
             Ok(Err(RecvError::Closed)) => return None,
             Ok(Err(RecvError::Lagged(_))) | Err(_) => {
-                return c.state.service.store.get_job(&id, c.state.owner()).await.ok().flatten();
+                return c.state.service.store.get_job(&id, &c.caller.0).await.ok().flatten();
             }
         }
     }

@@ -8,6 +8,7 @@ use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 
 use super::AppState;
+use super::auth::Caller;
 use super::error::ApiError;
 use super::upload;
 use crate::jobs::service::{CreateError, CreateRequest};
@@ -20,12 +21,12 @@ pub fn parse_id(id: &str) -> Result<JobId, ApiError> {
 }
 
 /// The job, if it exists for this caller.
-pub async fn load(state: &AppState, id: &str) -> Result<JobRecord, ApiError> {
+pub async fn load(state: &AppState, caller: &Caller, id: &str) -> Result<JobRecord, ApiError> {
     let id = parse_id(id)?;
     state
         .service
         .store
-        .get_job(&id, state.owner())
+        .get_job(&id, &caller.0)
         .await?
         .ok_or_else(|| ApiError::not_found(&format!("job {id}")))
 }
@@ -41,6 +42,7 @@ fn job_response(status: StatusCode, job: &JobRecord) -> Response {
 
 pub async fn create(
     State(state): State<AppState>,
+    caller: Caller,
     headers: HeaderMap,
     multipart: Result<Multipart, MultipartRejection>,
 ) -> Result<Response, ApiError> {
@@ -69,9 +71,23 @@ pub async fn create(
             )
         }
     };
+    refuse_when_disk_is_low(&state)?;
+    let _slot = state.uploads.clone().try_acquire_owned().map_err(|_| {
+        let mut e = ApiError::new(
+            429,
+            "too-many-uploads",
+            "Too many uploads at once",
+            format!(
+                "{} uploads are being received; try again shortly",
+                state.service.limits.max_concurrent_uploads
+            ),
+        );
+        e.retry_after_s = Some(1);
+        e
+    })?;
     let received = upload::receive(multipart, &state.service.limits, &state.upload_dir).await?;
     let request = CreateRequest {
-        owner: state.owner(),
+        owner: &caller.0,
         manifest: &received.manifest,
         parts: &received.parts,
         idempotency: key.map(|k| (k, received.sha256.clone())),
@@ -97,6 +113,33 @@ pub async fn create(
             Err(e)
         }
     }
+}
+
+/// 507 while the disk holding the data folder has less free space than the watermark, checked
+/// before any byte of the upload is stored.
+fn refuse_when_disk_is_low(state: &AppState) -> Result<(), ApiError> {
+    let watermark = state.service.limits.min_free_bytes;
+    let free = match fs4::available_space(&state.config.data_dir) {
+        Ok(free) => free,
+        Err(e) => {
+            tracing::warn!(error = %e, "cannot read the free disk space; accepting the upload");
+            return Ok(());
+        }
+    };
+    if free >= watermark {
+        return Ok(());
+    }
+    let mut e = ApiError::new(
+        507,
+        "insufficient-storage",
+        "Not enough disk space",
+        format!(
+            "the data folder's disk has {free} bytes free, below the watermark of {watermark} \
+             bytes (AVRECON_MIN_FREE_BYTES); finished jobs can be deleted to make room"
+        ),
+    );
+    e.retry_after_s = Some(60);
+    Err(e)
 }
 
 #[derive(Debug, Deserialize)]
@@ -130,6 +173,7 @@ fn decode_cursor(cursor: &str) -> Option<(i64, String)> {
 
 pub async fn list(
     State(state): State<AppState>,
+    caller: Caller,
     query: Result<Query<ListQuery>, axum::extract::rejection::QueryRejection>,
 ) -> Result<Json<JobPage>, ApiError> {
     let Query(q) = query.map_err(|e| ApiError::bad_parameter("query", e.body_text()))?;
@@ -156,13 +200,8 @@ pub async fn list(
             ApiError::bad_parameter("cursor", "not a cursor this service issued")
         })?),
     };
-    let filter = JobFilter {
-        owner: state.owner().to_owned(),
-        status,
-        kind: q.kind,
-        after,
-        limit: limit + 1,
-    };
+    let filter =
+        JobFilter { owner: caller.0.clone(), status, kind: q.kind, after, limit: limit + 1 };
     let mut jobs = state.service.store.list_jobs(&filter).await?;
     let more = jobs.len() > limit as usize;
     jobs.truncate(limit as usize);
@@ -176,17 +215,19 @@ pub async fn list(
 
 pub async fn get(
     State(state): State<AppState>,
+    caller: Caller,
     Path(id): Path<String>,
 ) -> Result<Json<JobView>, ApiError> {
-    Ok(Json(JobView::from(&load(&state, &id).await?)))
+    Ok(Json(JobView::from(&load(&state, &caller, &id).await?)))
 }
 
 pub async fn cancel(
     State(state): State<AppState>,
+    caller: Caller,
     Path(id): Path<String>,
 ) -> Result<Response, ApiError> {
     let id = parse_id(&id)?;
-    match state.service.cancel(&id, state.owner()).await? {
+    match state.service.cancel(&id, &caller.0).await? {
         CancelOutcome::Cancelled(job) | CancelOutcome::Requested(job) => {
             Ok(job_response(StatusCode::ACCEPTED, &job))
         }
@@ -202,10 +243,11 @@ pub async fn cancel(
 
 pub async fn delete(
     State(state): State<AppState>,
+    caller: Caller,
     Path(id): Path<String>,
 ) -> Result<StatusCode, ApiError> {
     let id = parse_id(&id)?;
-    if state.service.delete(&id, state.owner()).await? {
+    if state.service.delete(&id, &caller.0).await? {
         Ok(StatusCode::NO_CONTENT)
     } else {
         Err(ApiError::not_found(&format!("job {id}")))

@@ -3,6 +3,7 @@
 //! through [`error::ApiError`].
 
 pub mod artifacts;
+pub mod auth;
 pub mod error;
 pub mod events;
 pub mod jobs;
@@ -30,13 +31,8 @@ pub struct AppState {
     pub config: Arc<Config>,
     /// Where uploads are streamed while they are validated.
     pub upload_dir: PathBuf,
-}
-
-impl AppState {
-    /// The owner of the jobs a request may see. Without auth every request is the same owner.
-    pub fn owner(&self) -> &'static str {
-        ""
-    }
+    /// One permit per upload being received (`max_concurrent_uploads`).
+    pub uploads: Arc<tokio::sync::Semaphore>,
 }
 
 /// Every route the service serves: method, path (OpenAPI syntax) and handler. The router is built
@@ -81,12 +77,42 @@ pub fn router(state: AppState) -> Router {
     for (_, path, method_router) in route_table(&state.config) {
         router = router.route(path, method_router);
     }
-    router
+    router = router
         .fallback(ops::not_found)
         .method_not_allowed_fallback(ops::method_not_allowed)
+        .layer(middleware::from_fn_with_state(state.clone(), auth::authenticate));
+    // Outside auth, so a browser's preflight (which carries no token) is answered.
+    if let Some(cors) = cors(&state.config) {
+        router = router.layer(cors);
+    }
+    router
         .layer(middleware::from_fn_with_state(state.clone(), record_latency))
         .layer(tower_http::trace::TraceLayer::new_for_http())
         .with_state(state)
+}
+
+/// CORS for the configured origins; with none configured, no layer and no CORS headers at all
+/// (browsers then refuse cross-origin calls).
+fn cors(config: &Config) -> Option<tower_http::cors::CorsLayer> {
+    use tower_http::cors::{AllowOrigin, CorsLayer};
+    if config.cors_origins.is_empty() {
+        return None;
+    }
+    let layer = CorsLayer::new()
+        .allow_origin(AllowOrigin::list(config.cors_origins.iter().cloned()))
+        .allow_methods([Method::GET, Method::POST, Method::DELETE])
+        .allow_headers([
+            axum::http::header::AUTHORIZATION,
+            axum::http::header::CONTENT_TYPE,
+            axum::http::HeaderName::from_static("idempotency-key"),
+        ])
+        .expose_headers([
+            axum::http::header::LOCATION,
+            axum::http::header::ETAG,
+            axum::http::header::RETRY_AFTER,
+            axum::http::HeaderName::from_static("idempotent-replayed"),
+        ]);
+    Some(layer)
 }
 
 async fn record_latency(State(state): State<AppState>, request: Request, next: Next) -> Response {

@@ -31,6 +31,40 @@ fn too_large(field: &str, message: String) -> ApiError {
         .into()
 }
 
+/// The two clocks of an upload: the whole request has `upload_timeout_seconds`, and each read
+/// (the next part, the next chunk) has `upload_stall_seconds`, so a client that stops sending
+/// cannot hold a connection, a temporary file and an upload slot for ever.
+struct Clock {
+    deadline: tokio::time::Instant,
+    stall: std::time::Duration,
+    limits: (u64, u64),
+}
+
+impl Clock {
+    fn start(limits: &Limits) -> Self {
+        let total = std::time::Duration::from_secs(limits.upload_timeout_seconds);
+        Self {
+            deadline: tokio::time::Instant::now() + total,
+            stall: std::time::Duration::from_secs(limits.upload_stall_seconds),
+            limits: (limits.upload_stall_seconds, limits.upload_timeout_seconds),
+        }
+    }
+
+    async fn within<T>(&self, field: &str, read: impl Future<Output = T>) -> Result<T, ApiError> {
+        let until = self.deadline.min(tokio::time::Instant::now() + self.stall);
+        tokio::time::timeout_at(until, read).await.map_err(|_| {
+            let message = if tokio::time::Instant::now() >= self.deadline {
+                format!("the upload took longer than {} s", self.limits.1)
+            } else {
+                format!("nothing was received for {} s", self.limits.0)
+            };
+            Problem::new(408, "upload-timeout", "Upload timed out", format!("{field}: {message}"))
+                .with_errors(vec![FieldError::new(field, message)])
+                .into()
+        })
+    }
+}
+
 fn malformed(field: &str, e: &MultipartError, limits: &Limits) -> ApiError {
     if e.status() == axum::http::StatusCode::PAYLOAD_TOO_LARGE {
         return too_large(
@@ -68,8 +102,12 @@ pub async fn receive(
     let mut manifest: Option<Vec<u8>> = None;
     let mut parts: Vec<UploadedPart> = Vec::new();
     let mut total: u64 = 0;
+    let clock = Clock::start(limits);
     loop {
-        let next = multipart.next_field().await.map_err(|e| malformed("body", &e, limits))?;
+        let next = clock
+            .within("body", multipart.next_field())
+            .await?
+            .map_err(|e| malformed("body", &e, limits))?;
         let Some(mut field) = next else { break };
         let Some(name) = field.name().map(str::to_owned) else {
             return Err(ApiError::bad_parameter("body", "a multipart part has no name"));
@@ -89,8 +127,10 @@ pub async fn receive(
                 );
             }
             let mut bytes = Vec::new();
-            while let Some(chunk) =
-                field.chunk().await.map_err(|e| malformed("manifest", &e, limits))?
+            while let Some(chunk) = clock
+                .within("manifest", field.chunk())
+                .await?
+                .map_err(|e| malformed("manifest", &e, limits))?
             {
                 total += chunk.len() as u64;
                 if bytes.len() + chunk.len() > limits.max_manifest_bytes as usize {
@@ -123,7 +163,9 @@ pub async fn receive(
         let mut part_digest = Sha256::new();
         let mut bytes: u64 = 0;
         let mut prefix: Vec<u8> = Vec::with_capacity(64);
-        while let Some(chunk) = field.chunk().await.map_err(|e| malformed(&label, &e, limits))? {
+        while let Some(chunk) =
+            clock.within(&label, field.chunk()).await?.map_err(|e| malformed(&label, &e, limits))?
+        {
             bytes += chunk.len() as u64;
             total += chunk.len() as u64;
             if bytes > limits.max_part_bytes {

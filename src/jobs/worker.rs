@@ -92,6 +92,25 @@ pub async fn reap_expired_leases(service: Arc<JobService>) {
     }
 }
 
+/// Delete finished jobs older than the configured time to live and reclaim their space, every
+/// quarter of that time (at most every minute). Runs until aborted; does nothing without a TTL.
+pub async fn expire_finished_jobs(service: Arc<JobService>) {
+    let Some(ttl) = service.limits.job_ttl() else { return };
+    let period = (ttl / 4).clamp(Duration::from_millis(100), Duration::from_secs(60));
+    loop {
+        tokio::time::sleep(period).await;
+        let ttl_ms = i64::try_from(ttl.as_millis()).unwrap_or(i64::MAX);
+        match service.store.delete_finished_before(now_ms().saturating_sub(ttl_ms)).await {
+            Ok(0) => {}
+            Ok(deleted) => {
+                let reclaimed = service.store.reclaim_space().await;
+                tracing::info!(deleted, reclaimed_bytes = ?reclaimed.ok(), "expired finished jobs");
+            }
+            Err(e) => tracing::error!(error = %e, "expiring finished jobs failed"),
+        }
+    }
+}
+
 /// Claim the oldest queued job and run it to its end on this thread. Returns `false` when the
 /// queue was empty. Must be called outside the async runtime (a worker thread, or
 /// `spawn_blocking`).

@@ -428,6 +428,19 @@ impl Store {
         Ok(done.rows_affected() > 0)
     }
 
+    /// Delete every finished job (succeeded, failed, cancelled) that finished before `cutoff_ms`,
+    /// with its inputs and artifacts. Returns how many were deleted.
+    pub async fn delete_finished_before(&self, cutoff_ms: i64) -> Result<u64, StorageError> {
+        let done = sqlx::query(
+            "DELETE FROM jobs WHERE status IN ('succeeded', 'failed', 'cancelled') \
+             AND finished_at_ms IS NOT NULL AND finished_at_ms < ?",
+        )
+        .bind(cutoff_ms)
+        .execute(&self.pool)
+        .await?;
+        Ok(done.rows_affected())
+    }
+
     /// Put running jobs back in the queue: all of them (`expired_before_ms = None`, at start-up,
     /// when no worker of this process holds a lease yet) or those whose lease ran out. A job
     /// that has used up `max_attempts` fails instead; a job whose cancel was requested is

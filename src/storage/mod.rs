@@ -80,6 +80,16 @@ impl Store {
         Ok(pages * size)
     }
 
+    /// Give the pages of deleted rows back to the file system (`PRAGMA incremental_vacuum`, the
+    /// database is created with `auto_vacuum = INCREMENTAL`) and truncate the WAL. Returns the
+    /// bytes the file shrank by.
+    pub async fn reclaim_space(&self) -> Result<i64, StorageError> {
+        let before = self.size_bytes().await?;
+        sqlx::query("PRAGMA incremental_vacuum").execute(&self.pool).await?;
+        sqlx::query("PRAGMA wal_checkpoint(TRUNCATE)").execute(&self.pool).await?;
+        Ok(before - self.size_bytes().await?)
+    }
+
     /// `PRAGMA integrity_check`: `"ok"` when the file is sound.
     pub async fn integrity_check(&self) -> Result<String, StorageError> {
         Ok(sqlx::query_scalar("PRAGMA integrity_check").fetch_one(&self.pool).await?)

@@ -9,9 +9,14 @@ const BIN: &str = env!("CARGO_BIN_EXE_avrecon");
 #[tokio::test]
 async fn serve_takes_flags_and_environment() {
     let dir = tempfile::tempdir().expect("dir");
+    let tokens = dir.path().join("tokens");
+    std::fs::write(&tokens, "# lab\nci:ci-secret-0123456789\n").expect("tokens file");
     let mut child = Command::new(BIN)
         .args(["serve", "--addr", "127.0.0.1:0", "--workers", "3"])
         .env("AVRECON_DATA_DIR", dir.path())
+        .env("AVRECON_TOKENS", &tokens)
+        .env("AVRECON_MIN_FREE_BYTES", "1000")
+        .env("AVRECON_CORS_ORIGINS", "https://lab.example,http://localhost:3000")
         .env("AVRECON_MAX_IMAGE_PIXELS", "12345")
         .env("AVRECON_MAX_QUEUE", "7")
         .env("NO_COLOR", "1")
@@ -28,7 +33,14 @@ async fn serve_takes_flags_and_environment() {
         }
     };
     std::thread::spawn(move || for _ in lines {});
-    let info: serde_json::Value = reqwest::get(format!("http://{addr}/v1/info"))
+    let url = format!("http://{addr}/v1/info");
+    let client = reqwest::Client::new();
+    let refused = client.get(&url).send().await.expect("info");
+    let info: serde_json::Value = client
+        .get(&url)
+        .bearer_auth("ci-secret-0123456789")
+        .header("origin", "http://localhost:3000")
+        .send()
         .await
         .expect("info")
         .json()
@@ -36,7 +48,9 @@ async fn serve_takes_flags_and_environment() {
         .expect("json");
     let _ = child.kill();
     let _ = child.wait();
+    assert_eq!(refused.status(), 401, "the tokens file turns auth on");
     assert_eq!(info["workers"], 3);
+    assert_eq!(info["limits"]["min_free_bytes"], 1000);
     assert_eq!(info["limits"]["max_image_pixels"], 12345);
     assert_eq!(info["limits"]["max_queue"], 7);
     assert_eq!(info["data_dir"], dir.path().display().to_string());
@@ -50,6 +64,15 @@ fn bad_configuration_is_refused_at_start() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("--workers must be at least 1"));
     let out = Command::new(BIN).args(["serve", "--max-queue", "lots"]).output().expect("run");
     assert!(!out.status.success());
+    let dir = tempfile::tempdir().expect("dir");
+    let tokens = dir.path().join("tokens");
+    std::fs::write(&tokens, "ci:short\n").expect("tokens file");
+    let out = Command::new(BIN).arg("serve").arg("--tokens").arg(&tokens).output().expect("run");
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("line 1: the secret must be at least"));
+    let out =
+        Command::new(BIN).args(["serve", "--cors-origins", "lab.example"]).output().expect("run");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("is not an origin"));
 }
 
 #[test]

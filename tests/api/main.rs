@@ -7,5 +7,6 @@ mod openapi;
 mod pipelines;
 mod restart;
 mod room_jobs;
+mod security;
 mod sonar_jobs;
 mod support;

@@ -35,9 +35,14 @@ impl TestApp {
     }
 
     pub async fn spawn_with(workers: usize, tune: impl FnOnce(&mut Limits)) -> Self {
+        Self::spawn_config(workers, |config| tune(&mut config.limits)).await
+    }
+
+    /// An app whose whole configuration the test may change (auth, CORS, limits).
+    pub async fn spawn_config(workers: usize, tune: impl FnOnce(&mut Config)) -> Self {
         let dir = tempfile::tempdir().expect("temp dir");
         let mut config = Config::for_tests(dir.path(), workers);
-        tune(&mut config.limits);
+        tune(&mut config);
         let app = avrecon::app::build(config, test_registry()).await.expect("app builds");
         let base = format!("http://127.0.0.1:{}", app.port());
         let service = app.service();
@@ -57,6 +62,11 @@ impl TestApp {
             stop: Some(stop),
             server: Some(server),
         }
+    }
+
+    /// The data folder of this app.
+    pub fn data_dir(&self) -> &std::path::Path {
+        self._dir.path()
     }
 
     pub fn url(&self, path: &str) -> String {
