@@ -32,6 +32,7 @@ fn main() -> ExitCode {
         Some(Command::Synth(args)) => avrecon::cli::synth::run(&args)
             .map(|written| println!("wrote {}", written.join(", ")))
             .map_err(anyhow::Error::msg),
+        Some(Command::Check(args)) => check(&args),
     };
     match outcome {
         Ok(()) => ExitCode::SUCCESS,
@@ -40,6 +41,17 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+fn check(args: &avrecon::cli::check::CheckArgs) -> anyhow::Result<()> {
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("starting the runtime")?;
+    let report = runtime.block_on(avrecon::cli::check::check(args))?;
+    println!("{report}");
+    anyhow::ensure!(report.is_sound(), "the data folder is not sound");
+    Ok(())
 }
 
 fn serve(args: avrecon::config::ServeArgs) -> anyhow::Result<()> {

@@ -1,6 +1,8 @@
 //! The command line: `avrecon [serve]` runs the service, `avrecon reconstruct` runs a pipeline
-//! offline on local files, `avrecon synth` renders synthetic captures.
+//! offline on local files, `avrecon synth` renders synthetic captures, `avrecon check` checks a
+//! data folder.
 
+pub mod check;
 pub mod reconstruct;
 pub mod synth;
 
@@ -29,4 +31,6 @@ pub enum Command {
     Reconstruct(reconstruct::ReconstructArgs),
     /// Render a synthetic capture with known truth (SPEC §5).
     Synth(synth::SynthArgs),
+    /// Check a data folder: SQLite integrity, every input's and artifact's SHA-256, jobs by status.
+    Check(check::CheckArgs),
 }

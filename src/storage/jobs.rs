@@ -240,6 +240,15 @@ impl Store {
         rows.iter().map(job_from_row).collect()
     }
 
+    /// Every job of every owner, oldest first (`avrecon check`).
+    pub async fn all_jobs(&self) -> Result<Vec<JobRecord>, StorageError> {
+        let rows =
+            sqlx::query(concat!("SELECT ", job_columns!(), " FROM jobs ORDER BY created_at_ms"))
+                .fetch_all(&self.pool)
+                .await?;
+        rows.iter().map(job_from_row).collect()
+    }
+
     /// Take the oldest queued job for `worker`, holding a lease until `lease_until_ms`.
     pub async fn claim_next(
         &self,

@@ -135,3 +135,38 @@ fn synth_then_reconstruct_offline() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+#[tokio::test]
+async fn check_finds_a_sound_folder_sound_and_a_changed_byte_not() {
+    let app = super::support::TestApp::spawn(0).await;
+    let manifest = super::support::test_manifest(1, 0, serde_json::json!({}));
+    let job = app.submit(super::support::form(&manifest, &[("data", vec![5; 1000])])).await;
+    app.drain().await;
+    let dir = app.data_dir().to_path_buf();
+    let check = || Command::new(BIN).arg("check").arg("--data-dir").arg(&dir).output();
+    let out = check().expect("run check");
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(text.contains("integrity_check: ok"), "{text}");
+    assert!(text.contains("jobs: succeeded 1"), "{text}");
+    assert!(text.contains("inputs: 1 checked; artifacts: 3 checked"), "{text}");
+    // Flip one byte of the model behind the service's back.
+    let pool = sqlx::SqlitePool::connect(&format!("sqlite://{}", dir.join("avrecon.db").display()))
+        .await
+        .expect("open db");
+    let id = job["id"].as_str().expect("id");
+    sqlx::query(
+        "UPDATE artifacts SET data = CAST('x' AS BLOB) || substr(data, 2) \
+         WHERE job_id = ? AND name = 'model.glb'",
+    )
+    .bind(id)
+    .execute(&pool)
+    .await
+    .expect("update");
+    pool.close().await;
+    let out = check().expect("run check");
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(!out.status.success(), "{text}");
+    assert!(text.contains(&format!("MISMATCH artifact model.glb of job {id}")), "{text}");
+    app.stop().await;
+}

@@ -2,6 +2,7 @@
 
 mod bad_input;
 mod cli;
+mod fuzz_regressions;
 mod lifecycle;
 mod openapi;
 mod pipelines;

@@ -1,0 +1,7 @@
+//! The WAV reader on arbitrary bytes (the checks are in `../checks.rs`).
+#![no_main]
+
+#[path = "../checks.rs"]
+mod checks;
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| checks::wav(data));
