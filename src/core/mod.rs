@@ -1,4 +1,4 @@
-//! Pure, synchronous algorithms: geometry, file formats, sonar, export. No I/O, no async, no
+//! Pure, synchronous algorithms: geometry, file formats, sonar, audio, vision, export. No I/O, no async, no
 //! knowledge of HTTP or storage; errors are `thiserror` enums per module.
 
 pub mod audio;
@@ -6,3 +6,4 @@ pub mod export;
 pub mod formats;
 pub mod geometry;
 pub mod sonar;
+pub mod vision;

@@ -3,4 +3,5 @@
 
 pub mod rng;
 pub mod room_audio;
+pub mod room_vision;
 pub mod sonar;
