@@ -76,7 +76,17 @@ pub async fn create(
         parts: &received.parts,
         idempotency: key.map(|k| (k, received.sha256.clone())),
     };
-    match state.service.create(request).await {
+    let outcome = state.service.create(request).await;
+    created_response(&state, outcome)
+}
+
+/// The answer to a create request, from an upload or an example: 202 with the Job (marked
+/// `Idempotent-Replayed` when an earlier job was returned), or the problem.
+pub fn created_response(
+    state: &AppState,
+    outcome: Result<(JobRecord, bool), CreateError>,
+) -> Result<Response, ApiError> {
+    match outcome {
         Ok((job, true)) => Ok(job_response(StatusCode::ACCEPTED, &job)),
         Ok((job, false)) => {
             let mut response = job_response(StatusCode::ACCEPTED, &job);

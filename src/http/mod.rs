@@ -3,6 +3,8 @@
 //! through [`error::ApiError`].
 
 pub mod artifacts;
+pub mod assets;
+pub mod demo;
 pub mod error;
 pub mod events;
 pub mod jobs;
@@ -64,14 +66,19 @@ fn route_table(config: &Config) -> Vec<(Method, &'static str, MethodRouter<AppSt
         (Method::GET, "/metrics", routing::get(ops::metrics)),
         (Method::GET, "/openapi.yaml", routing::get(ops::openapi)),
         (Method::GET, "/", routing::get(ops::index)),
+        (Method::GET, "/static/{*path}", routing::get(assets::serve)),
+        (Method::GET, "/v1/examples", routing::get(demo::list)),
+        (Method::GET, "/v1/examples/{name}/{file}", routing::get(demo::file)),
+        (Method::POST, "/v1/examples/{name}/jobs", routing::post(demo::run)),
     ]
 }
 
-/// `(method, path)` of every served route, for the OpenAPI coverage test.
+/// `(method, path)` of every served route, for the OpenAPI coverage test; a catch-all
+/// `{*path}` is written `{path}` as in OpenAPI.
 pub fn served_routes() -> Vec<(String, String)> {
     route_table(&Config::for_tests(".", 1))
         .into_iter()
-        .map(|(m, p, _)| (m.as_str().to_owned(), p.to_owned()))
+        .map(|(m, p, _)| (m.as_str().to_owned(), p.replace("{*", "{")))
         .collect()
 }
 
