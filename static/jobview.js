@@ -110,7 +110,7 @@ function showPicked(panel, element) {
     return;
   }
   const extras = element.extras ?? {};
-  const rows = Object.entries(extras).map(([k, v]) => [el('dt', {}, k), el('dd', {}, formatValue(k, v))]);
+  const rows = Object.entries(extras).filter(([k, v]) => !(k === 'name' && v === element.name)).map(([k, v]) => [el('dt', {}, k), el('dd', {}, formatValue(k, v))]);
   panel.replaceChildren(el('h4', {}, element.name),
     rows.length ? el('dl', { class: 'extras' }, rows) : el('p', { class: 'muted' }, 'No details.'));
 }

@@ -116,6 +116,20 @@ function placeError(field, message) {
   return null;
 }
 
+/** Where JSON pointer `pointer` most likely is in the manifest text: `[start, end]` of its key. */
+function locate(text, pointer) {
+  let at = 0;
+  let found = null;
+  for (const segment of pointer.split('/').slice(1).map((s) => s.replace(/~1/g, '/').replace(/~0/g, '~'))) {
+    if (/^\d+$/.test(segment)) continue;
+    const i = text.indexOf(JSON.stringify(segment), at);
+    if (i < 0) break;
+    found = [i, i + JSON.stringify(segment).length];
+    at = found[1];
+  }
+  return found;
+}
+
 function showProblem(problem) {
   clearErrors();
   const errors = problem.errors?.length ? problem.errors : [{ field: '', message: problem.detail || problem.title }];
@@ -126,6 +140,9 @@ function showProblem(problem) {
     first ??= target;
   }
   first?.focus();
+  const pointer = errors.find((e) => e.field?.startsWith('/'))?.field;
+  const span = first === manifest && pointer ? locate(manifest.value, pointer) : null;
+  if (span) manifest.setSelectionRange(span[0], span[1]);
 }
 
 async function onSubmit(event, onCreated) {

@@ -21,6 +21,9 @@ export const ELEMENT_TYPES = [
 ];
 const OTHER_LABELS = { edges: 'Edges', truth: 'Truth' };
 const BACKGROUND = 0x1b2027;
+/** What "fit" frames first: surfaces of a room, else measured points (sensor frustums are big). */
+const FIT_SURFACES = ['boundary', 'cuboid', 'plane'];
+const FIT_POINTS = ['point', 'edges', 'truth', 'reflector'];
 const POINT_SIZE_PX = 7;
 
 export class Viewer {
@@ -117,17 +120,18 @@ export class Viewer {
     return name.slice(0, name.indexOf(':'));
   }
 
-  /** Frame the model: the reconstructed elements (not the sensors' frustums) when there are any. */
+  /** Frame the model: the room's surfaces, else the measured points, else everything. */
   fit() {
     if (!this.model) return;
     this.model.updateMatrixWorld(true);
     const box = new THREE.Box3();
-    const focus = [...this.elements.entries()].filter(([p]) => p !== 'sensor').flatMap(([, objs]) => objs);
+    const pick = (prefixes) => prefixes.flatMap((p) => (this.elements.get(p) ?? []).filter(isShown));
+    const focus = [FIT_SURFACES, FIT_POINTS].map(pick).find((objects) => objects.length) ?? [];
     for (const object of (focus.length ? focus : [this.model])) box.expandByObject(object);
     if (box.isEmpty()) box.setFromObject(this.model);
     const centre = box.getCenter(new THREE.Vector3());
     const radius = Math.max(box.getSize(new THREE.Vector3()).length() / 2, 0.05);
-    const distance = radius / Math.sin(THREE.MathUtils.degToRad(this.camera.fov / 2)) * 1.1;
+    const distance = radius / Math.sin(THREE.MathUtils.degToRad(this.camera.fov / 2)) * 0.9;
     // From the front-left, above (three's +y is the model's +z; -z is the model's +y).
     const direction = new THREE.Vector3(-0.55, 0.6, 1).normalize();
     this.camera.position.copy(centre).addScaledVector(direction, distance);
@@ -172,14 +176,6 @@ export class Viewer {
     }
     this.render();
     this.onPick(object ? { name: this.names.get(object), extras: object.userData ?? {} } : null);
-  }
-
-  /** Screen position (CSS px in the canvas) of the centre of the first visible element `prefix`. */
-  screenPointOf(prefix) {
-    const object = (this.elements.get(prefix) ?? []).find(isShown);
-    if (!object) return null;
-    const p = new THREE.Box3().setFromObject(object).getCenter(new THREE.Vector3()).project(this.camera);
-    return { x: (p.x + 1) / 2 * this.canvas.clientWidth, y: (1 - p.y) / 2 * this.canvas.clientHeight };
   }
 
   dispose() {

@@ -1,0 +1,290 @@
+// The preview page in headless Chromium (Debian's /usr/bin/chromium driven by playwright-core).
+//
+//   node tests/browser/page.test.mjs BASE_URL SCREENSHOT_DIR [CAPTURE_DIR]
+//
+// CAPTURE_DIR holds a sonar capture (manifest.json, frame_*.png), as `avrecon synth sonar`
+// writes it; without it the capture of the service's first sonar example is downloaded. The
+// service must run workers: jobs are uploaded through the form and must finish on their own.
+// Prints one line per check; exits non-zero on the first failure.
+
+import fs from 'node:fs';
+import os from 'node:os';
+import path from 'node:path';
+import { chromium } from 'playwright-core';
+
+const [base, shots = 'tests/output/browser', captureArg] = process.argv.slice(2);
+if (!base) {
+  console.error('usage: node page.test.mjs BASE_URL SCREENSHOT_DIR [CAPTURE_DIR]');
+  process.exit(2);
+}
+const origin = new URL(base).origin;
+fs.mkdirSync(shots, { recursive: true });
+const executablePath = process.env.AVRECON_CHROMIUM || '/usr/bin/chromium';
+const TIMEOUT = 60_000;
+const BACKGROUND = [0x1b, 0x20, 0x27]; // the viewer's clear colour (viewer.js)
+
+function check(ok, what, detail = '') {
+  if (!ok) throw new Error(`FAILED: ${what}${detail ? `: ${detail}` : ''}`);
+  console.log(`ok - ${what}${detail ? ` (${detail})` : ''}`);
+}
+
+async function captureDir() {
+  if (captureArg) return captureArg;
+  const dir = fs.mkdtempSync(path.join(os.tmpdir(), 'avrecon-capture-'));
+  const examples = await (await fetch(`${base}/v1/examples`)).json();
+  const sonar = examples.find((e) => e.kind === 'sonar');
+  for (const f of sonar.files) {
+    fs.writeFileSync(path.join(dir, f.name), Buffer.from(await (await fetch(`${base}${f.href}`)).arrayBuffer()));
+  }
+  return dir;
+}
+
+/** Non-background pixels of the viewer's canvas: total, in the central half, and one of them. */
+async function canvasStats(page) {
+  return page.evaluate((bg) => {
+    const c = document.querySelector('#viewer canvas');
+    const t = document.createElement('canvas');
+    t.width = c.width;
+    t.height = c.height;
+    const ctx = t.getContext('2d', { willReadFrequently: true });
+    ctx.drawImage(c, 0, 0);
+    const d = ctx.getImageData(0, 0, t.width, t.height).data;
+    let total = 0; let centre = 0; let hash = 0; let sample = null;
+    for (let y = 0; y < t.height; y++) {
+      for (let x = 0; x < t.width; x++) {
+        const i = 4 * (y * t.width + x);
+        const diff = Math.abs(d[i] - bg[0]) + Math.abs(d[i + 1] - bg[1]) + Math.abs(d[i + 2] - bg[2]);
+        if (diff > 40) {
+          total++;
+          hash = (hash * 31 + x * 7 + y * 13 + d[i]) % 1000000007;
+          if (x > t.width / 4 && x < 3 * t.width / 4 && y > t.height / 4 && y < 3 * t.height / 4) centre++;
+          sample ??= { x: (x + 0.5) * c.clientWidth / t.width, y: (y + 0.5) * c.clientHeight / t.height };
+        }
+      }
+    }
+    return { total, centre, hash, sample, pixels: t.width * t.height };
+  }, BACKGROUND);
+}
+
+async function setToggle(page, prefix, on) {
+  const box = page.locator(`#toggle-${prefix}`);
+  if (await box.isDisabled()) return false;
+  if ((await box.isChecked()) !== on) await box.click();
+  return true;
+}
+
+async function waitForJob(page, id, status = 'succeeded') {
+  const row = page.locator(`#jobs li[data-id="${id}"]`);
+  await row.waitFor({ timeout: TIMEOUT });
+  await page.waitForFunction(([jid, st]) => {
+    const li = document.querySelector(`#jobs li[data-id="${jid}"]`);
+    return li && ['succeeded', 'failed', 'cancelled'].includes(li.dataset.status) && (li.dataset.status !== st || li.querySelector('progress').value === 1);
+  }, [id, status], { timeout: TIMEOUT });
+  return row;
+}
+
+async function modelShown(page, what) {
+  await page.locator('#viewer[data-loaded="true"]').waitFor({ timeout: TIMEOUT });
+  await page.waitForTimeout(200); // one frame for the resize observer
+  const stats = await canvasStats(page);
+  check(stats.total > 200 && stats.centre > 50, `${what}: the canvas shows the model`,
+    `${stats.total} of ${stats.pixels} pixels drawn, ${stats.centre} in the centre`);
+  return stats;
+}
+
+async function main() {
+  const capture = await captureDir();
+  const frames = fs.readdirSync(capture).filter((f) => /^frame_\d+\./.test(f))
+    .sort((a, b) => a.localeCompare(b, undefined, { numeric: true })).map((f) => path.join(capture, f));
+  const manifestPath = path.join(capture, 'manifest.json');
+  const manifest = JSON.parse(fs.readFileSync(manifestPath, 'utf8'));
+  check(frames.length >= 2, 'the capture has frames', `${frames.length} frames in ${capture}`);
+
+  // A fresh profile each run (playwright passes it as --user-data-dir).
+  const profile = fs.mkdtempSync(path.join(os.tmpdir(), 'avrecon-chromium-'));
+  const context = await chromium.launchPersistentContext(profile, {
+    executablePath,
+    headless: true,
+    viewport: { width: 1280, height: 800 },
+    args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
+      '--disable-background-networking', '--disable-component-update', '--disable-sync',
+      '--enable-unsafe-swiftshader'],
+  });
+  const problems = [];
+  const foreign = [];
+  const streams = [];
+  try {
+    const page = context.pages()[0] ?? await context.newPage();
+    // Chromium logs every 4xx as a console error; those of the deliberately bad uploads are expected.
+    let rejecting = false;
+    page.on('console', (m) => {
+      if (m.type() !== 'error') return;
+      if (rejecting && /Failed to load resource: the server responded with a status of 4\d\d/.test(m.text())) return;
+      problems.push(`console: ${m.text()}`);
+    });
+    page.on('pageerror', (e) => problems.push(`page error: ${e.message}`));
+    page.on('requestfailed', (r) => problems.push(`request failed: ${r.url()} ${r.failure()?.errorText}`));
+    page.on('request', (r) => {
+      const url = r.url();
+      if (!url.startsWith(origin) && !url.startsWith('data:') && !url.startsWith('blob:')) foreign.push(url);
+      if (url.endsWith('/events')) streams.push(url);
+    });
+    page.on('dialog', (d) => d.accept());
+
+    // 1. The page loads, with its modules and the vendored three.js, and no console errors.
+    await page.goto(base, { waitUntil: 'networkidle' });
+    await page.locator('#demo-buttons button').first().waitFor({ timeout: TIMEOUT });
+    check(problems.length === 0, 'the page loads with no console errors', problems.join('; '));
+    check(await page.locator('#examples a[download]').count() >= 4, 'example captures are offered for download');
+    const exampleHref = await page.locator('#examples a[download]').first().getAttribute('href');
+    const exampleFile = await page.request.get(`${origin}${exampleHref}`);
+    check(exampleFile.ok(), 'an example file downloads', `${exampleHref}: ${exampleFile.status()}`);
+
+    // 2. Bad uploads: the problem shows next to the field at fault.
+    rejecting = true;
+    await page.fill('#manifest', '{"kind": "sonar", "views": [');
+    await page.setInputFiles('#capture-files', frames);
+    check(await page.locator('#file-rows li.file-row').count() === frames.length, 'the frames are listed as parts',
+      (await page.locator('#file-rows .part-name').evaluateAll((xs) => xs.map((x) => x.value))).join(','));
+    await page.click('#submit');
+    const manifestError = page.locator('#manifest-errors li');
+    await manifestError.first().waitFor({ timeout: TIMEOUT });
+    check(/not valid JSON/.test(await manifestError.first().textContent()), 'broken JSON: the error is shown under the manifest',
+      await manifestError.first().textContent());
+    check(await page.getAttribute('#manifest', 'aria-invalid') === 'true', 'broken JSON: the manifest is marked invalid');
+    const area = await page.locator('#manifest').boundingBox();
+    const errorBox = await manifestError.first().boundingBox();
+    check(errorBox.y > area.y && errorBox.y - (area.y + area.height) < 120, 'broken JSON: the error sits right below the manifest');
+
+    const bad = structuredClone(manifest);
+    bad.sensor.range_max_m = bad.sensor.range_min_m / 2;
+    await page.fill('#manifest', JSON.stringify(bad, null, 2));
+    await page.click('#submit');
+    await page.waitForFunction(() => /range_max_m/.test(document.getElementById('manifest-errors').textContent), null, { timeout: TIMEOUT });
+    check(true, 'range_max_m < range_min_m: the pointer /sensor/range_max_m is shown under the manifest',
+      await manifestError.first().textContent());
+    await page.screenshot({ path: path.join(shots, 'upload-error-1280.png') });
+
+    const notImage = path.join(fs.mkdtempSync(path.join(os.tmpdir(), 'avrecon-bad-')), 'frame_1.png');
+    fs.writeFileSync(notImage, 'this is not an image');
+    await page.click('#clear');
+    await page.setInputFiles('#manifest-file', manifestPath);
+    await page.waitForFunction(() => document.getElementById('manifest').value.includes('"kind"'));
+    await page.setInputFiles('#capture-files', [frames[0], notImage, ...frames.slice(2)]);
+    await page.click('#submit');
+    const rowError = page.locator('#part-errors-1 li');
+    await rowError.waitFor({ timeout: TIMEOUT });
+    check(/frame\[1\]/.test(await rowError.textContent()), 'a bad frame: the error is shown in the row of frame[1]', await rowError.textContent());
+    check(await page.locator('#manifest-errors li').count() === 0, 'a bad frame: nothing is blamed on the manifest');
+
+    rejecting = false;
+
+    // 3. A good upload through the form; the list follows it by SSE to done.
+    await page.click('#clear');
+    await page.setInputFiles('#manifest-file', manifestPath);
+    await page.waitForFunction(() => document.getElementById('manifest').value.includes('"kind"'));
+    await page.setInputFiles('#capture-files', frames);
+    const [created] = await Promise.all([
+      page.waitForResponse((r) => r.url().endsWith('/v1/jobs') && r.request().method() === 'POST'),
+      page.click('#submit'),
+    ]);
+    check(created.status() === 202, 'the upload is accepted', String(created.status()));
+    const job = await created.json();
+    const row = await waitForJob(page, job.id);
+    check(await row.getAttribute('data-status') === 'succeeded', 'the uploaded job succeeds', await row.getAttribute('data-status'));
+    check(await row.locator('progress').evaluate((p) => p.value) === 1, 'its progress bar reaches done');
+    check(streams.some((u) => u.includes(job.id)), 'the list followed the job by its event stream');
+
+    // 4. The job view: model, toggles, picking, evaluation, artifacts, result download.
+    const all = await modelShown(page, 'uploaded sonar job');
+    const types = await page.locator('#toggles input').evaluateAll((xs) => xs.map((x) => [x.dataset.prefix, !x.disabled]));
+    for (const p of ['boundary', 'cuboid', 'plane', 'reflector', 'point', 'sensor']) {
+      check(types.some(([t]) => t === p), `a toggle for ${p}`);
+    }
+    const enabled = types.filter(([, on]) => on).map(([t]) => t);
+    for (const p of enabled) await setToggle(page, p, false);
+    const none = await canvasStats(page);
+    check(none.total < all.total / 50, 'all toggles off: the elements are hidden', `${none.total} pixels left of ${all.total}`);
+    await setToggle(page, 'point', true);
+    const points = await canvasStats(page);
+    check(points.total > 20 && points.total < all.total, 'points on: only the points are drawn', `${points.total} pixels`);
+    await page.click('#viewer canvas', { position: points.sample });
+    await page.locator('#picked h4').waitFor({ timeout: TIMEOUT });
+    const pickedName = await page.locator('#picked h4').textContent();
+    check(/^point:\d+$/.test(pickedName), 'clicking a point shows its extras', `${pickedName}: ${(await page.locator('#picked dl').textContent()).slice(0, 80)}`);
+    check(await page.locator('#picked dt', { hasText: 'position_m' }).count() === 1, 'the extras list position_m');
+    for (const p of enabled) await setToggle(page, p, true);
+    await page.click('#fit');
+    const again = await canvasStats(page);
+    check(Math.abs(again.total - all.total) <= all.total * 0.02, 'all toggles back on: the model is as before', `${again.total} vs ${all.total}`);
+    await setToggle(page, 'sensor', false);
+    const noSensors = await canvasStats(page);
+    check(noSensors.hash !== all.hash, 'sensors off changes the picture', `${noSensors.total} vs ${all.total} pixels`);
+    await setToggle(page, 'sensor', true);
+    check(await page.locator('#evaluation table').count() >= 1, 'the evaluation table is shown',
+      (await page.locator('#evaluation dl').textContent()).slice(0, 80));
+    const thumbs = page.locator('#artifacts .gallery img');
+    check(await thumbs.count() >= frames.length, 'the feature overlays are in the gallery', `${await thumbs.count()} images`);
+    await page.waitForFunction(() => [...document.querySelectorAll('#artifacts img')].every((i) => i.complete && i.naturalWidth > 0), null, { timeout: TIMEOUT });
+    check(true, 'every thumbnail loaded');
+    const resultHref = await page.locator('a', { hasText: 'Download result JSON' }).getAttribute('href');
+    const result = await page.request.get(`${origin}${resultHref}`);
+    check(result.ok() && 'points' in (await result.json()), 'the result JSON downloads');
+    await page.screenshot({ path: path.join(shots, 'sonar-1280.png'), fullPage: true });
+
+    // 5. Try a demo: one click, the service synthesises the capture, a model appears.
+    for (const example of await page.locator('#demo-buttons button').evaluateAll((bs) => bs.map((b) => b.dataset.example))) {
+      const [demo] = await Promise.all([
+        page.waitForResponse((r) => r.url().includes(`/v1/examples/${example}/jobs`)),
+        page.click(`#demo-buttons button[data-example="${example}"]`),
+      ]);
+      check(demo.status() === 202, `demo ${example} starts a job`);
+      const demoJob = await demo.json();
+      await waitForJob(page, demoJob.id);
+      await page.waitForFunction((id) => location.hash === `#job=${id}`, demoJob.id);
+      await modelShown(page, `demo ${example}`);
+      await page.screenshot({ path: path.join(shots, `demo-${example}-1280.png`) });
+    }
+    const roomTypes = await page.locator('#toggles input:not([disabled])').evaluateAll((xs) => xs.map((x) => x.dataset.prefix));
+    check(roomTypes.includes('boundary') && roomTypes.includes('reflector'), 'the room model has boundaries and reflectors', roomTypes.join(','));
+
+    // 6. Keyboard: the controls are reachable with Tab and show a focus ring.
+    await page.locator('body').focus();
+    let reached = false;
+    for (let i = 0; i < 60 && !reached; i++) {
+      await page.keyboard.press('Tab');
+      reached = await page.evaluate(() => document.activeElement?.id === 'submit');
+    }
+    const ring = await page.evaluate(() => getComputedStyle(document.activeElement).outlineStyle);
+    check(reached && ring !== 'none', 'Tab reaches the submit button, with a visible focus ring', ring);
+
+    // 7. Narrow screen: no sideways scrolling, the model still shows.
+    await page.setViewportSize({ width: 390, height: 844 });
+    await page.reload({ waitUntil: 'networkidle' });
+    await modelShown(page, 'narrow screen');
+    const overflow = await page.evaluate(() => document.documentElement.scrollWidth - window.innerWidth);
+    check(overflow <= 1, 'narrow screen: nothing sticks out sideways', `${overflow}px`);
+    await page.screenshot({ path: path.join(shots, 'narrow-390.png'), fullPage: true });
+    await page.evaluate(() => document.getElementById('job-view').scrollIntoView());
+    await page.screenshot({ path: path.join(shots, 'narrow-390-job.png') });
+    await page.setViewportSize({ width: 1280, height: 800 });
+
+    // 8. Delete from the list.
+    const demoRow = page.locator('#jobs li').first();
+    const demoId = await demoRow.getAttribute('data-id');
+    await demoRow.locator('button', { hasText: 'Delete' }).click();
+    await page.locator(`#jobs li[data-id="${demoId}"]`).waitFor({ state: 'detached', timeout: TIMEOUT });
+    check((await page.request.get(`${origin}/v1/jobs/${demoId}`)).status() === 404, 'Delete removes the job');
+
+    check(foreign.length === 0, 'nothing was fetched from outside the service', foreign.join(' '));
+    check(problems.length === 0, 'no console errors in the whole run', problems.join('; '));
+  } finally {
+    await context.close();
+    fs.rmSync(profile, { recursive: true, force: true });
+  }
+}
+
+main().then(() => console.log('all browser checks passed'), (e) => {
+  console.error(e.stack || String(e));
+  process.exit(1);
+});
