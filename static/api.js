@@ -51,6 +51,14 @@ export function formatBytes(n) {
 
 export const FINAL = new Set(['succeeded', 'failed', 'cancelled']);
 
+/** Whether snapshot `next` of a job is older than `known` (answers can arrive out of order). */
+export function isStale(known, next) {
+  if (!known || known.id !== next.id) return false;
+  const rank = (job) => (FINAL.has(job.status) ? 2 : job.status === 'running' ? 1 : 0);
+  if (rank(next) !== rank(known)) return rank(next) < rank(known);
+  return rank(next) === 1 && next.progress < known.progress;
+}
+
 /** A short human label for a job. */
 export function jobLabel(job) {
   const name = job.name ? job.name.split(/[.;:(]/)[0].trim() : '';

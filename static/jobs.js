@@ -2,7 +2,7 @@
 // Server-Sent Events (a Job snapshot per change; the stream closes after the final state), and
 // a slow poll of the list for jobs created elsewhere. Cancel and delete buttons per job.
 
-import { request, el, FINAL, jobLabel } from './api.js';
+import { request, el, FINAL, isStale, jobLabel } from './api.js';
 
 const list = document.getElementById('jobs');
 /** Browsers keep few connections per host open; the rest are caught by the poll. */
@@ -75,6 +75,7 @@ function render() {
 
 function upsert(job) {
   const before = jobs.get(job.id);
+  if (isStale(before, job)) return;
   jobs.set(job.id, job);
   render();
   if (!before || before.status !== job.status || before.stage !== job.stage || before.progress !== job.progress) {

@@ -2,7 +2,7 @@
 // picked element's extras, the evaluation table when the result has one, the result JSON and
 // model for download, and the artifacts as a gallery (images as thumbnails, the rest as links).
 
-import { request, el, formatBytes, jobLabel } from './api.js';
+import { request, el, formatBytes, isStale, jobLabel } from './api.js';
 import { Viewer } from './viewer.js';
 
 const body = document.getElementById('job-body');
@@ -18,12 +18,14 @@ export function showNothing() {
 
 /** Show job `job` (a Job object); called again on every change of that job. */
 export async function showJob(job) {
+  if (isStale(current?.job, job)) return;
   if (current?.id === job.id && current.status === job.status) {
+    current.job = job;
     updateState(job);
     return;
   }
   current?.viewer?.dispose();
-  current = { id: job.id, status: job.status, viewer: null };
+  current = { id: job.id, status: job.status, job, viewer: null };
   heading.textContent = jobLabel(job);
   body.replaceChildren(stateBlock(job));
   updateState(job);

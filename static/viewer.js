@@ -33,7 +33,7 @@ export class Viewer {
     this.renderer.setPixelRatio(Math.min(window.devicePixelRatio, 2));
     this.renderer.setClearColor(BACKGROUND);
     this.canvas = this.renderer.domElement;
-    this.canvas.setAttribute('aria-label', 'The 3D model: drag to orbit, scroll to zoom, click an element for its details');
+    this.canvas.setAttribute('aria-label', 'The 3D model: drag or arrow keys to orbit, scroll to zoom, click an element for its details, Escape to clear');
     this.canvas.setAttribute('role', 'img');
     container.append(this.canvas);
 
@@ -60,6 +60,7 @@ export class Viewer {
       if (down && Math.hypot(e.clientX - down[0], e.clientY - down[1]) < 5) this.pick(e);
       down = null;
     });
+    this.canvas.addEventListener('keydown', (e) => { if (e.key === 'Escape') this.select(null); });
     this.resizeObserver = new ResizeObserver(() => this.resize());
     this.resizeObserver.observe(container);
     this.resize();

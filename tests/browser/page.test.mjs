@@ -49,20 +49,26 @@ async function canvasStats(page) {
     const ctx = t.getContext('2d', { willReadFrequently: true });
     ctx.drawImage(c, 0, 0);
     const d = ctx.getImageData(0, 0, t.width, t.height).data;
-    let total = 0; let centre = 0; let hash = 0; let sample = null;
+    const drawn = (x, y) => {
+      const i = 4 * (y * t.width + x);
+      return Math.abs(d[i] - bg[0]) + Math.abs(d[i + 1] - bg[1]) + Math.abs(d[i + 2] - bg[2]) > 40;
+    };
+    let total = 0; let centre = 0; let hash = 0;
+    const samples = []; // pixels in the middle of a drawn patch (not on an antialiased edge)
     for (let y = 0; y < t.height; y++) {
       for (let x = 0; x < t.width; x++) {
-        const i = 4 * (y * t.width + x);
-        const diff = Math.abs(d[i] - bg[0]) + Math.abs(d[i + 1] - bg[1]) + Math.abs(d[i + 2] - bg[2]);
-        if (diff > 40) {
-          total++;
-          hash = (hash * 31 + x * 7 + y * 13 + d[i]) % 1000000007;
-          if (x > t.width / 4 && x < 3 * t.width / 4 && y > t.height / 4 && y < 3 * t.height / 4) centre++;
-          sample ??= { x: (x + 0.5) * c.clientWidth / t.width, y: (y + 0.5) * c.clientHeight / t.height };
+        if (!drawn(x, y)) continue;
+        total++;
+        hash = (hash * 31 + x * 7 + y * 13 + d[4 * (y * t.width + x)]) % 1000000007;
+        if (x > t.width / 4 && x < 3 * t.width / 4 && y > t.height / 4 && y < 3 * t.height / 4) centre++;
+        if (samples.length < 8 && x > 2 && y > 2 && x < t.width - 2 && y < t.height - 2
+          && [-2, 0, 2].every((dx) => [-2, 0, 2].every((dy) => drawn(x + dx, y + dy)))
+          && samples.every((s) => Math.hypot(s.px - x, s.py - y) > 12)) {
+          samples.push({ px: x, py: y, x: (x + 0.5) * c.clientWidth / t.width, y: (y + 0.5) * c.clientHeight / t.height });
         }
       }
     }
-    return { total, centre, hash, sample, pixels: t.width * t.height };
+    return { total, centre, hash, samples: samples.map(({ x, y }) => ({ x, y })), pixels: t.width * t.height };
   }, BACKGROUND);
 }
 
@@ -195,6 +201,33 @@ async function main() {
     check(await row.locator('progress').evaluate((p) => p.value) === 1, 'its progress bar reaches done');
     check(streams.some((u) => u.includes(job.id)), 'the list followed the job by its event stream');
 
+    // 3b. Live progress and Cancel, with the test harness's `test` kind (a job that steps
+    // slowly, then waits to be cancelled) when the service has it.
+    const info = await (await page.request.get(`${origin}/v1/info`)).json();
+    if (info.kinds.includes('test')) {
+      await page.click('#clear');
+      await page.fill('#manifest', JSON.stringify({ kind: 'test', steps: 20, step_ms: 100, wait_for_cancel: true }));
+      const [slow] = await Promise.all([
+        page.waitForResponse((r) => r.url().endsWith('/v1/jobs') && r.request().method() === 'POST'),
+        page.click('#submit'),
+      ]);
+      const slowJob = await slow.json();
+      const slowRow = page.locator(`#jobs li[data-id="${slowJob.id}"]`);
+      const seen = new Set();
+      for (let i = 0; i < 400 && seen.size < 3; i++) {
+        const [st, value] = await slowRow.evaluate((li) => [li.dataset.status, li.querySelector('progress').value]).catch(() => ['', 0]);
+        if (st === 'running' && value > 0 && value < 1) seen.add(value);
+        await page.waitForTimeout(25);
+      }
+      check(seen.size >= 3, 'the progress bar moves while the job runs', [...seen].map((v) => v.toFixed(2)).join(' → '));
+      await slowRow.locator('button', { hasText: 'Cancel' }).click();
+      await page.waitForFunction((id) => document.querySelector(`#jobs li[data-id="${id}"]`)?.dataset.status === 'cancelled', slowJob.id, { timeout: TIMEOUT });
+      check(true, 'Cancel stops the running job');
+      await page.locator(`#jobs li[data-id="${job.id}"] .job-select`).click();
+    } else {
+      console.log('skip - no `test` kind here: live progress and Cancel are not checked');
+    }
+
     // 4. The job view: model, toggles, picking, evaluation, artifacts, result download.
     const all = await modelShown(page, 'uploaded sonar job');
     const types = await page.locator('#toggles input').evaluateAll((xs) => xs.map((x) => [x.dataset.prefix, !x.disabled]));
@@ -208,11 +241,18 @@ async function main() {
     await setToggle(page, 'point', true);
     const points = await canvasStats(page);
     check(points.total > 20 && points.total < all.total, 'points on: only the points are drawn', `${points.total} pixels`);
-    await page.click('#viewer canvas', { position: points.sample });
-    await page.locator('#picked h4').waitFor({ timeout: TIMEOUT });
+    check(points.samples.length > 0, 'a point is drawn to click on');
+    for (const position of points.samples) {
+      await page.click('#viewer canvas', { position });
+      if (await page.locator('#picked h4').count()) break;
+    }
+    await page.locator('#picked h4').waitFor({ timeout: 5000 });
     const pickedName = await page.locator('#picked h4').textContent();
     check(/^point:\d+$/.test(pickedName), 'clicking a point shows its extras', `${pickedName}: ${(await page.locator('#picked dl').textContent()).slice(0, 80)}`);
     check(await page.locator('#picked dt', { hasText: 'position_m' }).count() === 1, 'the extras list position_m');
+    await page.focus('#viewer canvas');
+    await page.keyboard.press('Escape');
+    check(await page.locator('#picked h4').count() === 0, 'Escape clears the selection');
     for (const p of enabled) await setToggle(page, p, true);
     await page.click('#fit');
     const again = await canvasStats(page);
