@@ -26,6 +26,7 @@ tags:
   - name: jobs
   - name: outputs
   - name: operations
+  - name: examples
 paths:
   /v1/jobs:
     post:
@@ -329,6 +330,76 @@ paths:
           content:
             text/html:
               schema: { type: string }
+  /static/{path}:
+    parameters:
+      - { name: path, in: path, required: true, schema: { type: string }, description: 'A file of the page, may contain `/`: `app.js`, `style.css`, `vendor/three/build/three.module.js`, …' }
+    get:
+      tags: [operations]
+      operationId: getStaticFile
+      summary: A file of the browser page (scripts, style sheet, the vendored three.js and its licence), embedded in the binary.
+      description: Our own files are served with `Cache-Control` `no-cache`, the vendored library with `public, max-age=86400`; both carry an ETag.
+      parameters:
+        - $ref: '#/components/parameters/IfNoneMatch'
+      responses:
+        '200':
+          description: The file, in its media type (`text/javascript`, `text/css`, `text/plain`).
+          headers:
+            ETag: { $ref: '#/components/headers/ETag' }
+            Cache-Control: { schema: { type: string } }
+          content:
+            text/javascript:
+              schema: { type: string }
+        '304': { description: Not modified. }
+        '404': { $ref: '#/components/responses/Problem' }
+  /v1/examples:
+    get:
+      tags: [examples]
+      operationId: listExamples
+      summary: The built-in example scenes, with their synthesised capture files.
+      description: |
+        The service renders each example's capture itself (deterministic, seeded), the same files
+        `avrecon synth` writes: the manifest (with the truth inlined), the capture parts and `truth.json`.
+      responses:
+        '200':
+          description: The examples.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/ExampleList' }
+  /v1/examples/{name}/{file}:
+    parameters:
+      - { name: name, in: path, required: true, schema: { type: string }, description: 'Example name, e.g. `sonar-prism-3views`.' }
+      - { name: file, in: path, required: true, schema: { type: string }, description: 'File name, e.g. `frame_0.png`, `rir.wav`, `manifest.json`.' }
+    get:
+      tags: [examples]
+      operationId: getExampleFile
+      summary: Download one synthesised file of an example (as an attachment).
+      responses:
+        '200':
+          description: The file, in its media type (`image/png`, `audio/wav`, `application/json`).
+          headers:
+            Content-Disposition: { schema: { type: string } }
+          content:
+            application/octet-stream:
+              schema: { type: string, format: binary }
+        '404': { $ref: '#/components/responses/Problem' }
+  /v1/examples/{name}/jobs:
+    parameters:
+      - { name: name, in: path, required: true, schema: { type: string }, description: 'Example name, e.g. `sonar-prism-3views`.' }
+    post:
+      tags: [examples]
+      operationId: runExample
+      summary: Run a demo job from the example's synthesised capture (no body).
+      description: The capture goes through the same validation and queue as an upload to `POST /v1/jobs`.
+      responses:
+        '202':
+          description: The job was queued.
+          headers:
+            Location: { schema: { type: string } }
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/Job' }
+        '404': { $ref: '#/components/responses/Problem' }
+        '429': { $ref: '#/components/responses/Problem' }
 components:
   parameters:
     JobId:
@@ -359,6 +430,36 @@ components:
         application/problem+json:
           schema: { $ref: '#/components/schemas/Problem' }
   schemas:
+    ExampleFile:
+      type: object
+      additionalProperties: false
+      required: [name, part, media_type, bytes, href]
+      properties:
+        name: { type: string, description: 'As `avrecon synth` names it: `frame_0.png`, `rir.wav`, `manifest.json`, `truth.json`.' }
+        part: { type: [string, 'null'], description: 'The multipart part to upload it as (`manifest`, `frame`, `rir`, `top`, `bottom`); null for `truth.json`, which the manifest already carries.' }
+        media_type: { type: string }
+        bytes: { type: integer, minimum: 0 }
+        href: { type: string }
+    Example:
+      type: object
+      additionalProperties: false
+      required: [name, kind, title, files, links]
+      properties:
+        name: { type: string }
+        kind: { type: string, description: '`sonar` or `room`.' }
+        title: { type: string }
+        files:
+          type: array
+          items: { $ref: '#/components/schemas/ExampleFile' }
+        links:
+          type: object
+          additionalProperties: false
+          required: [jobs]
+          properties:
+            jobs: { type: string, description: '`POST` here to run a demo job from this example.' }
+    ExampleList:
+      type: array
+      items: { $ref: '#/components/schemas/Example' }
     JobStatus:
       type: string
       enum: [queued, running, succeeded, failed, cancelled]

@@ -1,7 +1,9 @@
 //! API tests: the real app on 127.0.0.1:0 with a temporary data folder.
 
 mod bad_input;
+mod browser;
 mod cli;
+mod examples;
 mod lifecycle;
 mod openapi;
 mod pipelines;
