@@ -94,10 +94,14 @@ async fn capture(index: usize) -> Result<&'static [(String, Vec<u8>)], ApiError>
         Some(Ok(files)) => Ok(files),
         Some(Err(e)) => {
             tracing::error!(example = EXAMPLES[index].name, error = %e, "cannot render example");
-            Err(ApiError::new(500, "internal", "Internal error", "the example could not be rendered"))
+            Err(internal("the example could not be rendered"))
         }
-        None => Err(ApiError::new(500, "internal", "Internal error", "the example is not rendered")),
+        None => Err(internal("the example is not rendered")),
     }
+}
+
+fn internal(detail: &str) -> ApiError {
+    ApiError::new(500, "internal", "Internal error", detail)
 }
 
 fn find(name: &str) -> Result<usize, ApiError> {
@@ -222,15 +226,13 @@ pub async fn run(
 ) -> Result<Response, ApiError> {
     let index = find(&name)?;
     let files = capture(index).await?;
-    let internal = |e: std::io::Error| {
+    let io = |e: std::io::Error| {
         tracing::error!(error = %e, "cannot stage the example capture");
-        ApiError::new(500, "internal", "Internal error", "the example could not be staged")
+        internal("the example could not be staged")
     };
-    tokio::fs::create_dir_all(&state.upload_dir).await.map_err(internal)?;
-    let dir = tempfile::Builder::new()
-        .prefix("example-")
-        .tempdir_in(&state.upload_dir)
-        .map_err(internal)?;
+    tokio::fs::create_dir_all(&state.upload_dir).await.map_err(io)?;
+    let dir =
+        tempfile::Builder::new().prefix("example-").tempdir_in(&state.upload_dir).map_err(io)?;
     let mut manifest = None;
     let mut parts: Vec<UploadedPart> = Vec::new();
     for (file, bytes) in sorted(files) {
@@ -238,7 +240,7 @@ pub async fn run(
             Some("manifest") => manifest = Some(bytes.clone()),
             Some(part) => {
                 let path = dir.path().join(format!("part-{}", parts.len()));
-                tokio::fs::write(&path, bytes).await.map_err(internal)?;
+                tokio::fs::write(&path, bytes).await.map_err(io)?;
                 let index = parts.iter().filter(|p| p.part == part).count() as u32;
                 parts.push(UploadedPart {
                     part: part.to_owned(),
@@ -251,11 +253,13 @@ pub async fn run(
             None => {}
         }
     }
-    let manifest = manifest.ok_or_else(|| {
-        ApiError::new(500, "internal", "Internal error", "the example has no manifest")
-    })?;
-    let request =
-        CreateRequest { owner: state.owner(), manifest: &manifest, parts: &parts, idempotency: None };
+    let manifest = manifest.ok_or_else(|| internal("the example has no manifest"))?;
+    let request = CreateRequest {
+        owner: state.owner(),
+        manifest: &manifest,
+        parts: &parts,
+        idempotency: None,
+    };
     let outcome = state.service.create(request).await;
     drop(dir);
     created_response(&state, outcome)

@@ -27,7 +27,9 @@ fn missing(root: &Path, chromium: &Path) -> Option<String> {
         ));
     }
     if !root.join("tests/browser/node_modules/playwright-core").exists() {
-        return Some("tests/browser/node_modules is missing (npm ci --prefix tests/browser)".into());
+        return Some(
+            "tests/browser/node_modules is missing (npm ci --prefix tests/browser)".into(),
+        );
     }
     None
 }

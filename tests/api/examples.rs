@@ -21,7 +21,10 @@ async fn examples_are_listed_downloadable_and_run_as_demo_jobs() {
         for file in files {
             let response = app.get(file["href"].as_str().expect("href")).await;
             assert_eq!(response.status(), 200, "{file}");
-            assert_eq!(response.headers()["content-type"], file["media_type"].as_str().expect("type"));
+            assert_eq!(
+                response.headers()["content-type"],
+                file["media_type"].as_str().expect("type")
+            );
             assert!(
                 response.headers()["content-disposition"]
                     .to_str()
@@ -105,7 +108,9 @@ async fn the_page_and_its_static_files_are_served_from_the_binary() {
     assert!(html.contains(r#"src="/static/app.js""#));
 
     let served: BTreeSet<&str> = avrecon::http::assets::paths().collect();
-    for needed in ["app.js", "style.css", "vendor/three/LICENSE", "vendor/three/build/three.module.js"] {
+    for needed in
+        ["app.js", "style.css", "vendor/three/LICENSE", "vendor/three/build/three.module.js"]
+    {
         assert!(served.contains(needed), "{needed} is not served");
     }
     for path in &served {
@@ -113,7 +118,8 @@ async fn the_page_and_its_static_files_are_served_from_the_binary() {
         assert_eq!(response.status(), 200, "{path}");
         let headers = response.headers().clone();
         let etag = headers["etag"].to_str().expect("etag").to_owned();
-        let expected_cache = if path.starts_with("vendor/") { "public, max-age=86400" } else { "no-cache" };
+        let expected_cache =
+            if path.starts_with("vendor/") { "public, max-age=86400" } else { "no-cache" };
         assert_eq!(headers["cache-control"], expected_cache, "{path}");
         let body = response.text().await.expect("text");
         if path.ends_with(".js") {
@@ -121,7 +127,10 @@ async fn the_page_and_its_static_files_are_served_from_the_binary() {
             // Every relative import is served too, so the browser never meets a 404.
             for spec in relative_imports(&body) {
                 let target = resolve(path, &spec);
-                assert!(served.contains(target.as_str()), "{path} imports {spec}: {target} is not served");
+                assert!(
+                    served.contains(target.as_str()),
+                    "{path} imports {spec}: {target} is not served"
+                );
             }
         }
         if !path.starts_with("vendor/") {
@@ -140,7 +149,8 @@ async fn the_page_and_its_static_files_are_served_from_the_binary() {
     assert!(!html.contains("http://") && !html.contains("https://"), "index.html names a URL");
     let license = app.get("/static/vendor/three/LICENSE").await.text().await.expect("license");
     assert!(license.contains("MIT"), "{license}");
-    for missing in ["/static/nope.js", "/static/../Cargo.toml", "/static/vendor/three/src/Three.js"] {
+    for missing in ["/static/nope.js", "/static/../Cargo.toml", "/static/vendor/three/src/Three.js"]
+    {
         assert_problem(app.get(missing).await, 404, "").await;
     }
     app.stop().await;
