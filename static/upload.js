@@ -130,10 +130,27 @@ function locate(text, pointer) {
   return found;
 }
 
+/** The height, in px, of `textarea`'s text before `index`, as laid out (long lines wrap). */
+function offsetOf(textarea, index) {
+  const style = getComputedStyle(textarea);
+  const mirror = el('div', { 'aria-hidden': 'true' }, textarea.value.slice(0, index));
+  Object.assign(mirror.style, {
+    position: 'absolute', visibility: 'hidden', top: '0', left: '-9999px',
+    whiteSpace: 'pre-wrap', overflowWrap: 'break-word', boxSizing: 'border-box',
+    width: `${textarea.clientWidth}px`, font: style.font, lineHeight: style.lineHeight,
+    padding: style.padding, letterSpacing: style.letterSpacing, tabSize: style.tabSize,
+  });
+  document.body.append(mirror);
+  const height = mirror.scrollHeight;
+  mirror.remove();
+  return height;
+}
+
 function showProblem(problem) {
   clearErrors();
   const errors = problem.errors?.length ? problem.errors : [{ field: '', message: problem.detail || problem.title }];
   formErrors.append(el('p', { class: 'problem-title' }, `${problem.status ?? ''} ${problem.title ?? 'The upload was refused'}`.trim()));
+  if (errors.some((e) => e.field)) formErrors.append(el('p', {}, 'Each problem is shown next to the field it names.'));
   let first = null;
   for (const { field, message } of errors) {
     const target = field ? placeError(field, message) : (formErrors.append(el('p', {}, message)), null);
@@ -142,7 +159,11 @@ function showProblem(problem) {
   first?.focus();
   const pointer = errors.find((e) => e.field?.startsWith('/'))?.field;
   const span = first === manifest && pointer ? locate(manifest.value, pointer) : null;
-  if (span) manifest.setSelectionRange(span[0], span[1]);
+  if (span) {
+    manifest.setSelectionRange(span[0], span[1]);
+    // Bring the key into view (a textarea does not scroll to a selection set by script).
+    manifest.scrollTop = Math.max(0, offsetOf(manifest, span[0]) - manifest.clientHeight / 3);
+  }
 }
 
 async function onSubmit(event, onCreated) {

@@ -174,6 +174,11 @@ async function main() {
     await page.waitForFunction(() => /range_max_m/.test(document.getElementById('manifest-errors').textContent), null, { timeout: TIMEOUT });
     check(true, 'range_max_m < range_min_m: the pointer /sensor/range_max_m is shown under the manifest',
       await manifestError.first().textContent());
+    const selected = await page.evaluate(() => {
+      const m = document.getElementById('manifest');
+      return [m.value.slice(m.selectionStart, m.selectionEnd), m.scrollTop];
+    });
+    check(selected[0] === '"range_max_m"' && selected[1] > 0, 'the manifest scrolls to and selects the key at fault', `${selected[0]}, scrollTop ${selected[1]}`);
     await page.screenshot({ path: path.join(shots, 'upload-error-1280.png') });
 
     const notImage = path.join(fs.mkdtempSync(path.join(os.tmpdir(), 'avrecon-bad-')), 'frame_1.png');
