@@ -73,7 +73,10 @@ async function showOutputs(job, mine) {
   const evaluation = el('div', { id: 'evaluation' });
   const gallery = el('div', { id: 'artifacts' }, el('p', { class: 'muted' }, 'loading artifacts…'));
   body.append(downloads,
-    el('div', { class: 'viewer-wrap' }, stage, el('div', { class: 'viewer-side' }, toggles, fit, picked)),
+    el('div', { class: 'viewer-wrap' },
+      el('div', {}, stage, el('p', { class: 'help' },
+        'Drag to orbit, right-drag to pan, scroll to zoom, click an element for its details. With the model focused: arrows pan, Shift+arrows orbit, + and − zoom, Esc clears the selection.')),
+      el('div', { class: 'viewer-side' }, toggles, fit, picked)),
     el('h3', {}, 'Evaluation against the truth'), evaluation,
     el('h3', {}, 'Artifacts'), gallery);
 

@@ -33,7 +33,7 @@ export class Viewer {
     this.renderer.setPixelRatio(Math.min(window.devicePixelRatio, 2));
     this.renderer.setClearColor(BACKGROUND);
     this.canvas = this.renderer.domElement;
-    this.canvas.setAttribute('aria-label', 'The 3D model: drag or arrow keys to orbit, scroll to zoom, click an element for its details, Escape to clear');
+    this.canvas.setAttribute('aria-label', 'The 3D model: drag to orbit, scroll to zoom, click an element for its details');
     this.canvas.setAttribute('role', 'img');
     container.append(this.canvas);
 
@@ -60,7 +60,11 @@ export class Viewer {
       if (down && Math.hypot(e.clientX - down[0], e.clientY - down[1]) < 5) this.pick(e);
       down = null;
     });
-    this.canvas.addEventListener('keydown', (e) => { if (e.key === 'Escape') this.select(null); });
+    this.canvas.addEventListener('keydown', (e) => {
+      if (e.key === 'Escape') this.select(null);
+      else if (e.key === '+' || e.key === '=') this.zoom(0.8);
+      else if (e.key === '-' || e.key === '_') this.zoom(1.25);
+    });
     this.resizeObserver = new ResizeObserver(() => this.resize());
     this.resizeObserver.observe(container);
     this.resize();
@@ -76,6 +80,13 @@ export class Viewer {
   }
 
   render() { this.renderer.render(this.scene, this.camera); }
+
+  /** Move the camera toward (factor < 1) or away from the orbit target. */
+  zoom(factor) {
+    const target = this.controls.target;
+    this.camera.position.sub(target).multiplyScalar(factor).add(target);
+    this.controls.update();
+  }
 
   async load(url) {
     const gltf = await new GLTFLoader().loadAsync(url);
@@ -132,7 +143,7 @@ export class Viewer {
     if (box.isEmpty()) box.setFromObject(this.model);
     const centre = box.getCenter(new THREE.Vector3());
     const radius = Math.max(box.getSize(new THREE.Vector3()).length() / 2, 0.05);
-    const distance = radius / Math.sin(THREE.MathUtils.degToRad(this.camera.fov / 2)) * 0.9;
+    const distance = radius / Math.sin(THREE.MathUtils.degToRad(this.camera.fov / 2));
     // From the front-left, above (three's +y is the model's +z; -z is the model's +y).
     const direction = new THREE.Vector3(-0.55, 0.6, 1).normalize();
     this.camera.position.copy(centre).addScaledVector(direction, distance);

@@ -261,6 +261,9 @@ async function main() {
     check(/^point:\d+$/.test(pickedName), 'clicking a point shows its extras', `${pickedName}: ${(await page.locator('#picked dl').textContent()).slice(0, 80)}`);
     check(await page.locator('#picked dt', { hasText: 'position_m' }).count() === 1, 'the extras list position_m');
     await page.focus('#viewer canvas');
+    await page.keyboard.press('-');
+    const zoomed = await canvasStats(page);
+    check(zoomed.hash !== points.hash, 'the − key zooms the model out', `${zoomed.total} vs ${points.total} pixels`);
     await page.keyboard.press('Escape');
     check(await page.locator('#picked h4').count() === 0, 'Escape clears the selection');
     for (const p of enabled) await setToggle(page, p, true);
