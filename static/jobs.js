@@ -66,7 +66,9 @@ function render() {
   const active = document.activeElement;
   const focusKey = active && list.contains(active)
     ? [active.closest('li')?.dataset.id, active.textContent] : null;
+  const scrolled = list.scrollTop;
   list.replaceChildren(...(items.length ? items.map(row) : [el('li', { class: 'muted' }, 'No jobs yet.')]));
+  list.scrollTop = scrolled;
   if (focusKey) {
     const li = list.querySelector(`li[data-id="${focusKey[0]}"]`);
     [...(li?.querySelectorAll('button') ?? [])].find((b) => b.textContent === focusKey[1])?.focus();
