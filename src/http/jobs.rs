@@ -92,7 +92,17 @@ pub async fn create(
         parts: &received.parts,
         idempotency: key.map(|k| (k, received.sha256.clone())),
     };
-    match state.service.create(request).await {
+    let outcome = state.service.create(request).await;
+    created_response(&state, outcome)
+}
+
+/// The answer to a create request, from an upload or an example: 202 with the Job (marked
+/// `Idempotent-Replayed` when an earlier job was returned), or the problem.
+pub fn created_response(
+    state: &AppState,
+    outcome: Result<(JobRecord, bool), CreateError>,
+) -> Result<Response, ApiError> {
+    match outcome {
         Ok((job, true)) => Ok(job_response(StatusCode::ACCEPTED, &job)),
         Ok((job, false)) => {
             let mut response = job_response(StatusCode::ACCEPTED, &job);
@@ -117,7 +127,7 @@ pub async fn create(
 
 /// 507 while the disk holding the data folder has less free space than the watermark, checked
 /// before any byte of the upload is stored.
-fn refuse_when_disk_is_low(state: &AppState) -> Result<(), ApiError> {
+pub fn refuse_when_disk_is_low(state: &AppState) -> Result<(), ApiError> {
     let watermark = state.service.limits.min_free_bytes;
     let free = match fs4::available_space(&state.config.data_dir) {
         Ok(free) => free,
