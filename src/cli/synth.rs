@@ -1,12 +1,19 @@
 //! `avrecon synth sonar|room --scene S.json --out DIR`: render a synthetic capture with its
 //! truth (SPEC §5) into a folder, ready for `avrecon reconstruct` or `curl -F`.
 //!
-//! `synth room` renders the audio half only: the scene is a
-//! [`RoomAudioScene`](crate::synth::room_audio::RoomAudioScene) in JSON (its format is in the
-//! module docs of [`crate::synth::room_audio`]; see `examples/room-audio-*/scene.json`). It
-//! writes `rir.wav` (float32, `WAVE_FORMAT_EXTENSIBLE`, channel k = mic k), `manifest.json`
-//! (an audio-only room manifest, everything relative to the array centre in the array's axes,
-//! `time_zero: "emission"`, the truth inlined) and `truth.json` (SPEC §5, same frame).
+//! `synth room`: the scene is a [`RoomAudioScene`](crate::synth::room_audio::RoomAudioScene)
+//! in JSON (its format is in the module docs of [`crate::synth::room_audio`]; see
+//! `examples/room-audio-*/scene.json` and `examples/room-vision-small/scene.json`). It writes
+//! `rir.wav` (float32, `WAVE_FORMAT_EXTENSIBLE`, channel k = mic k), `manifest.json` and
+//! `truth.json` (SPEC §5, in the frame the job's result will use).
+//!
+//! Without a `vision` block the manifest is audio-only: everything relative to the array centre
+//! in the array's axes, `time_zero: "emission"`, the truth inlined. With one, the ray tracer
+//! also writes `top.png` and `bottom.png`, and the manifest has both halves in the vision room
+//! frame (origin at the top camera, z up, +y the wall axis nearest the top camera's forward
+//! direction): `vision.baseline_m`, and the audio block with `array_position_m`,
+//! `array_rotation` and `source_position_m` in that frame; the truth is in that frame too. For
+//! a vision-only job, drop the manifest's `audio` block and upload `top` and `bottom` alone.
 
 use std::path::{Path, PathBuf};
 
@@ -16,6 +23,7 @@ use serde_json::json;
 use crate::core::formats::wav::{self, SampleFormat};
 use crate::jobs::manifest::room::{ArrayPreset, ArraySpec};
 use crate::synth::room_audio::{RoomAudioScene, render_room_audio};
+use crate::synth::room_vision::render_stereo_pair;
 use crate::synth::sonar::{self, SonarScene};
 
 #[derive(Debug, Clone, clap::Args)]
@@ -35,7 +43,8 @@ pub enum SynthKind {
         #[arg(long)]
         out: PathBuf,
     },
-    /// Room impulse responses of a shoebox room (audio only): rir.wav, manifest.json, truth.json.
+    /// A shoebox room: rir.wav, manifest.json, truth.json, and top.png + bottom.png when the
+    /// scene has a vision block.
     Room {
         /// Scene description (JSON; see examples/room-audio-*/scene.json).
         #[arg(long)]
@@ -66,7 +75,11 @@ pub fn run(args: &SynthArgs) -> Result<Vec<String>, String> {
                 .map_err(|e| format!("reading {}: {e}", scene.display()))?;
             let scene: RoomAudioScene =
                 serde_json::from_str(&text).map_err(|e| format!("{}: {e}", scene.display()))?;
-            write_files(out, room_files(&scene)?)
+            let mut files = room_files(&scene)?;
+            if scene.vision.is_some() {
+                files = vision_room_files(&scene, files)?;
+            }
+            write_files(out, files)
         }
     }
 }
@@ -145,6 +158,96 @@ pub fn room_files(scene: &RoomAudioScene) -> Result<Vec<(String, Vec<u8>)>, Stri
         ("manifest.json".to_owned(), pretty(&manifest)?),
         ("truth.json".to_owned(), pretty(&truth)?),
     ])
+}
+
+/// The rotation from the scene's room frame to the job's (SPEC §1): +y the wall axis nearest
+/// the camera's forward direction, z kept, x = y × z.
+fn aligned_from_scene(camera_forward: Vector3<f64>) -> Rotation3<f64> {
+    let candidates = [Vector3::x(), -Vector3::x(), Vector3::y(), -Vector3::y()];
+    let forward = candidates
+        .into_iter()
+        .max_by(|a, b| a.dot(&camera_forward).total_cmp(&b.dot(&camera_forward)))
+        .unwrap_or(Vector3::y());
+    let x = forward.cross(&Vector3::z());
+    let m = nalgebra::Matrix3::from_rows(&[x.transpose(), forward.transpose(), Vector3::z().transpose()]);
+    Rotation3::from_matrix_unchecked(m)
+}
+
+/// Adds `top.png` and `bottom.png` and rewrites `manifest.json` and `truth.json` in the
+/// vision room frame (module docs).
+fn vision_room_files(
+    scene: &RoomAudioScene,
+    mut files: Vec<(String, Vec<u8>)>,
+) -> Result<Vec<(String, Vec<u8>)>, String> {
+    let vision_scene = scene.vision_scene().ok_or("the scene has no vision block")?;
+    let render = render_stereo_pair(&vision_scene).map_err(|e| e.to_string())?;
+    let camera = &vision_scene.camera;
+    let room_from_camera = camera.rotation();
+    let aligned = aligned_from_scene(room_from_camera * Vector3::y());
+    let origin = Vector3::from(camera.position_m);
+    let to_job = |p: [f64; 3]| {
+        let q = aligned * (Vector3::from(p) - origin);
+        [q.x, q.y, q.z]
+    };
+    let aabb = |min_m: [f64; 3], max_m: [f64; 3]| {
+        let (a, b) = (to_job(min_m), to_job(max_m));
+        ([0, 1, 2].map(|i| a[i].min(b[i])), [0, 1, 2].map(|i| a[i].max(b[i])))
+    };
+    let (room_min, room_max) = aabb(scene.room.min_m, scene.room.max_m);
+    let boxes: Vec<serde_json::Value> = vision_scene
+        .boxes
+        .iter()
+        .map(|b| {
+            let (min_m, max_m) = aabb(b.min_m, b.max_m);
+            json!({"min_m": min_m, "max_m": max_m, "label": b.label, "material": b.material})
+        })
+        .collect();
+    let array_m = to_job(scene.array.centre_m);
+    let source_m = to_job(scene.source_m);
+    let truth = json!({
+        "room": {"min_m": room_min, "max_m": room_max},
+        "boxes": boxes,
+        "array_centre_m": array_m,
+        "source_m": source_m,
+    });
+    // The audio block of the audio-only manifest, placed in the job frame.
+    let audio_only: serde_json::Value = files
+        .iter()
+        .find(|(n, _)| n == "manifest.json")
+        .and_then(|(_, bytes)| serde_json::from_slice(bytes).ok())
+        .ok_or("the audio manifest is missing")?;
+    let mut audio = audio_only["audio"].clone();
+    let room_from_array =
+        scene.array.rotation.rotation().map_err(|e| format!("array rotation: {e}"))?;
+    let job_from_array = aligned * room_from_array;
+    let q = nalgebra::UnitQuaternion::from_rotation_matrix(&job_from_array);
+    audio["array_position_m"] = json!(array_m);
+    audio["array_rotation"] = json!({"quaternion_wxyz": [q.w, q.i, q.j, q.k]});
+    audio["source_position_m"] = json!(source_m);
+    if let Some(obj) = audio.as_object_mut() {
+        obj.remove("array_height_m");
+    }
+    let mut manifest = json!({
+        "kind": "room",
+        "vision": {"baseline_m": camera.baseline_m},
+        "audio": audio,
+        "truth": truth,
+    });
+    if let Some(name) = &scene.name {
+        manifest["name"] = json!(name);
+    }
+    let pretty = |v: &serde_json::Value| serde_json::to_vec_pretty(v).map_err(|e| e.to_string());
+    let encode = |image: &image::RgbImage| {
+        let mut out = std::io::Cursor::new(Vec::new());
+        image.write_to(&mut out, image::ImageFormat::Png).map_err(|e| e.to_string())?;
+        Ok::<_, String>(out.into_inner())
+    };
+    files.retain(|(n, _)| n != "manifest.json" && n != "truth.json");
+    files.push(("top.png".to_owned(), encode(&render.top)?));
+    files.push(("bottom.png".to_owned(), encode(&render.bottom)?));
+    files.push(("manifest.json".to_owned(), pretty(&manifest)?));
+    files.push(("truth.json".to_owned(), pretty(&truth)?));
+    Ok(files)
 }
 
 /// `p_in_array = Rᵀ (p_in_room − centre)`.

@@ -3,4 +3,5 @@
 //! This is where the pure core meets the job context; nothing here does HTTP or SQL.
 
 pub mod room;
+pub mod room_vision;
 pub mod sonar;

@@ -1,9 +1,9 @@
-//! The audio-only `room` kind: acoustic reflectors and the room box from microphone-array
-//! impulse responses (SPEC §3 room job, §4 room result; the audio-visual paper §3.3–3.4).
-//! Vision is not in this build: a manifest with a `vision` block, or an upload with `top` or
-//! `bottom` images, is refused at validation naming `/vision`.
+//! The `room` kind (SPEC §3 room job, §4 room result): the audio half here — acoustic reflectors
+//! and the room box from microphone-array impulse responses (the audio-visual paper §3.3–3.4) —
+//! and the dispatch between vision-only, audio-only and combined jobs. The vision half lives in
+//! [`super::room_vision`].
 //!
-//! Stages: `read_audio` (one multichannel WAV, or one mono WAV per mic in mic order), or
+//! Audio stages: `read_audio` (one multichannel WAV, or one mono WAV per mic in mic order), or
 //! `deconvolve` (a `recording` per mic plus the `sweep`, by regularised spectral division),
 //! `preprocess` (zero-phase high-pass), `beamform` (super-directive energy map), `peaks` (picked
 //! arrivals; artifacts `energy_azimuth_time.png` with the peaks marked and
@@ -15,10 +15,18 @@
 //! A boundary no reflector was found for is `null` in `room.boundaries`, and `null` in the
 //! matching coordinates of `room.min_m`, `max_m` and `size_m`.
 //!
-//! `elements` (eq. 7 of the layout paper): `[1, x_min, x_max, y_min, y_max, z_min, z_max,
-//! label, materials]` per plane, in the order of `planes`. Label index table: 0 = unknown (audio
-//! names nothing). The material mask is 0 (audio measures no materials).
+//! A combined job (vision and audio) runs both halves and, until fusion (a later issue), reports
+//! the vision room, planes and cuboids with the audio reflectors beside them: the room frame is
+//! the vision one (origin at the top camera), `array_position_m`/`array_pixel`,
+//! `array_rotation` (room_from_array) and `source_position_m`/`source_pixel` are read in that
+//! frame, and every reflector (image source, point, plane) is moved into it. The audio room box
+//! itself is not fused into `room`.
+//!
+//! `elements` (eq. 7 of the layout paper) of an audio-only job: `[1, x_min, x_max, y_min, y_max,
+//! z_min, z_max, label, materials]` per plane, in the order of `planes`. Label index table: 0 =
+//! unknown (audio names nothing). The material mask is 0 (audio measures no materials).
 
+use nalgebra::{Rotation3, Vector3};
 use serde_json::{Value, json};
 
 use crate::core::audio::beamformer::{
@@ -36,10 +44,10 @@ use crate::core::formats::wav;
 use crate::jobs::manifest::room::{self as manifest, RoomManifest, TimeZero as ManifestTimeZero};
 use crate::jobs::manifest::{Truth, parse_typed};
 use crate::jobs::pipeline::{InputFile, JobContext, JobInputs, Pipeline, PipelineError, Upload};
-use crate::problem::{FieldError, Problem};
-
-/// What validation says to a manifest with vision in it.
-const NO_VISION: &str = "vision is not in this build yet; submit the audio block alone";
+use crate::core::geometry::Pose;
+use crate::jobs::manifest::room::AudioSpec;
+use crate::pipelines::room_vision::{self, VisionModel, VisionParams};
+use crate::problem::Problem;
 
 /// Tunables of a room job, one struct per stage.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -86,98 +94,228 @@ impl Pipeline for RoomPipeline {
     }
 
     fn validate(&self, upload: &Upload<'_>) -> Result<(), Problem> {
-        let has_vision = upload.manifest.get("vision").is_some_and(|v| !v.is_null())
-            || upload.parts.iter().any(|p| p.part == "top" || p.part == "bottom");
-        let refusal = || FieldError::new("/vision", NO_VISION);
-        match manifest::validate(upload) {
-            Ok(_) if has_vision => Err(Problem::invalid_fields(vec![refusal()])),
-            Ok(_) => Ok(()),
-            Err(mut problem) if has_vision => {
-                problem.errors.push(refusal());
-                Err(problem)
-            }
-            Err(problem) => Err(problem),
-        }
+        manifest::validate(upload).map(|_| ())
     }
 
     fn run(&self, inputs: &JobInputs, ctx: &JobContext<'_>) -> Result<(), PipelineError> {
         let m: RoomManifest = parse_typed(&inputs.manifest).map_err(PipelineError::Failed)?;
-        let audio = m.audio.as_ref().ok_or_else(|| {
-            PipelineError::failed("read_audio", "the manifest has no audio block")
-        })?;
         let params = RoomParams::default();
-        let recorded = inputs.files_named("rir").next().is_none();
-        let first = if recorded { "deconvolve" } else { "read_audio" };
-        ctx.plan(&[
-            (first, 1.0),
-            ("preprocess", 1.0),
-            ("beamform", 6.0),
-            ("peaks", 2.0),
-            ("reflectors", 1.0),
-            ("export", 1.0),
-        ]);
-
-        ctx.stage(first)?;
-        let rir = read_rir(inputs, recorded, &params)?;
-        let mics = audio.array.positions_m();
-        if rir.channel_count() != mics.len() {
-            return Err(PipelineError::failed(
-                first,
-                format!(
-                    "{} channels for an array of {} microphones",
-                    rir.channel_count(),
-                    mics.len()
-                ),
-            ));
-        }
-
-        ctx.stage("preprocess")?;
-        let rir = high_pass_zero_phase(&rir, &params.high_pass)
-            .map_err(|e| PipelineError::failed("preprocess", e.to_string()))?;
-
-        ctx.stage("beamform")?;
-        let c = audio.speed_of_sound_mps();
-        let bf = Beamformer::new(&mics, rir.sample_rate_hz, c, &params.beamformer)
-            .map_err(|e| PipelineError::failed("beamform", e.to_string()))?;
-        let map = bf
-            .energy_map(&rir.channels)
-            .map_err(|e| PipelineError::failed("beamform", e.to_string()))?;
-
-        ctx.stage("peaks")?;
-        let source_m = audio.source_position_m.unwrap_or([0.0; 3]);
-        let time_zero = match audio.time_zero {
-            ManifestTimeZero::Emission => TimeZero::Emission { emission_s: 0.0 },
-            ManifestTimeZero::DirectPath => {
-                TimeZero::DirectPath { source_distance_m: norm(source_m), speed_of_sound_mps: c }
+        let vision_params = VisionParams::default();
+        match (&m.vision, &m.audio) {
+            (Some(vision), None) => {
+                ctx.plan(&room_vision::STAGES);
+                let model = room_vision::run(vision, inputs, ctx, &vision_params)?;
+                ctx.stage("export")?;
+                let result = model.result_json(m.truth.as_ref());
+                let scene = model
+                    .scene(&result, &vision_params)
+                    .map_err(|e| PipelineError::failed("export", e))?;
+                let glb = scene.to_glb().map_err(|e| PipelineError::failed("export", e.to_string()))?;
+                ctx.write_model(glb)?;
+                ctx.write_result(result)
             }
-        };
-        let peaks =
-            pick_peaks(&map, Some((&bf, rir.channels.as_slice())), time_zero, &params.peaks)
-                .map_err(|e| PipelineError::failed("peaks", e.to_string()))?;
-        let markers: Vec<(f64, f64)> = std::iter::once(&peaks.direct)
-            .chain(&peaks.reflections)
-            .map(|p| (p.azimuth_rad, p.arrival_s))
-            .collect();
-        let png = render_azimuth_time_png(&map.azimuth_time_slice(), &markers, &params.render)
-            .map_err(|e| PipelineError::failed("peaks", e.to_string()))?;
-        ctx.artifact("energy_azimuth_time.png", "image/png", png)?;
-        let profiles = elevation_profiles(&map, &peaks);
-        ctx.artifact("elevation_profiles.json", "application/json", to_json_bytes(&profiles)?)?;
-
-        ctx.stage("reflectors")?;
-        let setup = Setup { source_m, speed_of_sound_mps: c, array_height_m: audio.array_height_m };
-        let reflectors = locate_reflectors(&peaks.reflections, &setup, &params.reflectors)
-            .map_err(|e| PipelineError::failed("reflectors", e.to_string()))?;
-        let room = audio_room(&reflectors, &setup, &params.reflectors);
-
-        ctx.stage("export")?;
-        let layout = Layout::new(&room, &reflectors, &params);
-        let model = model(&layout, &reflectors, source_m, &params)
-            .map_err(|e| PipelineError::failed("export", e))?;
-        ctx.write_model(model)?;
-        let evaluation = m.truth.as_ref().and_then(|t| evaluate(t, &room));
-        ctx.write_result(result_json(&layout, &reflectors, source_m, evaluation))
+            (Some(vision), Some(audio)) => {
+                let first = audio_first_stage(inputs);
+                let mut plan: Vec<(&str, f64)> =
+                    room_vision::STAGES.iter().copied().filter(|(s, _)| *s != "export").collect();
+                plan.extend(audio_stages(first));
+                ctx.plan(&plan);
+                let model = room_vision::run(vision, inputs, ctx, &vision_params)?;
+                combined(&m, audio, &model, inputs, ctx, &params, &vision_params)
+            }
+            (None, Some(audio)) => {
+                let first = audio_first_stage(inputs);
+                ctx.plan(&audio_stages(first));
+                let source_m = audio.source_position_m.unwrap_or([0.0; 3]);
+                let (room, reflectors) = audio_half(audio, source_m, inputs, ctx, &params)?;
+                ctx.stage("export")?;
+                let layout = Layout::new(&room, &reflectors, &params);
+                let model = model(&layout, &reflectors, source_m, &params)
+                    .map_err(|e| PipelineError::failed("export", e))?;
+                ctx.write_model(model)?;
+                let evaluation = m.truth.as_ref().and_then(|t| evaluate(t, &room));
+                ctx.write_result(result_json(&layout, &reflectors, source_m, evaluation))
+            }
+            (None, None) => Err(PipelineError::failed("validate", "the manifest has neither vision nor audio")),
+        }
     }
+}
+
+fn audio_first_stage(inputs: &JobInputs) -> &'static str {
+    if inputs.files_named("rir").next().is_none() { "deconvolve" } else { "read_audio" }
+}
+
+fn audio_stages(first: &'static str) -> Vec<(&'static str, f64)> {
+    vec![
+        (first, 1.0),
+        ("preprocess", 1.0),
+        ("beamform", 6.0),
+        ("peaks", 2.0),
+        ("reflectors", 1.0),
+        ("export", 1.0),
+    ]
+}
+
+/// The audio stages up to `reflectors`, with the loudspeaker at `source_m` relative to the
+/// array centre in the array's axes. Returns the audio room and the reflectors (array frame).
+fn audio_half(
+    audio: &AudioSpec,
+    source_m: [f64; 3],
+    inputs: &JobInputs,
+    ctx: &JobContext<'_>,
+    params: &RoomParams,
+) -> Result<(AudioRoom, Vec<Reflector>), PipelineError> {
+    let first = audio_first_stage(inputs);
+    let recorded = first == "deconvolve";
+    ctx.stage(first)?;
+    let rir = read_rir(inputs, recorded, params)?;
+    let mics = audio.array.positions_m();
+    if rir.channel_count() != mics.len() {
+        return Err(PipelineError::failed(
+            first,
+            format!("{} channels for an array of {} microphones", rir.channel_count(), mics.len()),
+        ));
+    }
+
+    ctx.stage("preprocess")?;
+    let rir = high_pass_zero_phase(&rir, &params.high_pass)
+        .map_err(|e| PipelineError::failed("preprocess", e.to_string()))?;
+
+    ctx.stage("beamform")?;
+    let c = audio.speed_of_sound_mps();
+    let bf = Beamformer::new(&mics, rir.sample_rate_hz, c, &params.beamformer)
+        .map_err(|e| PipelineError::failed("beamform", e.to_string()))?;
+    let map =
+        bf.energy_map(&rir.channels).map_err(|e| PipelineError::failed("beamform", e.to_string()))?;
+
+    ctx.stage("peaks")?;
+    let time_zero = match audio.time_zero {
+        ManifestTimeZero::Emission => TimeZero::Emission { emission_s: 0.0 },
+        ManifestTimeZero::DirectPath => {
+            TimeZero::DirectPath { source_distance_m: norm(source_m), speed_of_sound_mps: c }
+        }
+    };
+    let peaks = pick_peaks(&map, Some((&bf, rir.channels.as_slice())), time_zero, &params.peaks)
+        .map_err(|e| PipelineError::failed("peaks", e.to_string()))?;
+    let markers: Vec<(f64, f64)> = std::iter::once(&peaks.direct)
+        .chain(&peaks.reflections)
+        .map(|p| (p.azimuth_rad, p.arrival_s))
+        .collect();
+    let png = render_azimuth_time_png(&map.azimuth_time_slice(), &markers, &params.render)
+        .map_err(|e| PipelineError::failed("peaks", e.to_string()))?;
+    ctx.artifact("energy_azimuth_time.png", "image/png", png)?;
+    let profiles = elevation_profiles(&map, &peaks);
+    ctx.artifact("elevation_profiles.json", "application/json", to_json_bytes(&profiles)?)?;
+
+    ctx.stage("reflectors")?;
+    let setup = Setup { source_m, speed_of_sound_mps: c, array_height_m: audio.array_height_m };
+    let reflectors = locate_reflectors(&peaks.reflections, &setup, &params.reflectors)
+        .map_err(|e| PipelineError::failed("reflectors", e.to_string()))?;
+    let room = audio_room(&reflectors, &setup, &params.reflectors);
+    Ok((room, reflectors))
+}
+
+/// A combined job: the vision result with the audio reflectors moved into its room frame
+/// (module docs; no fusion yet).
+fn combined(
+    m: &RoomManifest,
+    audio: &AudioSpec,
+    vision: &VisionModel,
+    inputs: &JobInputs,
+    ctx: &JobContext<'_>,
+    params: &RoomParams,
+    vision_params: &VisionParams,
+) -> Result<(), PipelineError> {
+    let position = |at: Option<[f64; 3]>, pixel: Option<[f64; 2]>, what: &str| match (at, pixel) {
+        (_, Some([u, v])) => vision.pixel_in_room(u, v).map_err(|e| {
+            PipelineError::failed("reflectors", format!("{what}_pixel [{u}, {v}]: {e}"))
+        }),
+        (Some(p), None) => Ok(Vector3::from(p)),
+        (None, None) => Ok(Vector3::zeros()),
+    };
+    let array_m = position(audio.array_position_m, audio.array_pixel, "array")?;
+    let source_in_room = position(audio.source_position_m, audio.source_pixel, "source")?;
+    let room_from_array = match &audio.array_rotation {
+        Some(rotation) => crate::jobs::manifest::to_pose([0.0; 3], rotation, "/audio/array")
+            .map(|p: Pose| p.world_from_sensor.rotation.to_rotation_matrix())
+            .map_err(|e| PipelineError::failed("reflectors", e.message))?,
+        None => Rotation3::identity(),
+    };
+    let source_in_array = room_from_array.inverse() * (source_in_room - array_m);
+    let (_, reflectors) =
+        audio_half(audio, [source_in_array.x, source_in_array.y, source_in_array.z], inputs, ctx, params)?;
+
+    ctx.stage("export")?;
+    let mut result = vision.result_json(m.truth.as_ref());
+    let records: Vec<Value> = reflectors
+        .iter()
+        .map(|r| {
+            let record = serde_json::to_value(r.record()).unwrap_or(Value::Null);
+            reflector_in_room(record, &room_from_array, &array_m)
+        })
+        .collect();
+    result["sensors"]["array_centre_m"] = json!([array_m.x, array_m.y, array_m.z]);
+    result["sensors"]["source_m"] = json!([source_in_room.x, source_in_room.y, source_in_room.z]);
+    let mut scene =
+        vision.scene(&result, vision_params).map_err(|e| PipelineError::failed("export", e))?;
+    let err = |e: crate::core::export::glb::GlbError| PipelineError::failed("export", e.to_string());
+    for (i, (r, record)) in reflectors.iter().zip(&records).enumerate() {
+        let Some(point) = record["point_m"].as_array().and_then(|p| to_array3(p)) else { continue };
+        let colour = if r.accepted { 0xE8_4A_27 } else { 0x80_80_80 };
+        scene
+            .add(
+                NodeId::ROOT,
+                &format!("reflector:{i}"),
+                Shape::Marker { centre_m: point, size_m: params.marker_m },
+                Rgba::from_srgb_hex(colour),
+                record.clone(),
+            )
+            .map_err(err)?;
+    }
+    for (name, at) in [("sensor:array", array_m), ("sensor:source", source_in_room)] {
+        let at = [at.x, at.y, at.z];
+        scene
+            .add(
+                NodeId::ROOT,
+                name,
+                Shape::Marker { centre_m: at, size_m: 2.0 * params.marker_m },
+                Rgba::from_srgb_hex(0x3A_7B_D5),
+                json!({"position_m": at}),
+            )
+            .map_err(err)?;
+    }
+    result["reflectors"] = Value::Array(records);
+    ctx.write_model(scene.to_glb().map_err(err)?)?;
+    ctx.write_result(result)
+}
+
+fn to_array3(values: &[Value]) -> Option<[f64; 3]> {
+    match values {
+        [x, y, z] => Some([x.as_f64()?, y.as_f64()?, z.as_f64()?]),
+        _ => None,
+    }
+}
+
+/// A reflector record (array frame) in the room frame: `p_in_room = R · p_in_array + a`.
+fn reflector_in_room(mut record: Value, room_from_array: &Rotation3<f64>, array_m: &Vector3<f64>) -> Value {
+    let point = |v: &Value| {
+        let p = Vector3::from(to_array3(v.as_array()?)?);
+        let q = room_from_array * p + array_m;
+        Some(json!([q.x, q.y, q.z]))
+    };
+    for key in ["image_source_m", "point_m"] {
+        if let Some(moved) = point(&record[key]) {
+            record[key] = moved;
+        }
+    }
+    let normal = record["plane"]["normal"].as_array().and_then(|n| to_array3(n));
+    let offset = record["plane"]["offset_m"].as_f64();
+    if let (Some(n), Some(offset)) = (normal, offset) {
+        let n = room_from_array * Vector3::from(n);
+        record["plane"]["normal"] = json!([n.x, n.y, n.z]);
+        record["plane"]["offset_m"] = json!(offset + n.dot(array_m));
+    }
+    record
 }
 
 fn to_json_bytes(value: &Value) -> Result<Vec<u8>, PipelineError> {

@@ -69,6 +69,10 @@ use serde::{Deserialize, Serialize};
 use crate::core::audio::deconvolve::{self, DeconvolveError, SweepParams};
 use crate::core::geometry::{Pose, PoseError};
 use crate::synth::rng::Rng;
+use crate::synth::room_vision::{
+    Lighting, Material, SensorNoise, SideMaterials, StereoCamera, VisionBox, VisionRenderParams,
+    VisionRoom, VisionScene,
+};
 
 const PI: f64 = std::f64::consts::PI;
 
@@ -101,6 +105,51 @@ pub struct RoomAudioScene {
     pub noise: NoiseParams,
     #[serde(default)]
     pub render: RenderParams,
+    /// The stereo cameras; present, `synth room` renders `top.png` and `bottom.png` too.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vision: Option<SceneVision>,
+}
+
+/// The vision half of a room scene: the stereo rig (top camera position and rotation in the
+/// room frame, baseline, image size), sensor noise, lights and the ray tracer's tunables (see
+/// [`crate::synth::room_vision`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SceneVision {
+    pub camera: StereoCamera,
+    #[serde(default)]
+    pub noise: SensorNoise,
+    #[serde(default)]
+    pub lighting: Lighting,
+    #[serde(default)]
+    pub render: VisionRenderParams,
+}
+
+impl RoomAudioScene {
+    /// The scene as the stereo renderer takes it, when it has a `vision` block: room sides and
+    /// boxes `textured` unless they say otherwise.
+    pub fn vision_scene(&self) -> Option<VisionScene> {
+        let vision = self.vision.as_ref()?;
+        let materials = self.room.materials.unwrap_or(SideMaterials::uniform(Material::Textured));
+        Some(VisionScene {
+            name: self.name.clone(),
+            room: VisionRoom { min_m: self.room.min_m, max_m: self.room.max_m, materials },
+            boxes: self
+                .boxes
+                .iter()
+                .map(|b| VisionBox {
+                    min_m: b.min_m,
+                    max_m: b.max_m,
+                    material: b.material.unwrap_or(Material::Textured),
+                    label: b.label.clone(),
+                })
+                .collect(),
+            camera: vision.camera.clone(),
+            noise: vision.noise,
+            lighting: vision.lighting.clone(),
+            render: vision.render,
+        })
+    }
 }
 
 fn default_sample_rate_hz() -> u32 {
@@ -120,6 +169,10 @@ pub struct RoomSpec {
     pub min_m: [f64; 3],
     pub max_m: [f64; 3],
     pub reflection: FaceReflections,
+    /// What each side looks like to the cameras (vision scenes only; all `textured` when left
+    /// out).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub materials: Option<SideMaterials>,
 }
 
 /// Pressure reflection coefficients of the six walls, in `[0, 1]`.
@@ -159,12 +212,18 @@ impl FaceReflections {
 }
 
 /// An axis-aligned box inside the room with one reflection coefficient for its faces.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BoxSpec {
     pub min_m: [f64; 3],
     pub max_m: [f64; 3],
     pub reflection: f64,
+    /// What the box looks like to the cameras (vision scenes only; `textured` when left out).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub material: Option<Material>,
+    /// What the box is (`table`, `cabinet`, …), carried into the truth.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub label: Option<String>,
 }
 
 /// Where the array is and where its microphones are in its own frame.
@@ -549,13 +608,13 @@ fn trace(source: &V3, plates: &[&Plate], receiver: &V3) -> Option<(V3, Vec<V3>)>
 /// let scene = RoomAudioScene {
 ///     name: None,
 ///     room: RoomSpec { min_m: [-2.0, -2.5, -1.2], max_m: [3.0, 2.5, 1.6],
-///                      reflection: FaceReflections::uniform(0.8) },
+///                      reflection: FaceReflections::uniform(0.8), materials: None },
 ///     boxes: vec![],
 ///     array: ArrayPlacement { centre_m: [0.0; 3], rotation: RotationSpec::default(),
 ///                             mics_m: vec![[0.05, 0.0, 0.0], [-0.05, 0.0, 0.0]] },
 ///     source_m: [0.0, -1.5, 0.0],
 ///     sample_rate_hz: 16_000, length_s: 0.1, speed_of_sound_mps: 343.0,
-///     noise: NoiseParams::default(), render: RenderParams::default(),
+///     noise: NoiseParams::default(), render: RenderParams::default(), vision: None,
 /// };
 /// let audio = render_room_audio(&scene)?;
 /// assert_eq!(audio.channels.len(), 2);
@@ -1100,7 +1159,7 @@ impl PaperRoom {
 /// camera as in UR2. Boxes and reflection coefficients are plausible guesses, not measurements.
 pub fn paper_scene(room: PaperRoom, mics_in_array_m: Vec<[f64; 3]>) -> RoomAudioScene {
     let b =
-        |min_m: [f64; 3], max_m: [f64; 3], reflection: f64| BoxSpec { min_m, max_m, reflection };
+        |min_m: [f64; 3], max_m: [f64; 3], reflection: f64| BoxSpec { min_m, max_m, reflection, material: None, label: None };
     let (min_m, max_m, reflection, boxes, centre_m, source_m, rt60_s) = match room {
         PaperRoom::Ur2 => (
             [-2.61, -2.07, -1.49],
@@ -1153,7 +1212,7 @@ pub fn paper_scene(room: PaperRoom, mics_in_array_m: Vec<[f64; 3]>) -> RoomAudio
     };
     RoomAudioScene {
         name: Some(room.name().to_owned()),
-        room: RoomSpec { min_m, max_m, reflection },
+        room: RoomSpec { min_m, max_m, reflection, materials: None },
         boxes,
         array: ArrayPlacement {
             centre_m,
@@ -1170,6 +1229,7 @@ pub fn paper_scene(room: PaperRoom, mics_in_array_m: Vec<[f64; 3]>) -> RoomAudio
             tail: Some(TailParams { rt60_s, ..TailParams::default() }),
         },
         render: RenderParams::default(),
+        vision: None,
     }
 }
 
@@ -1193,7 +1253,7 @@ mod tests {
     ) -> RoomAudioScene {
         RoomAudioScene {
             name: None,
-            room: RoomSpec { min_m: [-2.0, -2.5, -1.2], max_m: [3.0, 3.1, 1.6], reflection },
+            room: RoomSpec { min_m: [-2.0, -2.5, -1.2], max_m: [3.0, 3.1, 1.6], reflection, materials: None },
             boxes: vec![],
             array: ArrayPlacement { centre_m: [0.0; 3], rotation: RotationSpec::default(), mics_m },
             source_m,
@@ -1202,6 +1262,7 @@ mod tests {
             speed_of_sound_mps: C,
             noise: NoiseParams::default(),
             render: RenderParams::default(),
+            vision: None,
         }
     }
 
@@ -1340,6 +1401,8 @@ mod tests {
             min_m: [-0.5, box_y[0], -1.2],
             max_m: [0.5, box_y[1], -0.5],
             reflection: 0.8,
+            material: None,
+            label: None,
         }];
         sc
     }
@@ -1389,7 +1452,7 @@ mod tests {
         let mut sc = table_scene([-0.3, 0.3]);
         sc.room.reflection = FaceReflections::uniform(0.9);
         sc.boxes =
-            vec![BoxSpec { min_m: [1.0, -1.0, -1.2], max_m: [1.5, 1.0, 1.0], reflection: 0.8 }];
+            vec![BoxSpec { min_m: [1.0, -1.0, -1.2], max_m: [1.5, 1.0, 1.0], reflection: 0.8, material: None, label: None }];
         sc.render.box_order = 2;
         let audio = render_room_audio(&sc).expect("valid");
         let face = Surface::Box { index: 0, face: Face::NegX };
@@ -1494,7 +1557,7 @@ mod tests {
             [0.3, -1.4, 0.1],
         );
         sc.boxes =
-            vec![BoxSpec { min_m: [-1.0, 0.5, -1.2], max_m: [-0.3, 1.5, -0.6], reflection: 0.7 }];
+            vec![BoxSpec { min_m: [-1.0, 0.5, -1.2], max_m: [-0.3, 1.5, -0.6], reflection: 0.7, material: None, label: None }];
         sc.length_s = 0.1;
         let audio = render_room_audio(&sc).expect("valid");
         let sweep = SweepParams { duration_s: 1.0, ..SweepParams::default() };

@@ -7,12 +7,14 @@
 //! the aligned pair) → [`depth`] (range, point cloud, the 3D position of a pixel) → [`segment`]
 //! (Felzenszwalb on colour and normals) → [`planes`] (TLS planes, Manhattan filter, merging) →
 //! [`cuboids`] (room box from the farthest planes, objects by extrusion). [`equirect`] holds the
-//! pixel ↔ ray conventions they all share.
+//! pixel ↔ ray conventions they all share; [`labels`] names planes and cuboids and gives their
+//! material attributes (the seam for a learned classifier).
 
 pub mod align;
 pub mod cuboids;
 pub mod depth;
 pub mod equirect;
+pub mod labels;
 pub mod planes;
 pub mod segment;
 pub mod stereo;

@@ -1,0 +1,645 @@
+//! The vision half of the `room` kind (SPEC §3 room job with `vision`, §4 room result; the
+//! layout paper §3.2–3.5): a vertical stereo pair of 360° images → the aligned room frame →
+//! disparity → depth → segmentation → Manhattan planes → room box and object cuboids → labels
+//! and materials → result JSON and `model.glb`.
+//!
+//! Stages and artifacts: `decode` (the `top` and `bottom` parts), `align` (`aligned_top.png`,
+//! `aligned_bottom.png`, `cube_faces_top.png` with the classified lines), `stereo`
+//! (`disparity.png`), `depth` (`depth_mm.png`, 16-bit millimetres; `points.ply`), `segment`
+//! (`segmentation.png`), `planes`, `cuboids`, `labels`, `export`.
+//!
+//! Frame (SPEC §1): the room frame has its origin at the top camera, z up, +y the wall axis
+//! nearest the top camera's forward direction; `frame.room_from_camera_rotation` is the top
+//! camera's alignment. Both images are resampled into that frame before matching, so their
+//! columns share an azimuth; the baseline is taken along the room's z.
+//!
+//! Confidence of a plane, boundary or cuboid is the fraction of the pixels whose ray meets its
+//! rectangle that have a valid disparity, relative to [`VisionParams::full_confidence_fraction`]
+//! (a featureless, glass or mirror face matches poorly and is reported with low confidence, never
+//! dropped); a room side taken from the point cloud because no plane bounds it is scaled by
+//! [`VisionParams::fallback_confidence`].
+//!
+//! `elements` (eq. 7): `[type, x_min, x_max, y_min, y_max, z_min, z_max, label, materials]`,
+//! type 1 per plane (order of `planes`), then type 2 per cuboid; the label index table is
+//! [`labels::LABELS`], the material bits [`labels::MATERIALS`].
+
+use std::io::Cursor;
+
+use image::RgbImage;
+use nalgebra::{Rotation3, Vector3};
+use serde_json::{Value, json};
+
+use crate::core::export::glb::{Facing, GlbError, NodeId, Rgba, SceneBuilder, Shape};
+use crate::core::vision::align::{
+    PairAlignment, PairParams, align_pair, aligned_image, cube_faces_image, rgb_to_f32,
+};
+use crate::core::vision::cuboids::{BlockWorld, CuboidParams, SIDES, block_world};
+use crate::core::vision::depth::{DepthMap, encode_disparity_png, encode_ply, range_map};
+use crate::core::vision::equirect::Equirect;
+use crate::core::vision::labels::{self, LabelParams};
+use crate::core::vision::planes::{PlaneParams, PlaneRole, fit_planes};
+use crate::core::vision::segment::{
+    SegmentParams, points_from_range, segment, segmentation_image,
+};
+use crate::core::vision::stereo::{DisparityMap, StereoParams, match_vertical};
+use crate::jobs::manifest::Truth;
+use crate::jobs::manifest::room::VisionSpec;
+use crate::jobs::pipeline::{JobContext, JobInputs, PipelineError};
+
+/// Tunables of the vision half, one struct per stage.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VisionParams {
+    pub pair: PairParams,
+    pub stereo: StereoParams,
+    pub segment: SegmentParams,
+    pub planes: PlaneParams,
+    pub cuboids: CuboidParams,
+    pub labels: LabelParams,
+    /// Side of a face of the `cube_faces_top.png` artifact, pixels (default 256).
+    pub cube_face_px: usize,
+    /// Every n-th pixel (both directions) goes into `points.ply` and the occupancy cloud
+    /// (default 2).
+    pub cloud_stride: usize,
+    /// Every n-th pixel (both directions) is looked at for a face's valid-disparity fraction
+    /// (default 2).
+    pub evidence_stride: usize,
+    /// A face with at least this valid-disparity fraction has confidence 1 (default 0.6).
+    pub full_confidence_fraction: f64,
+    /// Factor on the confidence of a room side bounded by no plane (default 0.5).
+    pub fallback_confidence: f64,
+    /// Rectangles are grown by this margin when finding a face's pixels, metres (default 0.02).
+    pub evidence_margin_m: f64,
+    /// Size of the sensor markers in the model, metres (default 0.08).
+    pub marker_m: f64,
+    /// When the two images' own alignments differ by at most this angle, the bottom image is
+    /// resampled with the top's rotation (radians, default 2°): the rig mounts its cameras
+    /// parallel, and two independent estimates differ by their noise (a few tenths of a
+    /// degree), which at a 0.2 m baseline biases the range by several per cent. Beyond it, the
+    /// bottom's own alignment is used.
+    pub shared_rotation_max_rad: f64,
+}
+
+impl Default for VisionParams {
+    fn default() -> Self {
+        Self {
+            pair: PairParams::default(),
+            stereo: StereoParams::default(),
+            segment: SegmentParams::default(),
+            planes: PlaneParams::default(),
+            cuboids: CuboidParams::default(),
+            labels: LabelParams::default(),
+            cube_face_px: 256,
+            cloud_stride: 2,
+            evidence_stride: 2,
+            full_confidence_fraction: 0.6,
+            fallback_confidence: 0.5,
+            evidence_margin_m: 0.02,
+            marker_m: 0.08,
+            shared_rotation_max_rad: 2f64.to_radians(),
+        }
+    }
+}
+
+/// The stages of the vision half with their relative weights, for [`JobContext::plan`].
+pub const STAGES: [(&str, f64); 9] = [
+    ("decode", 0.5),
+    ("align", 4.0),
+    ("stereo", 6.0),
+    ("depth", 1.0),
+    ("segment", 3.0),
+    ("planes", 1.0),
+    ("cuboids", 1.0),
+    ("labels", 0.5),
+    ("export", 1.0),
+];
+
+/// A face of the block world with its evidence.
+#[derive(Debug, Clone)]
+struct Face {
+    label: &'static str,
+    materials: Vec<&'static str>,
+    confidence: f64,
+}
+
+/// What the vision half found, ready for export.
+pub struct VisionModel {
+    pair: PairAlignment,
+    world: BlockWorld,
+    plane_faces: Vec<Face>,
+    side_faces: Vec<Face>,
+    cuboid_faces: Vec<Face>,
+    bottom_camera_m: Vector3<f64>,
+    valid_fraction: f64,
+    /// Range of the aligned top image (its rays are room-frame directions).
+    depth: DepthMap,
+    /// Whether the bottom image was resampled with the top's rotation.
+    shared_rotation: bool,
+}
+
+fn png(image: &RgbImage, stage: &str) -> Result<Vec<u8>, PipelineError> {
+    let mut out = Cursor::new(Vec::new());
+    image
+        .write_to(&mut out, image::ImageFormat::Png)
+        .map_err(|e| PipelineError::failed(stage, format!("encoding PNG: {e}")))?;
+    Ok(out.into_inner())
+}
+
+fn decode(inputs: &JobInputs, name: &str) -> Result<RgbImage, PipelineError> {
+    let file = inputs
+        .files_named(name)
+        .next()
+        .ok_or_else(|| PipelineError::failed("decode", format!("no {name} image was uploaded")))?;
+    let image = image::load_from_memory(&file.data)
+        .map_err(|e| PipelineError::failed("decode", format!("{name}: {e}")))?;
+    Ok(image.to_rgb8())
+}
+
+/// Runs the vision stages `decode` … `labels` (the caller plans the stages and runs `export`).
+///
+/// # Errors
+/// [`PipelineError::Failed`] naming the stage when the core cannot go on (too few lines to
+/// align, no evidence for a room side), storage errors, cancellation.
+pub fn run(
+    vision: &VisionSpec,
+    inputs: &JobInputs,
+    ctx: &JobContext<'_>,
+    params: &VisionParams,
+) -> Result<VisionModel, PipelineError> {
+    ctx.stage("decode")?;
+    let top = decode(inputs, "top")?;
+    let bottom = decode(inputs, "bottom")?;
+    if top.dimensions() != bottom.dimensions() {
+        return Err(PipelineError::failed("decode", "top and bottom differ in size"));
+    }
+    let image = Equirect::new(top.width() as usize, top.height() as usize);
+
+    ctx.stage("align")?;
+    let pair = align_pair(&top, &bottom, &params.pair)
+        .map_err(|e| PipelineError::failed("align", e.to_string()))?;
+    ctx.progress(0.7)?;
+    let aligned_top = aligned_image(&top, &pair.top.room_from_camera);
+    let shared = pair.top_from_bottom.angle() <= params.shared_rotation_max_rad;
+    let room_from_bottom =
+        if shared { pair.top.room_from_camera } else { pair.bottom.room_from_camera };
+    let aligned_bottom = aligned_image(&bottom, &room_from_bottom);
+    ctx.artifact("aligned_top.png", "image/png", png(&aligned_top, "align")?)?;
+    ctx.artifact("aligned_bottom.png", "image/png", png(&aligned_bottom, "align")?)?;
+    let cube = cube_faces_image(&top, &pair.top, params.cube_face_px);
+    ctx.artifact("cube_faces_top.png", "image/png", png(&cube, "align")?)?;
+    drop((top, bottom));
+
+    ctx.stage("stereo")?;
+    let disparity = match_vertical(&aligned_top, &aligned_bottom, vision.baseline_m, &params.stereo)
+        .map_err(|e| PipelineError::failed("stereo", e.to_string()))?;
+    let disparity_png =
+        encode_disparity_png(&disparity).map_err(|e| PipelineError::failed("stereo", e.to_string()))?;
+    ctx.artifact("disparity.png", "image/png", disparity_png)?;
+
+    ctx.stage("depth")?;
+    let depth = range_map(&disparity, vision.baseline_m);
+    let mm = depth.encode_range_png_mm().map_err(|e| PipelineError::failed("depth", e.to_string()))?;
+    ctx.artifact("depth_mm.png", "image/png", mm)?;
+    let cloud = depth
+        .point_cloud(&aligned_top, params.cloud_stride)
+        .map_err(|e| PipelineError::failed("depth", e.to_string()))?;
+    ctx.artifact("points.ply", "application/x-ply", encode_ply(&cloud))?;
+
+    ctx.stage("segment")?;
+    let segmentation =
+        segment(image, &rgb_to_f32(&aligned_top), &depth.range_m, &params.segment)
+            .map_err(|e| PipelineError::failed("segment", e.to_string()))?;
+    let seg_png = png(&segmentation_image(&segmentation), "segment")?;
+    ctx.artifact("segmentation.png", "image/png", seg_png)?;
+
+    ctx.stage("planes")?;
+    let points = points_from_range(image, &depth.range_m);
+    let planes = fit_planes(&segmentation, &points, &params.planes);
+
+    ctx.stage("cuboids")?;
+    let occupancy: Vec<Vector3<f64>> = cloud
+        .iter()
+        .map(|p| Vector3::new(p.p_in_top_m[0], p.p_in_top_m[1], p.p_in_top_m[2]).cast::<f64>())
+        .collect();
+    let world = block_world(&planes, &occupancy, &params.cuboids)
+        .map_err(|e| PipelineError::failed("cuboids", e.to_string()))?;
+
+    ctx.stage("labels")?;
+    let mut model = label(pair, world, &disparity, depth, vision.baseline_m, params);
+    model.shared_rotation = shared;
+    Ok(model)
+}
+
+/// Labels, materials and confidences of every plane, room side and cuboid.
+fn label(
+    pair: PairAlignment,
+    world: BlockWorld,
+    disparity: &DisparityMap,
+    depth: DepthMap,
+    baseline_m: f64,
+    params: &VisionParams,
+) -> VisionModel {
+    let image = Equirect::new(depth.width, depth.height);
+    let evidence = Evidence { image, disparity, params };
+    let face = |fraction: f64, label: &'static str, factor: f64| Face {
+        label,
+        materials: labels::materials_from_evidence(fraction, &params.labels),
+        confidence: (factor * fraction / params.full_confidence_fraction).clamp(0.0, 1.0),
+    };
+    let plane_faces = world
+        .planes
+        .iter()
+        .map(|p| {
+            let fraction =
+                evidence.fraction(p.axis.index(), p.offset_m, &p.bounds_min_m, &p.bounds_max_m);
+            let boundary = p.role == PlaneRole::Boundary;
+            face(fraction, labels::label_plane(p.axis, p.side(), boundary), 1.0)
+        })
+        .collect();
+    let (room_min, room_max) = (world.room.min_m, world.room.max_m);
+    let side_faces = world
+        .room
+        .sides
+        .iter()
+        .map(|s| {
+            let fraction = evidence.fraction(s.axis.index(), s.offset_m, &room_min, &room_max);
+            let factor = if s.plane.is_some() { 1.0 } else { params.fallback_confidence };
+            face(fraction, labels::label_plane(s.axis, s.offset_m.signum(), true), factor)
+        })
+        .collect();
+    let cuboid_faces = world
+        .cuboids
+        .iter()
+        .map(|c| {
+            // The best-seen face: the one of the six with the most valid evidence.
+            let fraction = (0..6)
+                .map(|k| {
+                    let a = k / 2;
+                    let offset = if k % 2 == 0 { c.min_m[a] } else { c.max_m[a] };
+                    evidence.fraction(a, offset, &c.min_m, &c.max_m)
+                })
+                .fold(0.0, f64::max);
+            let name = labels::label_cuboid(&c.min_m, &c.max_m, &room_min, &room_max, &params.labels);
+            face(fraction, name, 1.0)
+        })
+        .collect();
+    let bottom_camera_m = pair.top.room_from_camera * Vector3::new(0.0, 0.0, -baseline_m);
+    VisionModel {
+        pair,
+        world,
+        plane_faces,
+        side_faces,
+        cuboid_faces,
+        bottom_camera_m,
+        valid_fraction: disparity.valid_fraction(),
+        depth,
+        shared_rotation: false,
+    }
+}
+
+/// Which pixels of the aligned top image see a rectangle, and how many of them matched.
+struct Evidence<'a> {
+    image: Equirect,
+    disparity: &'a DisparityMap,
+    params: &'a VisionParams,
+}
+
+impl Evidence<'_> {
+    /// Valid-disparity fraction of the pixels (outside the cropped poles) whose ray meets the
+    /// rectangle `p[axis] = offset` within `min_m … max_m` on the other axes; 0 when none do.
+    fn fraction(&self, axis: usize, offset: f64, min_m: &Vector3<f64>, max_m: &Vector3<f64>) -> f64 {
+        let crop = self.params.stereo.pole_crop_deg.to_radians();
+        let margin = self.params.evidence_margin_m;
+        let stride = self.params.evidence_stride.max(1);
+        let (mut seen, mut valid) = (0usize, 0usize);
+        for v in (0..self.image.height).step_by(stride) {
+            let polar = self.image.polar(v as f64);
+            if polar < crop || polar > std::f64::consts::PI - crop {
+                continue;
+            }
+            for u in (0..self.image.width).step_by(stride) {
+                let d = self.image.ray(u as f64, v as f64);
+                if d[axis].abs() < 1e-9 {
+                    continue;
+                }
+                let t = offset / d[axis];
+                if t <= 0.0 {
+                    continue;
+                }
+                let p = d * t;
+                let inside = (0..3)
+                    .filter(|&a| a != axis)
+                    .all(|a| p[a] >= min_m[a] - margin && p[a] <= max_m[a] + margin);
+                if inside {
+                    seen += 1;
+                    valid += usize::from(self.disparity.is_valid(v * self.image.width + u));
+                }
+            }
+        }
+        if seen == 0 { 0.0 } else { valid as f64 / seen as f64 }
+    }
+}
+
+const AXES: [&str; 3] = ["x", "y", "z"];
+
+fn vec3(v: &Vector3<f64>) -> [f64; 3] {
+    [v.x, v.y, v.z]
+}
+
+fn rows(r: &Rotation3<f64>) -> [[f64; 3]; 3] {
+    let m = r.matrix();
+    [0, 1, 2].map(|i| [m[(i, 0)], m[(i, 1)], m[(i, 2)]])
+}
+
+fn element(kind: u32, min_m: &Vector3<f64>, max_m: &Vector3<f64>, face: &Face) -> Value {
+    json!([
+        kind,
+        min_m.x,
+        max_m.x,
+        min_m.y,
+        max_m.y,
+        min_m.z,
+        max_m.z,
+        labels::label_index(face.label),
+        labels::material_mask(&face.materials)
+    ])
+}
+
+impl VisionModel {
+    /// The room-frame position seen at pixel `(u, v)` of the uploaded (unaligned) top image
+    /// (SPEC §3 `array_pixel`, `source_pixel`): its ray turned into the room frame, at the median
+    /// range around where that ray falls in the aligned image.
+    ///
+    /// # Errors
+    /// The pixel is outside the image or no range is known around it.
+    pub fn pixel_in_room(&self, u: f64, v: f64) -> Result<Vector3<f64>, String> {
+        let image = Equirect::new(self.depth.width, self.depth.height);
+        let inside = u.is_finite() && v.is_finite() && u >= -0.5 && v >= -0.5;
+        if !inside || u > image.width as f64 - 0.5 || v > image.height as f64 - 0.5 {
+            return Err("outside the image".into());
+        }
+        let d_in_room = self.pair.top.room_from_camera * image.ray(u, v);
+        let (au, av) = image.pixel(&d_in_room).ok_or("a degenerate ray")?;
+        let au = au.rem_euclid(image.width as f64);
+        let av = av.clamp(0.0, image.height as f64 - 1.0);
+        // Aligned-image rays are room directions from the top camera at the origin.
+        self.depth.pixel_position(au, av, 2).map_err(|e| e.to_string())
+    }
+
+    /// Fraction of all pixels with a valid disparity.
+    pub fn valid_fraction(&self) -> f64 {
+        self.valid_fraction
+    }
+
+    /// The result JSON of SPEC §4 (without `timings_ms`, which the job context adds).
+    pub fn result_json(&self, truth: Option<&Truth>) -> Value {
+        let world = &self.world;
+        let room = &world.room;
+        let mut boundaries = serde_json::Map::new();
+        for (side, face) in room.sides.iter().zip(&self.side_faces) {
+            boundaries.insert(
+                side.name.to_owned(),
+                json!({"offset_m": side.offset_m, "sources": ["vision"], "materials": face.materials,
+                       "confidence": face.confidence}),
+            );
+        }
+        let planes: Vec<Value> = world
+            .planes
+            .iter()
+            .zip(&self.plane_faces)
+            .map(|(p, face)| {
+                let a = p.axis.index();
+                let boundary = (p.role == PlaneRole::Boundary)
+                    .then(|| SIDES[2 * a + usize::from(p.side() > 0.0)]);
+                json!({
+                    "id": p.id,
+                    "axis": AXES[a],
+                    "offset_m": p.normal[a] * p.offset_m,
+                    "normal": vec3(&p.normal),
+                    "bounds_min_m": vec3(&p.bounds_min_m),
+                    "bounds_max_m": vec3(&p.bounds_max_m),
+                    "role": if p.role == PlaneRole::Boundary { "boundary" } else { "object" },
+                    "boundary": boundary,
+                    "reflector": null,
+                    "label": face.label,
+                    "materials": face.materials,
+                    "sources": ["vision"],
+                    "confidence": face.confidence,
+                    "inliers": p.inliers,
+                    "rms_m": p.rms_m,
+                })
+            })
+            .collect();
+        let cuboids: Vec<Value> = world
+            .cuboids
+            .iter()
+            .zip(&self.cuboid_faces)
+            .map(|(c, face)| {
+                json!({"id": c.id, "min_m": vec3(&c.min_m), "max_m": vec3(&c.max_m),
+                       "label": face.label, "materials": face.materials, "sources": ["vision"],
+                       "confidence": face.confidence, "planes": c.planes})
+            })
+            .collect();
+        let mut elements: Vec<Value> = world
+            .planes
+            .iter()
+            .zip(&self.plane_faces)
+            .map(|(p, f)| element(1, &p.bounds_min_m, &p.bounds_max_m, f))
+            .collect();
+        elements.extend(
+            world.cuboids.iter().zip(&self.cuboid_faces).map(|(c, f)| element(2, &c.min_m, &c.max_m, f)),
+        );
+        json!({
+            "frame": {"origin": "top_camera", "room_from_camera_rotation": rows(&self.pair.top.room_from_camera)},
+            "room": {"min_m": vec3(&room.min_m), "max_m": vec3(&room.max_m),
+                     "size_m": vec3(&(room.max_m - room.min_m)), "boundaries": boundaries},
+            "planes": planes,
+            "cuboids": cuboids,
+            "reflectors": [],
+            "elements": elements,
+            "sensors": {"array_centre_m": null, "source_m": null, "top_camera_m": [0.0, 0.0, 0.0],
+                        "bottom_camera_m": vec3(&self.bottom_camera_m)},
+            "vision": {"valid_disparity_fraction": self.valid_fraction,
+                       "quarter_turns": self.pair.quarter_turns,
+                       "pair_rotation_deg": self.pair.top_from_bottom.angle().to_degrees(),
+                       "shared_rotation": self.shared_rotation,
+                       "align_inliers": [self.pair.top.inliers(), self.pair.bottom.inliers()],
+                       "align_rms_deg": [self.pair.top.rms_rad.to_degrees(), self.pair.bottom.rms_rad.to_degrees()]},
+            "evaluation": truth.and_then(|t| self.evaluate(t)),
+        })
+    }
+
+    /// Errors against the truth: per boundary, room size, per truth box its best cuboid.
+    /// `None` without a truth room.
+    fn evaluate(&self, truth: &Truth) -> Option<Value> {
+        let t = truth.room.as_ref()?;
+        let room = &self.world.room;
+        let mut boundaries = serde_json::Map::new();
+        let mut worst: Option<f64> = None;
+        for side in &room.sides {
+            let a = side.axis.index();
+            let truth_m = if side.name.starts_with('-') { t.min_m[a] } else { t.max_m[a] };
+            let error = (side.offset_m - truth_m).abs();
+            worst = Some(worst.map_or(error, |w| w.max(error)));
+            boundaries.insert(
+                side.name.to_owned(),
+                json!({"truth_m": truth_m, "estimate_m": side.offset_m, "error_m": error,
+                       "distance_m": truth_m.abs(), "relative_error": error / truth_m.abs().max(1e-9)}),
+            );
+        }
+        let size_error: Vec<f64> = (0..3)
+            .map(|a| ((room.max_m[a] - room.min_m[a]) - (t.max_m[a] - t.min_m[a])).abs())
+            .collect();
+        let size_relative: Vec<f64> =
+            (0..3).map(|a| size_error[a] / (t.max_m[a] - t.min_m[a]).abs().max(1e-9)).collect();
+        let cuboids: Vec<Value> = truth
+            .boxes
+            .iter()
+            .map(|b| {
+                let (tmin, tmax) = (Vector3::from(b.min_m), Vector3::from(b.max_m));
+                let best = self
+                    .world
+                    .cuboids
+                    .iter()
+                    .map(|c| (c.id, iou(&c.min_m, &c.max_m, &tmin, &tmax), face_error(c, &tmin, &tmax)))
+                    .filter(|(_, iou, _)| *iou > 0.0)
+                    .max_by(|a, b| a.1.total_cmp(&b.1));
+                json!({"truth_min_m": b.min_m, "truth_max_m": b.max_m, "label": b.label,
+                       "material": b.material, "cuboid": best.map(|b| b.0),
+                       "iou": best.map_or(0.0, |b| b.1), "max_face_error_m": best.map(|b| b.2)})
+            })
+            .collect();
+        Some(json!({
+            "boundaries": boundaries,
+            "found": room.sides.iter().filter(|s| s.plane.is_some()).count(),
+            "max_error_m": worst,
+            "size_error_m": size_error,
+            "size_relative_error": size_relative,
+            "cuboids": cuboids,
+        }))
+    }
+
+    /// The glTF scene: `boundary:±x…` (inward), `plane:k`, `cuboid:k` (outward) and the two
+    /// camera markers, each with its JSON fields in `extras`. The caller may add nodes.
+    ///
+    /// # Errors
+    /// A message from the glTF writer (degenerate geometry).
+    pub fn scene(&self, result: &Value, params: &VisionParams) -> Result<SceneBuilder, String> {
+        let err = |e: GlbError| e.to_string();
+        let mut scene = SceneBuilder::new();
+        let room = &self.world.room;
+        for (k, side) in room.sides.iter().enumerate() {
+            let axis = side.axis.index();
+            let mut corners = quad(axis, side.offset_m, &room.min_m, &room.max_m);
+            // Corners run counter-clockwise about +axis; a + side faces the room from −axis.
+            if k % 2 == 1 {
+                corners.reverse();
+            }
+            let extras = result["room"]["boundaries"][side.name].clone();
+            scene
+                .add(
+                    NodeId::ROOT,
+                    &format!("boundary:{}", side.name),
+                    Shape::Quad { corners_m: corners, double_sided: false },
+                    Rgba::from_srgb_hex(label_colour(self.side_faces[k].label)),
+                    extras,
+                )
+                .map_err(err)?;
+        }
+        for (k, p) in self.world.planes.iter().enumerate() {
+            let corners = quad(p.axis.index(), p.offset_m, &p.bounds_min_m, &p.bounds_max_m);
+            let extras = result["planes"][k].clone();
+            scene
+                .add(
+                    NodeId::ROOT,
+                    &format!("plane:{}", p.id),
+                    Shape::Quad { corners_m: corners, double_sided: true },
+                    Rgba::from_srgb_hex(label_colour(self.plane_faces[k].label)),
+                    extras,
+                )
+                .map_err(err)?;
+        }
+        for (k, c) in self.world.cuboids.iter().enumerate() {
+            let min_m = vec3(&c.min_m);
+            let mut max_m = vec3(&c.max_m);
+            for a in 0..3 {
+                max_m[a] = max_m[a].max(min_m[a] + 1e-3);
+            }
+            scene
+                .add(
+                    NodeId::ROOT,
+                    &format!("cuboid:{}", c.id),
+                    Shape::Box { min_m, max_m, facing: Facing::Outward },
+                    Rgba::from_srgb_hex(label_colour(self.cuboid_faces[k].label)),
+                    result["cuboids"][k].clone(),
+                )
+                .map_err(err)?;
+        }
+        for (name, at) in [
+            ("sensor:top_camera", [0.0; 3]),
+            ("sensor:bottom_camera", vec3(&self.bottom_camera_m)),
+        ] {
+            scene
+                .add(
+                    NodeId::ROOT,
+                    name,
+                    Shape::Marker { centre_m: at, size_m: params.marker_m },
+                    Rgba::from_srgb_hex(0x3A_7B_D5),
+                    json!({"position_m": at}),
+                )
+                .map_err(err)?;
+        }
+        Ok(scene)
+    }
+}
+
+/// The rectangle `p[axis] = offset` over `min_m … max_m`, corners counter-clockwise about +axis.
+fn quad(axis: usize, offset: f64, min_m: &Vector3<f64>, max_m: &Vector3<f64>) -> [[f64; 3]; 4] {
+    let (b, c) = ((axis + 1) % 3, (axis + 2) % 3);
+    let corner = |ub: f64, uc: f64| {
+        let mut q = [0.0; 3];
+        q[axis] = offset;
+        q[b] = ub;
+        q[c] = uc;
+        q
+    };
+    // Keep the quad non-degenerate for a rectangle that collapsed to a line.
+    let (b_hi, c_hi) = (max_m[b].max(min_m[b] + 1e-3), max_m[c].max(min_m[c] + 1e-3));
+    [
+        corner(min_m[b], min_m[c]),
+        corner(b_hi, min_m[c]),
+        corner(b_hi, c_hi),
+        corner(min_m[b], c_hi),
+    ]
+}
+
+/// A colour per label.
+fn label_colour(label: &str) -> u32 {
+    match label {
+        "floor" => 0x9C_7A_54,
+        "ceiling" => 0xE8_E8_E0,
+        "wall" => 0xB8_C4_D6,
+        "table" => 0xD0_8C_3C,
+        "cabinet" => 0x8E_5A_A8,
+        "shelf" => 0x5A_A8_6E,
+        "sofa" => 0xC0_48_48,
+        _ => 0xE0_A4_58,
+    }
+}
+
+fn iou(amin: &Vector3<f64>, amax: &Vector3<f64>, bmin: &Vector3<f64>, bmax: &Vector3<f64>) -> f64 {
+    let vol = |lo: &Vector3<f64>, hi: &Vector3<f64>| {
+        let d = hi - lo;
+        d.x.max(0.0) * d.y.max(0.0) * d.z.max(0.0)
+    };
+    let inter = vol(&amin.sup(bmin), &amax.inf(bmax));
+    let union = vol(amin, amax) + vol(bmin, bmax) - inter;
+    if union > 0.0 { inter / union } else { 0.0 }
+}
+
+fn face_error(
+    c: &crate::core::vision::cuboids::Cuboid,
+    tmin: &Vector3<f64>,
+    tmax: &Vector3<f64>,
+) -> f64 {
+    (c.min_m - tmin).abs().max().max((c.max_m - tmax).abs().max())
+}
