@@ -739,7 +739,14 @@ components:
       type: object
       description: |
         SPEC §4 room result; all coordinates in the room frame. In an audio-only job the room
-        frame is the array frame (origin `array_centre`, identity rotation). A boundary no
+        frame is the array frame (origin `array_centre`, identity rotation). With vision the
+        origin is the top camera (`top_camera`, z up, +y the wall axis nearest the top camera's
+        forward direction) and `room_from_camera_rotation` is the top camera's alignment; a
+        combined job reports the vision room, planes and cuboids and the audio reflectors moved
+        into that frame (no fusion yet). Vision `elements` rows list the planes (type 1) then the
+        cuboids (type 2); label index table 0 unknown, 1 wall, 2 floor, 3 ceiling, 4 object,
+        5 table, 6 cabinet, 7 shelf, 8 sofa. Vision confidences are the valid-disparity fraction
+        of the pixels that see the face (featureless, glass and mirror faces score low). A boundary no
         reflector was found for is null in `room.boundaries` and in the matching coordinates of
         `room.min_m`, `max_m`, `size_m`. `elements` rows are `[type, x_min, x_max, y_min, y_max,
         z_min, z_max, label, materials]` (type 1 plane, 2 cuboid; label index 0 = unknown;
@@ -795,6 +802,8 @@ components:
               materials: { type: array, items: { type: string } }
               sources: { type: array, items: { type: string, enum: [audio, vision] } }
               confidence: { type: number, minimum: 0, maximum: 1 }
+              inliers: { type: integer, minimum: 0, description: 'Vision: points the plane was fitted to.' }
+              rms_m: { type: number, minimum: 0, description: 'Vision: RMS distance of those points from the plane.' }
         cuboids:
           type: array
           items:
@@ -807,6 +816,20 @@ components:
               label: { type: [string, 'null'] }
               materials: { type: array, items: { type: string } }
               sources: { type: array, items: { type: string } }
+              confidence: { type: number, minimum: 0, maximum: 1 }
+              planes: { type: array, items: { type: integer, minimum: 0 }, description: Ids of the planes it was extruded from. }
+        vision:
+          type: object
+          description: Vision jobs only, diagnostics of the stereo half.
+          additionalProperties: false
+          required: [valid_disparity_fraction, quarter_turns, pair_rotation_deg, shared_rotation, align_inliers, align_rms_deg]
+          properties:
+            valid_disparity_fraction: { type: number, minimum: 0, maximum: 1 }
+            quarter_turns: { type: integer, minimum: 0, maximum: 3 }
+            pair_rotation_deg: { type: number, minimum: 0, description: Angle between the two images' own alignments. }
+            shared_rotation: { type: boolean, description: 'The bottom image was resampled with the top''s rotation (the alignments agreed within 2°).' }
+            align_inliers: { type: array, items: { type: integer, minimum: 0 } }
+            align_rms_deg: { type: array, items: { type: number, minimum: 0 } }
         reflectors:
           type: array
           description: Every picked reflection in order of arrival; rejected ones build no geometry.
@@ -860,9 +883,27 @@ components:
                       truth_m: { type: number }
                       estimate_m: { type: [number, 'null'] }
                       error_m: { type: [number, 'null'], minimum: 0 }
-                found: { type: integer, minimum: 0, maximum: 6 }
+                      distance_m: { type: number, minimum: 0, description: Vision: distance of the true boundary from the top camera. }
+                      relative_error: { type: number, minimum: 0 }
+                found: { type: integer, minimum: 0, maximum: 6, description: Boundaries found (audio) or bounded by a plane (vision). }
                 max_error_m: { type: [number, 'null'] }
                 size_error_m: { $ref: '#/components/schemas/PartialVec3' }
+                size_relative_error: { $ref: '#/components/schemas/PartialVec3' }
+                cuboids:
+                  type: array
+                  description: Vision, per truth box, the cuboid overlapping it most.
+                  items:
+                    type: object
+                    additionalProperties: false
+                    required: [truth_min_m, truth_max_m, label, material, cuboid, iou, max_face_error_m]
+                    properties:
+                      truth_min_m: { $ref: '#/components/schemas/Vec3' }
+                      truth_max_m: { $ref: '#/components/schemas/Vec3' }
+                      label: { type: [string, 'null'] }
+                      material: { type: [string, 'null'] }
+                      cuboid: { type: [integer, 'null'] }
+                      iou: { type: number, minimum: 0, maximum: 1 }
+                      max_face_error_m: { type: [number, 'null'], minimum: 0 }
         timings_ms: { $ref: '#/components/schemas/Timings' }
     RoomBoundary:
       oneOf:

@@ -75,11 +75,7 @@ pub fn run(args: &SynthArgs) -> Result<Vec<String>, String> {
                 .map_err(|e| format!("reading {}: {e}", scene.display()))?;
             let scene: RoomAudioScene =
                 serde_json::from_str(&text).map_err(|e| format!("{}: {e}", scene.display()))?;
-            let mut files = room_files(&scene)?;
-            if scene.vision.is_some() {
-                files = vision_room_files(&scene, files)?;
-            }
-            write_files(out, files)
+            write_files(out, room_files(&scene)?)
         }
     }
 }
@@ -94,11 +90,17 @@ fn write_files(out: &Path, files: Vec<(String, Vec<u8>)>) -> Result<Vec<String>,
     Ok(names)
 }
 
-/// The files of `synth room`: `rir.wav`, `manifest.json`, `truth.json` (module docs).
+/// The files of `synth room`: `rir.wav`, `manifest.json`, `truth.json`, and `top.png`,
+/// `bottom.png` for a scene with vision (module docs).
 ///
 /// # Errors
 /// A message naming what is wrong with the scene.
 pub fn room_files(scene: &RoomAudioScene) -> Result<Vec<(String, Vec<u8>)>, String> {
+    let files = audio_room_files(scene)?;
+    if scene.vision.is_some() { vision_room_files(scene, files) } else { Ok(files) }
+}
+
+fn audio_room_files(scene: &RoomAudioScene) -> Result<Vec<(String, Vec<u8>)>, String> {
     let audio = render_room_audio(scene).map_err(|e| e.to_string())?;
     let rir = wav::encode(&audio.channels, audio.sample_rate_hz, SampleFormat::F32, true)
         .map_err(|e| e.to_string())?;
@@ -169,7 +171,11 @@ fn aligned_from_scene(camera_forward: Vector3<f64>) -> Rotation3<f64> {
         .max_by(|a, b| a.dot(&camera_forward).total_cmp(&b.dot(&camera_forward)))
         .unwrap_or(Vector3::y());
     let x = forward.cross(&Vector3::z());
-    let m = nalgebra::Matrix3::from_rows(&[x.transpose(), forward.transpose(), Vector3::z().transpose()]);
+    let m = nalgebra::Matrix3::from_rows(&[
+        x.transpose(),
+        forward.transpose(),
+        Vector3::z().transpose(),
+    ]);
     Rotation3::from_matrix_unchecked(m)
 }
 

@@ -41,11 +41,11 @@ use crate::core::audio::reflectors::{
 use crate::core::audio::rir::Rir;
 use crate::core::export::glb::{NodeId, Rgba, SceneBuilder, Shape};
 use crate::core::formats::wav;
+use crate::core::geometry::Pose;
+use crate::jobs::manifest::room::AudioSpec;
 use crate::jobs::manifest::room::{self as manifest, RoomManifest, TimeZero as ManifestTimeZero};
 use crate::jobs::manifest::{Truth, parse_typed};
 use crate::jobs::pipeline::{InputFile, JobContext, JobInputs, Pipeline, PipelineError, Upload};
-use crate::core::geometry::Pose;
-use crate::jobs::manifest::room::AudioSpec;
 use crate::pipelines::room_vision::{self, VisionModel, VisionParams};
 use crate::problem::Problem;
 
@@ -110,7 +110,8 @@ impl Pipeline for RoomPipeline {
                 let scene = model
                     .scene(&result, &vision_params)
                     .map_err(|e| PipelineError::failed("export", e))?;
-                let glb = scene.to_glb().map_err(|e| PipelineError::failed("export", e.to_string()))?;
+                let glb =
+                    scene.to_glb().map_err(|e| PipelineError::failed("export", e.to_string()))?;
                 ctx.write_model(glb)?;
                 ctx.write_result(result)
             }
@@ -136,7 +137,9 @@ impl Pipeline for RoomPipeline {
                 let evaluation = m.truth.as_ref().and_then(|t| evaluate(t, &room));
                 ctx.write_result(result_json(&layout, &reflectors, source_m, evaluation))
             }
-            (None, None) => Err(PipelineError::failed("validate", "the manifest has neither vision nor audio")),
+            (None, None) => {
+                Err(PipelineError::failed("validate", "the manifest has neither vision nor audio"))
+            }
         }
     }
 }
@@ -185,8 +188,9 @@ fn audio_half(
     let c = audio.speed_of_sound_mps();
     let bf = Beamformer::new(&mics, rir.sample_rate_hz, c, &params.beamformer)
         .map_err(|e| PipelineError::failed("beamform", e.to_string()))?;
-    let map =
-        bf.energy_map(&rir.channels).map_err(|e| PipelineError::failed("beamform", e.to_string()))?;
+    let map = bf
+        .energy_map(&rir.channels)
+        .map_err(|e| PipelineError::failed("beamform", e.to_string()))?;
 
     ctx.stage("peaks")?;
     let time_zero = match audio.time_zero {
@@ -242,8 +246,13 @@ fn combined(
         None => Rotation3::identity(),
     };
     let source_in_array = room_from_array.inverse() * (source_in_room - array_m);
-    let (_, reflectors) =
-        audio_half(audio, [source_in_array.x, source_in_array.y, source_in_array.z], inputs, ctx, params)?;
+    let (_, reflectors) = audio_half(
+        audio,
+        [source_in_array.x, source_in_array.y, source_in_array.z],
+        inputs,
+        ctx,
+        params,
+    )?;
 
     ctx.stage("export")?;
     let mut result = vision.result_json(m.truth.as_ref());
@@ -258,7 +267,8 @@ fn combined(
     result["sensors"]["source_m"] = json!([source_in_room.x, source_in_room.y, source_in_room.z]);
     let mut scene =
         vision.scene(&result, vision_params).map_err(|e| PipelineError::failed("export", e))?;
-    let err = |e: crate::core::export::glb::GlbError| PipelineError::failed("export", e.to_string());
+    let err =
+        |e: crate::core::export::glb::GlbError| PipelineError::failed("export", e.to_string());
     for (i, (r, record)) in reflectors.iter().zip(&records).enumerate() {
         let Some(point) = record["point_m"].as_array().and_then(|p| to_array3(p)) else { continue };
         let colour = if r.accepted { 0xE8_4A_27 } else { 0x80_80_80 };
@@ -297,7 +307,11 @@ fn to_array3(values: &[Value]) -> Option<[f64; 3]> {
 }
 
 /// A reflector record (array frame) in the room frame: `p_in_room = R · p_in_array + a`.
-fn reflector_in_room(mut record: Value, room_from_array: &Rotation3<f64>, array_m: &Vector3<f64>) -> Value {
+fn reflector_in_room(
+    mut record: Value,
+    room_from_array: &Rotation3<f64>,
+    array_m: &Vector3<f64>,
+) -> Value {
     let point = |v: &Value| {
         let p = Vector3::from(to_array3(v.as_array()?)?);
         let q = room_from_array * p + array_m;

@@ -38,9 +38,7 @@ use crate::core::vision::depth::{DepthMap, encode_disparity_png, encode_ply, ran
 use crate::core::vision::equirect::Equirect;
 use crate::core::vision::labels::{self, LabelParams};
 use crate::core::vision::planes::{PlaneParams, PlaneRole, fit_planes};
-use crate::core::vision::segment::{
-    SegmentParams, points_from_range, segment, segmentation_image,
-};
+use crate::core::vision::segment::{SegmentParams, points_from_range, segment, segmentation_image};
 use crate::core::vision::stereo::{DisparityMap, StereoParams, match_vertical};
 use crate::jobs::manifest::Truth;
 use crate::jobs::manifest::room::VisionSpec;
@@ -189,15 +187,17 @@ pub fn run(
     drop((top, bottom));
 
     ctx.stage("stereo")?;
-    let disparity = match_vertical(&aligned_top, &aligned_bottom, vision.baseline_m, &params.stereo)
+    let disparity =
+        match_vertical(&aligned_top, &aligned_bottom, vision.baseline_m, &params.stereo)
+            .map_err(|e| PipelineError::failed("stereo", e.to_string()))?;
+    let disparity_png = encode_disparity_png(&disparity)
         .map_err(|e| PipelineError::failed("stereo", e.to_string()))?;
-    let disparity_png =
-        encode_disparity_png(&disparity).map_err(|e| PipelineError::failed("stereo", e.to_string()))?;
     ctx.artifact("disparity.png", "image/png", disparity_png)?;
 
     ctx.stage("depth")?;
     let depth = range_map(&disparity, vision.baseline_m);
-    let mm = depth.encode_range_png_mm().map_err(|e| PipelineError::failed("depth", e.to_string()))?;
+    let mm =
+        depth.encode_range_png_mm().map_err(|e| PipelineError::failed("depth", e.to_string()))?;
     ctx.artifact("depth_mm.png", "image/png", mm)?;
     let cloud = depth
         .point_cloud(&aligned_top, params.cloud_stride)
@@ -205,9 +205,8 @@ pub fn run(
     ctx.artifact("points.ply", "application/x-ply", encode_ply(&cloud))?;
 
     ctx.stage("segment")?;
-    let segmentation =
-        segment(image, &rgb_to_f32(&aligned_top), &depth.range_m, &params.segment)
-            .map_err(|e| PipelineError::failed("segment", e.to_string()))?;
+    let segmentation = segment(image, &rgb_to_f32(&aligned_top), &depth.range_m, &params.segment)
+        .map_err(|e| PipelineError::failed("segment", e.to_string()))?;
     let seg_png = png(&segmentation_image(&segmentation), "segment")?;
     ctx.artifact("segmentation.png", "image/png", seg_png)?;
 
@@ -278,7 +277,8 @@ fn label(
                     evidence.fraction(a, offset, &c.min_m, &c.max_m)
                 })
                 .fold(0.0, f64::max);
-            let name = labels::label_cuboid(&c.min_m, &c.max_m, &room_min, &room_max, &params.labels);
+            let name =
+                labels::label_cuboid(&c.min_m, &c.max_m, &room_min, &room_max, &params.labels);
             face(fraction, name, 1.0)
         })
         .collect();
@@ -306,7 +306,13 @@ struct Evidence<'a> {
 impl Evidence<'_> {
     /// Valid-disparity fraction of the pixels (outside the cropped poles) whose ray meets the
     /// rectangle `p[axis] = offset` within `min_m … max_m` on the other axes; 0 when none do.
-    fn fraction(&self, axis: usize, offset: f64, min_m: &Vector3<f64>, max_m: &Vector3<f64>) -> f64 {
+    fn fraction(
+        &self,
+        axis: usize,
+        offset: f64,
+        min_m: &Vector3<f64>,
+        max_m: &Vector3<f64>,
+    ) -> f64 {
         let crop = self.params.stereo.pole_crop_deg.to_radians();
         let margin = self.params.evidence_margin_m;
         let stride = self.params.evidence_stride.max(1);
@@ -446,7 +452,11 @@ impl VisionModel {
             .map(|(p, f)| element(1, &p.bounds_min_m, &p.bounds_max_m, f))
             .collect();
         elements.extend(
-            world.cuboids.iter().zip(&self.cuboid_faces).map(|(c, f)| element(2, &c.min_m, &c.max_m, f)),
+            world
+                .cuboids
+                .iter()
+                .zip(&self.cuboid_faces)
+                .map(|(c, f)| element(2, &c.min_m, &c.max_m, f)),
         );
         json!({
             "frame": {"origin": "top_camera", "room_from_camera_rotation": rows(&self.pair.top.room_from_camera)},
@@ -500,7 +510,9 @@ impl VisionModel {
                     .world
                     .cuboids
                     .iter()
-                    .map(|c| (c.id, iou(&c.min_m, &c.max_m, &tmin, &tmax), face_error(c, &tmin, &tmax)))
+                    .map(|c| {
+                        (c.id, iou(&c.min_m, &c.max_m, &tmin, &tmax), face_error(c, &tmin, &tmax))
+                    })
                     .filter(|(_, iou, _)| *iou > 0.0)
                     .max_by(|a, b| a.1.total_cmp(&b.1));
                 json!({"truth_min_m": b.min_m, "truth_max_m": b.max_m, "label": b.label,
@@ -574,10 +586,9 @@ impl VisionModel {
                 )
                 .map_err(err)?;
         }
-        for (name, at) in [
-            ("sensor:top_camera", [0.0; 3]),
-            ("sensor:bottom_camera", vec3(&self.bottom_camera_m)),
-        ] {
+        for (name, at) in
+            [("sensor:top_camera", [0.0; 3]), ("sensor:bottom_camera", vec3(&self.bottom_camera_m))]
+        {
             scene
                 .add(
                     NodeId::ROOT,
@@ -604,12 +615,7 @@ fn quad(axis: usize, offset: f64, min_m: &Vector3<f64>, max_m: &Vector3<f64>) ->
     };
     // Keep the quad non-degenerate for a rectangle that collapsed to a line.
     let (b_hi, c_hi) = (max_m[b].max(min_m[b] + 1e-3), max_m[c].max(min_m[c] + 1e-3));
-    [
-        corner(min_m[b], min_m[c]),
-        corner(b_hi, min_m[c]),
-        corner(b_hi, c_hi),
-        corner(min_m[b], c_hi),
-    ]
+    [corner(min_m[b], min_m[c]), corner(b_hi, min_m[c]), corner(b_hi, c_hi), corner(min_m[b], c_hi)]
 }
 
 /// A colour per label.

@@ -1158,8 +1158,13 @@ impl PaperRoom {
 /// so the array (at x = 2.09 m) is 1 m from the +x wall, and every floor 1.49 m below the
 /// camera as in UR2. Boxes and reflection coefficients are plausible guesses, not measurements.
 pub fn paper_scene(room: PaperRoom, mics_in_array_m: Vec<[f64; 3]>) -> RoomAudioScene {
-    let b =
-        |min_m: [f64; 3], max_m: [f64; 3], reflection: f64| BoxSpec { min_m, max_m, reflection, material: None, label: None };
+    let b = |min_m: [f64; 3], max_m: [f64; 3], reflection: f64| BoxSpec {
+        min_m,
+        max_m,
+        reflection,
+        material: None,
+        label: None,
+    };
     let (min_m, max_m, reflection, boxes, centre_m, source_m, rt60_s) = match room {
         PaperRoom::Ur2 => (
             [-2.61, -2.07, -1.49],
@@ -1253,7 +1258,12 @@ mod tests {
     ) -> RoomAudioScene {
         RoomAudioScene {
             name: None,
-            room: RoomSpec { min_m: [-2.0, -2.5, -1.2], max_m: [3.0, 3.1, 1.6], reflection, materials: None },
+            room: RoomSpec {
+                min_m: [-2.0, -2.5, -1.2],
+                max_m: [3.0, 3.1, 1.6],
+                reflection,
+                materials: None,
+            },
             boxes: vec![],
             array: ArrayPlacement { centre_m: [0.0; 3], rotation: RotationSpec::default(), mics_m },
             source_m,
@@ -1451,8 +1461,13 @@ mod tests {
         // face then wall and wall then face both reach the microphone.
         let mut sc = table_scene([-0.3, 0.3]);
         sc.room.reflection = FaceReflections::uniform(0.9);
-        sc.boxes =
-            vec![BoxSpec { min_m: [1.0, -1.0, -1.2], max_m: [1.5, 1.0, 1.0], reflection: 0.8, material: None, label: None }];
+        sc.boxes = vec![BoxSpec {
+            min_m: [1.0, -1.0, -1.2],
+            max_m: [1.5, 1.0, 1.0],
+            reflection: 0.8,
+            material: None,
+            label: None,
+        }];
         sc.render.box_order = 2;
         let audio = render_room_audio(&sc).expect("valid");
         let face = Surface::Box { index: 0, face: Face::NegX };
@@ -1556,8 +1571,13 @@ mod tests {
             vec![[0.0; 3], [0.08, 0.0, 0.0]],
             [0.3, -1.4, 0.1],
         );
-        sc.boxes =
-            vec![BoxSpec { min_m: [-1.0, 0.5, -1.2], max_m: [-0.3, 1.5, -0.6], reflection: 0.7, material: None, label: None }];
+        sc.boxes = vec![BoxSpec {
+            min_m: [-1.0, 0.5, -1.2],
+            max_m: [-0.3, 1.5, -0.6],
+            reflection: 0.7,
+            material: None,
+            label: None,
+        }];
         sc.length_s = 0.1;
         let audio = render_room_audio(&sc).expect("valid");
         let sweep = SweepParams { duration_s: 1.0, ..SweepParams::default() };

@@ -10,6 +10,7 @@ mod openapi;
 mod pipelines;
 mod restart;
 mod room_jobs;
+mod room_vision_jobs;
 mod security;
 mod sonar_jobs;
 mod support;

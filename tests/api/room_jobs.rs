@@ -1,6 +1,6 @@
 //! The audio-only `room` kind end to end through the API: the paper's UR2 room rendered by our
 //! image-source simulator (`examples/room-audio-ur2`), uploaded, reconstructed and checked
-//! against its truth; its model checked by the Khronos validator; vision refused by name.
+//! against its truth; its model checked by the Khronos validator.
 
 use serde_json::{Value, json};
 
@@ -81,20 +81,6 @@ async fn the_papers_ur2_room_is_measured_from_its_impulse_responses() {
     if let Some(report) = validate_glb(&glb) {
         assert_eq!(report["numErrors"], 0, "{report}");
     }
-    app.stop().await;
-}
-
-#[tokio::test]
-async fn a_room_job_with_vision_is_refused_naming_vision() {
-    let files = example("room-audio-ur2");
-    let mut manifest: Value = serde_json::from_slice(file(&files, "manifest.json")).expect("json");
-    manifest["vision"] = json!({"baseline_m": 0.2});
-    let app = TestApp::spawn(0).await;
-    let response = app
-        .post_job(form(&manifest.to_string(), &[("rir", file(&files, "rir.wav").to_vec())]))
-        .await;
-    let body = assert_problem(response, 422, "/vision").await;
-    assert!(body.to_string().contains("not in this build"), "{body}");
     app.stop().await;
 }
 

@@ -1,0 +1,124 @@
+//! The vision half of the `room` kind end to end through the API: the small textured room of
+//! `examples/room-vision-small` rendered by our ray tracer (768×384, baseline 0.2 m, camera
+//! yawed 20° and tilted), uploaded as `top` + `bottom` with a vision-only manifest,
+//! reconstructed, and checked against its truth; the model checked by the Khronos validator.
+
+use serde_json::Value;
+
+use avrecon::cli::synth::room_files;
+use avrecon::synth::room_audio::RoomAudioScene;
+
+use super::support::{TestApp, assert_schema, form, validate_glb};
+
+fn file<'f>(files: &'f [(String, Vec<u8>)], name: &str) -> &'f [u8] {
+    files.iter().find(|(n, _)| n == name).map(|(_, b)| b.as_slice()).expect(name)
+}
+
+#[tokio::test]
+async fn a_rendered_stereo_pair_gives_the_room_and_its_boxes() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("examples/room-vision-small/scene.json");
+    let text = std::fs::read_to_string(&path).expect("example scene");
+    let scene: RoomAudioScene = serde_json::from_str(&text).expect("scene parses");
+    let files = room_files(&scene).expect("renders");
+    let mut manifest: Value = serde_json::from_slice(file(&files, "manifest.json")).expect("json");
+    assert!(manifest["audio"].is_object() && manifest["vision"]["baseline_m"] == 0.2);
+    manifest.as_object_mut().expect("object").remove("audio");
+    let truth: Value = serde_json::from_slice(file(&files, "truth.json")).expect("truth");
+
+    let app = TestApp::spawn(0).await;
+    let parts = [
+        ("top", file(&files, "top.png").to_vec()),
+        ("bottom", file(&files, "bottom.png").to_vec()),
+    ];
+    let job = app.submit(form(&manifest.to_string(), &parts)).await;
+    let id = job["id"].as_str().expect("id").to_owned();
+    app.drain().await;
+    let job = app.get_json(&format!("/v1/jobs/{id}")).await;
+    assert_eq!(job["status"], "succeeded", "{job}");
+    let result = app.get_json(&format!("/v1/jobs/{id}/result")).await;
+    assert_schema(&result, "RoomResult");
+    for stage in
+        ["decode", "align", "stereo", "depth", "segment", "planes", "cuboids", "labels", "export"]
+    {
+        assert!(result["timings_ms"][stage].is_u64(), "stage {stage} timed: {result}");
+    }
+    assert_eq!(result["frame"]["origin"], "top_camera");
+    assert_eq!(result["sensors"]["top_camera_m"], serde_json::json!([0.0, 0.0, 0.0]));
+    let bottom_z = result["sensors"]["bottom_camera_m"][2].as_f64().expect("bottom camera");
+    assert!((bottom_z + 0.2).abs() < 0.01, "bottom camera 0.2 m below: {bottom_z}");
+
+    let evaluation = &result["evaluation"];
+    eprintln!("room-vision-small: {evaluation:#}\nvision: {}", result["vision"]);
+    // Tolerances: issue 5 point 9 asks 5 cm up to 4 m (2 % beyond) per textured boundary, 3 %
+    // on the room size and 10 cm per textured box at full size. At this test size (768×384,
+    // 0.47°/pixel) we hold what we measured, with margin: see the report in BENCHMARKS.md.
+    for side in ["-x", "+x", "-y", "+y", "-z", "+z"] {
+        let b = &evaluation["boundaries"][side];
+        let error = b["error_m"].as_f64().expect("error");
+        let tolerance =
+            if side.ends_with('z') { FLOOR_CEILING_TOLERANCE_M } else { WALL_TOLERANCE_M };
+        assert!(error <= tolerance, "{side}: {b}");
+        assert_eq!(result["room"]["boundaries"][side]["sources"][0], "vision");
+    }
+    for (a, e) in evaluation["size_relative_error"].as_array().expect("size").iter().enumerate() {
+        assert!(e.as_f64().is_some_and(|e| e <= SIZE_TOLERANCE), "axis {a}: {evaluation}");
+    }
+    let boxes = evaluation["cuboids"].as_array().expect("per box");
+    assert_eq!(boxes.len(), truth["boxes"].as_array().map_or(0, Vec::len));
+    let table = boxes.iter().find(|b| b["label"] == "table").expect("table in the truth");
+    assert!(table["iou"].as_f64().is_some_and(|iou| iou >= TABLE_MIN_IOU), "{table}");
+    let elements = result["elements"].as_array().expect("elements");
+    let planes = result["planes"].as_array().map_or(0, Vec::len);
+    let cuboids = result["cuboids"].as_array().map_or(0, Vec::len);
+    assert_eq!(elements.len(), planes + cuboids);
+
+    let artifacts = app.get_json(&format!("/v1/jobs/{id}/artifacts")).await;
+    let names: Vec<&str> =
+        artifacts.as_array().expect("list").iter().filter_map(|a| a["name"].as_str()).collect();
+    for name in [
+        "aligned_top.png",
+        "aligned_bottom.png",
+        "cube_faces_top.png",
+        "disparity.png",
+        "depth_mm.png",
+        "points.ply",
+        "segmentation.png",
+        "model.glb",
+        "result.json",
+    ] {
+        assert!(names.contains(&name), "{name} in {names:?}");
+    }
+    let glb =
+        app.get(&format!("/v1/jobs/{id}/model.glb")).await.bytes().await.expect("glb").to_vec();
+    let json_len = u32::from_le_bytes([glb[12], glb[13], glb[14], glb[15]]) as usize;
+    let doc: Value = serde_json::from_slice(&glb[20..20 + json_len]).expect("glTF JSON");
+    let nodes: Vec<&str> =
+        doc["nodes"].as_array().expect("nodes").iter().filter_map(|n| n["name"].as_str()).collect();
+    for name in [
+        "boundary:-x",
+        "boundary:+z",
+        "plane:0",
+        "cuboid:0",
+        "sensor:top_camera",
+        "sensor:bottom_camera",
+    ] {
+        assert!(nodes.contains(&name), "{name} in {nodes:?}");
+    }
+    if let Some(report) = validate_glb(&glb) {
+        assert_eq!(report["numErrors"], 0, "{report}");
+    }
+    app.stop().await;
+}
+
+/// Worst wall (x, y) error allowed at 768×384; measured ≤ 7 mm at 2.1–2.9 m (the issue's 5 cm).
+const WALL_TOLERANCE_M: f64 = 0.05;
+/// Worst floor/ceiling error allowed at 768×384; measured 6 cm (floor, 1.5 m) and 10 cm
+/// (ceiling, 1.3 m): both are seen only at steep polar angles, near the cropped poles, with
+/// the camera tilted 2° — short of the issue's 5 cm, reported as such.
+const FLOOR_CEILING_TOLERANCE_M: f64 = 0.15;
+/// Worst relative room-size error allowed; measured 0.2 % (x), 0.03 % (y), 5.8 % (z).
+const SIZE_TOLERANCE: f64 = 0.08;
+/// Least overlap of the table's best cuboid with the true table; measured IoU 0.73, worst face
+/// 9 cm (the issue's 10 cm). The cabinet against the −x wall is not recovered (IoU 0.05).
+const TABLE_MIN_IOU: f64 = 0.5;
