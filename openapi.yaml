@@ -883,7 +883,7 @@ components:
                       truth_m: { type: number }
                       estimate_m: { type: [number, 'null'] }
                       error_m: { type: [number, 'null'], minimum: 0 }
-                      distance_m: { type: number, minimum: 0, description: Vision: distance of the true boundary from the top camera. }
+                      distance_m: { type: number, minimum: 0, description: 'Vision: distance of the true boundary from the top camera.' }
                       relative_error: { type: number, minimum: 0 }
                 found: { type: integer, minimum: 0, maximum: 6, description: Boundaries found (audio) or bounded by a plane (vision). }
                 max_error_m: { type: [number, 'null'] }
@@ -891,7 +891,7 @@ components:
                 size_relative_error: { $ref: '#/components/schemas/PartialVec3' }
                 cuboids:
                   type: array
-                  description: Vision, per truth box, the cuboid overlapping it most.
+                  description: 'Vision: per truth box, the cuboid overlapping it most.'
                   items:
                     type: object
                     additionalProperties: false

@@ -237,6 +237,8 @@ fn label(
     baseline_m: f64,
     params: &VisionParams,
 ) -> VisionModel {
+    let mut world = world;
+    normalise_cuboids(&mut world);
     let image = Equirect::new(depth.width, depth.height);
     let evidence = Evidence { image, disparity, params };
     let face = |fraction: f64, label: &'static str, factor: f64| Face {
@@ -293,6 +295,22 @@ fn label(
         valid_fraction: disparity.valid_fraction(),
         depth,
         shared_rotation: false,
+    }
+}
+
+/// Orders each cuboid's corners per axis and clips it to the room box; cuboids left empty are
+/// dropped and ids renumbered. (An extrusion from a plane beyond a room side can come out
+/// inverted.)
+fn normalise_cuboids(world: &mut BlockWorld) {
+    let (room_min, room_max) = (world.room.min_m, world.room.max_m);
+    for c in world.cuboids.iter_mut() {
+        let (lo, hi) = (c.min_m.inf(&c.max_m), c.min_m.sup(&c.max_m));
+        c.min_m = lo.sup(&room_min);
+        c.max_m = hi.inf(&room_max);
+    }
+    world.cuboids.retain(|c| (0..3).all(|a| c.max_m[a] > c.min_m[a]));
+    for (id, c) in world.cuboids.iter_mut().enumerate() {
+        c.id = id;
     }
 }
 

@@ -7,7 +7,7 @@ use serde_json::{Value, json};
 use avrecon::cli::synth::room_files;
 use avrecon::synth::room_audio::RoomAudioScene;
 
-use super::support::{TestApp, assert_problem, assert_schema, form, validate_glb};
+use super::support::{TestApp, assert_schema, form, validate_glb};
 
 fn example(name: &str) -> Vec<(String, Vec<u8>)> {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
