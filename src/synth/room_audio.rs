@@ -144,7 +144,7 @@ impl RoomAudioScene {
                     label: b.label.clone(),
                 })
                 .collect(),
-            camera: vision.camera.clone(),
+            camera: vision.camera,
             noise: vision.noise,
             lighting: vision.lighting.clone(),
             render: vision.render,
