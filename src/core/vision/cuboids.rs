@@ -21,7 +21,7 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use super::align::Axis;
-use super::planes::{Plane, PlaneRole};
+use super::planes::{Plane, PlaneRole, merge_until_stable};
 
 /// Tunables of [`block_world`] (lengths in metres).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -284,32 +284,15 @@ fn intersection_volume(a: &Cuboid, b: &Cuboid) -> f64 {
 
 /// Merges overlapping cuboids into their unions until none overlap enough.
 fn merge_cuboids(cuboids: &mut Vec<Cuboid>, overlap: f64) {
-    loop {
-        let mut merged_any = false;
-        let mut i = 0;
-        while i < cuboids.len() {
-            let mut j = i + 1;
-            while j < cuboids.len() {
-                let smaller = cuboids[i].volume_m3().min(cuboids[j].volume_m3());
-                if smaller > 0.0
-                    && intersection_volume(&cuboids[i], &cuboids[j]) >= overlap * smaller
-                {
-                    let other = cuboids.remove(j);
-                    let into = &mut cuboids[i];
-                    into.min_m = into.min_m.inf(&other.min_m);
-                    into.max_m = into.max_m.sup(&other.max_m);
-                    into.planes.extend(other.planes);
-                    merged_any = true;
-                } else {
-                    j += 1;
-                }
-            }
-            i += 1;
-        }
-        if !merged_any {
-            break;
-        }
-    }
+    let overlapping = |a: &Cuboid, b: &Cuboid| {
+        let smaller = a.volume_m3().min(b.volume_m3());
+        smaller > 0.0 && intersection_volume(a, b) >= overlap * smaller
+    };
+    merge_until_stable(cuboids, overlapping, |into, other| {
+        into.min_m = into.min_m.inf(&other.min_m);
+        into.max_m = into.max_m.sup(&other.max_m);
+        into.planes.extend(other.planes);
+    });
 }
 
 #[cfg(test)]

@@ -267,21 +267,22 @@ pub fn fit_planes(
     merge_planes(planes, params)
 }
 
-/// Merges parallel planes facing the same way whose offsets are within `merge_offset_m` and
-/// whose rectangles are within `merge_gap_m` of each other, until none are left; the merged
-/// plane's offset is the inlier-weighted mean, its rectangle the union. Ids are renumbered
-/// `0..n` in decreasing order of inliers.
-pub fn merge_planes(mut planes: Vec<Plane>, params: &PlaneParams) -> Vec<Plane> {
-    planes.sort_by_key(|p| std::cmp::Reverse(p.inliers));
+/// Merge pairs of `items` for which `mergeable` holds (`absorb` folds the second into the first)
+/// until no pair is left. The first of a pair keeps its place, so an order by importance stays.
+pub(crate) fn merge_until_stable<T>(
+    items: &mut Vec<T>,
+    mergeable: impl Fn(&T, &T) -> bool,
+    absorb: impl Fn(&mut T, T),
+) {
     loop {
         let mut merged_any = false;
         let mut i = 0;
-        while i < planes.len() {
+        while i < items.len() {
             let mut j = i + 1;
-            while j < planes.len() {
-                if mergeable(&planes[i], &planes[j], params) {
-                    let other = planes.remove(j);
-                    absorb(&mut planes[i], other);
+            while j < items.len() {
+                if mergeable(&items[i], &items[j]) {
+                    let other = items.remove(j);
+                    absorb(&mut items[i], other);
                     merged_any = true;
                 } else {
                     j += 1;
@@ -290,9 +291,18 @@ pub fn merge_planes(mut planes: Vec<Plane>, params: &PlaneParams) -> Vec<Plane> 
             i += 1;
         }
         if !merged_any {
-            break;
+            return;
         }
     }
+}
+
+/// Merges parallel planes facing the same way whose offsets are within `merge_offset_m` and
+/// whose rectangles are within `merge_gap_m` of each other, until none are left; the merged
+/// plane's offset is the inlier-weighted mean, its rectangle the union. Ids are renumbered
+/// `0..n` in decreasing order of inliers.
+pub fn merge_planes(mut planes: Vec<Plane>, params: &PlaneParams) -> Vec<Plane> {
+    planes.sort_by_key(|p| std::cmp::Reverse(p.inliers));
+    merge_until_stable(&mut planes, |a, b| mergeable(a, b, params), absorb);
     planes.sort_by_key(|p| std::cmp::Reverse(p.inliers));
     for (id, plane) in planes.iter_mut().enumerate() {
         plane.id = id;

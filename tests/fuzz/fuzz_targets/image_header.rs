@@ -1,6 +1,7 @@
 //! Image sniffing, header reading and limited decoding on arbitrary bytes (the checks are in `../checks.rs`).
 #![no_main]
 
+#[allow(dead_code)] // each target uses one of the checks
 #[path = "../checks.rs"]
 mod checks;
 

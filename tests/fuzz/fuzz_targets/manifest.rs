@@ -1,6 +1,7 @@
 //! The manifest parser and every kind's validation on arbitrary manifest bytes, with real file parts beside it (the checks are in `../checks.rs`).
 #![no_main]
 
+#[allow(dead_code)] // each target uses one of the checks
 #[path = "../checks.rs"]
 mod checks;
 

@@ -1,6 +1,7 @@
 //! The WAV reader on arbitrary bytes (the checks are in `../checks.rs`).
 #![no_main]
 
+#[allow(dead_code)] // each target uses one of the checks
 #[path = "../checks.rs"]
 mod checks;
 
