@@ -349,3 +349,68 @@ async fn aris_recordings_are_checked_at_upload() {
     expect(&app, &no_index, &[("frame", aris)], 422, "/views/0/aris_frame_index").await;
     app.stop().await;
 }
+
+/// Overwrite bytes at `offset` into the `data` chunk of a WAV file.
+fn poke(wav: &mut [u8], offset: usize, bytes: &[u8]) {
+    let data = wav.windows(4).position(|w| w == b"data").expect("data chunk") + 8;
+    wav[data + offset..data + offset + bytes.len()].copy_from_slice(bytes);
+}
+
+#[tokio::test]
+async fn room_audio_content_is_checked_at_upload() {
+    let app = TestApp::spawn(0).await;
+    let audio = room_manifest(false, true);
+    let good = wav_bytes(4, 4800, SampleFormat::F32);
+    // An earlier, valid job.
+    let earlier = app.submit(form(&audio.to_string(), &[("rir", good.clone())])).await;
+
+    // NaN and infinite samples in float files, named down to the sample.
+    // (Our encoder refuses such samples, so they are written into the bytes afterwards.)
+    for bad in [f64::NAN, f64::INFINITY] {
+        let mut wav = wav_bytes(4, 4800, SampleFormat::F64);
+        poke(&mut wav, (1234 * 4 + 2) * 8, &bad.to_le_bytes());
+        let body = expect(&app, &audio, &[("rir", wav)], 422, "rir").await;
+        assert!(body.to_string().contains("channel 2"), "{body}");
+        assert!(body.to_string().contains("1234"), "{body}");
+    }
+    let mut mono_bad = wav_bytes(1, 4800, SampleFormat::F32);
+    poke(&mut mono_bad, 7 * 4, &f32::NEG_INFINITY.to_le_bytes());
+    let mono = wav_bytes(1, 4800, SampleFormat::F32);
+    let files = [("rir", mono.clone()), ("rir", mono.clone()), ("rir", mono_bad), ("rir", mono)];
+    expect(&app, &audio, &files, 422, "rir[2]").await;
+
+    // Responses shorter than the direct sound plus the 25 ms window after it.
+    let short = wav_bytes(4, 600, SampleFormat::I16);
+    let body = expect(&app, &audio, &[("rir", short)], 422, "rir").await;
+    assert!(body.to_string().contains("shorter than the analysis needs"), "{body}");
+
+    // Positions outside any plausible room, or a loudspeaker inside the array.
+    let mut far = audio.clone();
+    far["audio"]["source_position_m"] = json!([1000.0, 0.0, 0.0]);
+    expect(&app, &far, &[("rir", good.clone())], 422, "/audio/source_position_m").await;
+    let mut inside = audio.clone();
+    inside["audio"]["source_position_m"] = json!([0.02, 0.0, 0.0]);
+    expect(&app, &inside, &[("rir", good.clone())], 422, "/audio/source_position_m").await;
+    let mut array_far = audio.clone();
+    array_far["audio"]["array_position_m"] = json!([0.0, -500.0, 0.0]);
+    expect(&app, &array_far, &[("rir", good.clone())], 422, "/audio/array_position_m").await;
+
+    // A sweep that is not shorter than the recording it was played into.
+    let recording = wav_bytes(4, 4800, SampleFormat::F32);
+    let sweep = wav_bytes(1, 4800, SampleFormat::F32);
+    let body =
+        expect(&app, &audio, &[("recording", recording.clone()), ("sweep", sweep)], 422, "sweep")
+            .await;
+    assert!(body.to_string().contains("not shorter than the recording"), "{body}");
+    let mut nan_sweep = wav_bytes(1, 2400, SampleFormat::F32);
+    poke(&mut nan_sweep, 5 * 4, &f32::NAN.to_le_bytes());
+    expect(&app, &audio, &[("recording", recording), ("sweep", nan_sweep)], 422, "sweep").await;
+
+    // The earlier job is untouched and still runs.
+    app.drain().await;
+    let id = earlier["id"].as_str().expect("id");
+    let job = app.get_json(&format!("/v1/jobs/{id}")).await;
+    assert!(matches!(job["status"].as_str(), Some("succeeded" | "failed")), "{job}");
+    assert_eq!(app.service.store.integrity_check().await.expect("db"), "ok");
+    app.stop().await;
+}

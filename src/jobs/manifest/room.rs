@@ -291,6 +291,7 @@ fn check_audio(upload: &Upload<'_>, audio: &AudioSpec, has_vision: bool, errors:
             "the loudspeaker position is required (or source_pixel)",
         );
     }
+    check_positions(audio, errors);
     if let Some(rotation) = &audio.array_rotation
         && let Err(e) = to_pose([0.0; 3], rotation, "/audio/array")
     {
@@ -337,7 +338,13 @@ fn check_audio(upload: &Upload<'_>, audio: &AudioSpec, has_vision: bool, errors:
         (true, true) => {
             errors.add("rir", "the impulse responses are missing (part rir, or recording + sweep)")
         }
-        (false, true) => check_wavs(&rirs, "rir", mics, limits, errors),
+        (false, true) => {
+            let before = errors.0.len();
+            check_wavs(&rirs, "rir", mics, limits, errors);
+            if errors.0.len() == before {
+                check_responses(&rirs, audio, errors);
+            }
+        }
         (true, false) => {
             match (recordings.as_slice(), sweeps.as_slice()) {
                 ([_, ..], [sweep]) => {
@@ -353,15 +360,133 @@ fn check_audio(upload: &Upload<'_>, audio: &AudioSpec, has_vision: bool, errors:
             if let (Ok(r), Some(Ok(s))) = (
                 recordings.first().map(|p| read_wav_info(p)).unwrap_or(Err(String::new())),
                 sweeps.first().map(|p| read_wav_info(p)),
-            ) && r.sample_rate_hz != s.sample_rate_hz
-            {
-                errors.add(
-                    "sweep",
-                    format!(
-                        "the sweep is at {} Hz but the recording at {} Hz",
-                        s.sample_rate_hz, r.sample_rate_hz
-                    ),
-                );
+            ) {
+                if r.sample_rate_hz != s.sample_rate_hz {
+                    errors.add(
+                        "sweep",
+                        format!(
+                            "the sweep is at {} Hz but the recording at {} Hz",
+                            s.sample_rate_hz, r.sample_rate_hz
+                        ),
+                    );
+                } else if s.frames >= r.frames {
+                    errors.add(
+                        "sweep",
+                        format!(
+                            "the sweep ({:.3} s) is not shorter than the recording ({:.3} s): the \
+                             recording must hold the whole sweep and the room's response after it",
+                            s.duration_s(),
+                            r.duration_s()
+                        ),
+                    );
+                }
+            }
+            if errors.0.is_empty() {
+                check_finite(&recordings, errors);
+                check_finite(&sweeps, errors);
+            }
+        }
+    }
+}
+
+/// The largest coordinate, in metres from the array centre, of any room this service expects.
+pub const PLAUSIBLE_ROOM_M: f64 = 100.0;
+
+/// The loudspeaker must stand clear of the array and both inside a plausible room.
+fn check_positions(audio: &AudioSpec, errors: &mut Errors) {
+    for (field, p) in [("array", audio.array_position_m), ("source", audio.source_position_m)] {
+        if let Some(p) = p.filter(|p| p.iter().all(|v| v.is_finite()))
+            && p.iter().any(|v| v.abs() > PLAUSIBLE_ROOM_M)
+        {
+            errors.add(
+                format!("/audio/{field}_position_m"),
+                format!("{p:?} lies more than {PLAUSIBLE_ROOM_M} m from the origin"),
+            );
+        }
+    }
+    if let Some(distance) = source_distance_m(audio)
+        && distance < MIN_SOURCE_DISTANCE_M
+    {
+        errors.add(
+            "/audio/source_position_m",
+            format!(
+                "the loudspeaker is {distance:.3} m from the array centre; it must be at least \
+                 {MIN_SOURCE_DISTANCE_M} m away (positions are relative to the array centre in \
+                 an audio-only job)"
+            ),
+        );
+    }
+}
+
+/// The nearest the loudspeaker may be to the array centre.
+pub const MIN_SOURCE_DISTANCE_M: f64 = 0.3;
+
+/// Loudspeaker–array distance from the manifest, when both positions are known numbers.
+fn source_distance_m(audio: &AudioSpec) -> Option<f64> {
+    let source = audio.source_position_m?;
+    let array = audio.array_position_m.unwrap_or([0.0; 3]);
+    let d = (0..3).map(|i| (source[i] - array[i]).powi(2)).sum::<f64>().sqrt();
+    d.is_finite().then_some(d)
+}
+
+/// Impulse responses must cover the direct sound plus the analysis window after it, and float
+/// files must hold finite samples.
+fn check_responses(parts: &[&UploadedPart], audio: &AudioSpec, errors: &mut Errors) {
+    let window = crate::core::audio::beamformer::BeamformerParams::default().window;
+    let after_s = match window {
+        crate::core::audio::beamformer::AnalysisWindow::AfterDirectSound { after_s, .. } => after_s,
+        crate::core::audio::beamformer::AnalysisWindow::Fixed { start_s, duration_s } => {
+            start_s + duration_s
+        }
+    };
+    let direct_s = source_distance_m(audio).unwrap_or(0.0) / audio.speed_of_sound_mps();
+    let needed_s = direct_s + after_s;
+    let repeated = parts.len() > 1;
+    for part in parts {
+        let Ok(info) = read_wav_info(part) else { continue };
+        if info.duration_s() < needed_s {
+            errors.add(
+                part.label(repeated),
+                format!(
+                    "{:.4} s of response is shorter than the analysis needs: the direct sound at \
+                     {:.4} s plus {:.3} s after it",
+                    info.duration_s(),
+                    direct_s,
+                    after_s
+                ),
+            );
+        }
+    }
+    check_finite(parts, errors);
+}
+
+/// Float WAVs can carry NaN or infinite samples, which would poison every spectrum: refuse
+/// them, naming the first bad sample. (Integer PCM is finite by construction.)
+fn check_finite(parts: &[&UploadedPart], errors: &mut Errors) {
+    let repeated = parts.len() > 1;
+    for part in parts {
+        let Ok(info) = read_wav_info(part) else { continue };
+        if !matches!(info.format, wav::SampleFormat::F32 | wav::SampleFormat::F64) {
+            continue;
+        }
+        let decoded = std::fs::read(&part.path)
+            .map_err(|e| e.to_string())
+            .and_then(|bytes| wav::decode(&bytes).map_err(|e| e.to_string()));
+        match decoded {
+            Err(e) => errors.add(part.label(repeated), e),
+            Ok(wav) => {
+                let bad = wav.channels.iter().enumerate().find_map(|(c, samples)| {
+                    samples.iter().position(|v| !v.is_finite()).map(|i| (c, i, samples[i]))
+                });
+                if let Some((channel, frame, value)) = bad {
+                    errors.add(
+                        part.label(repeated),
+                        format!(
+                            "sample {frame} of channel {channel} is {value}; samples must be \
+                             finite numbers"
+                        ),
+                    );
+                }
             }
         }
     }
