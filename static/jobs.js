@@ -1,8 +1,9 @@
 // The jobs list: status, stage and a progress bar per job, kept live by each unfinished job's
-// Server-Sent Events (a Job snapshot per change; the stream closes after the final state), and
-// a slow poll of the list for jobs created elsewhere. Cancel and delete buttons per job.
+// Server-Sent Events (a Job snapshot per change; the stream closes after the final state), read
+// with fetch so the token goes with them, and a slow poll of the list for jobs created
+// elsewhere. Cancel and delete buttons per job.
 
-import { request, el, FINAL, isStale, jobLabel } from './api.js';
+import { request, el, openEvents, ProblemError, FINAL, isStale, jobLabel } from './api.js';
 
 const list = document.getElementById('jobs');
 /** Browsers keep few connections per host open; the rest are caught by the poll. */
@@ -10,21 +11,26 @@ const MAX_STREAMS = 3;
 const POLL_MS = 4000;
 
 const jobs = new Map(); // id -> Job
-const streams = new Map(); // id -> EventSource
+const streams = new Map(); // id -> {close}
 let selected = null;
+/** The last listing answered 401: the poll waits for a new token (see `reset`). */
+let unauthorized = false;
+/** Bumped by `reset`: answers to requests made with the previous token are dropped. */
+let generation = 0;
 let handlers = { select: () => {}, update: () => {}, deleted: () => {} };
 
 function stream(job) {
   if (FINAL.has(job.status) || streams.has(job.id) || streams.size >= MAX_STREAMS) return;
-  const source = new EventSource(job.links.events);
-  streams.set(job.id, source);
-  source.addEventListener('job', (event) => {
-    const next = JSON.parse(event.data);
+  const source = openEvents(job.links.events, (type, data) => {
+    if (type !== 'job') return;
+    const next = JSON.parse(data);
     upsert(next);
     if (FINAL.has(next.status)) close(next.id);
+  }, () => {
+    // The server ends the stream after the final state; the poll catches anything missed.
+    if (streams.get(job.id) === source) streams.delete(job.id);
   });
-  // The server ends the stream after the final state; don't let the browser reconnect.
-  source.addEventListener('error', () => close(job.id));
+  streams.set(job.id, source);
 }
 
 function close(id) {
@@ -105,8 +111,10 @@ async function act(job, action) {
 }
 
 export async function refresh() {
+  const mine = generation;
   try {
     const page = await request('/v1/jobs?limit=50');
+    if (mine !== generation) return;
     const seen = new Set(page.items.map((j) => j.id));
     for (const id of [...jobs.keys()]) if (!seen.has(id)) { jobs.delete(id); close(id); }
     for (const job of page.items) {
@@ -114,11 +122,32 @@ export async function refresh() {
       // An open stream is fresher than the list.
       if (!streams.has(job.id) || !before) upsert(job);
     }
+    unauthorized = false;
     render();
   } catch (e) {
-    list.replaceChildren(el('li', { class: 'error' }, `Cannot list jobs: ${e.message}`));
+    if (mine !== generation) return;
+    if (e instanceof ProblemError && e.status === 401) {
+      unauthorized = true;
+      for (const id of [...jobs.keys()]) { jobs.delete(id); close(id); }
+      list.replaceChildren(el('li', { class: 'muted needs-token' }, 'Enter a token above to see your jobs.'));
+    } else {
+      list.replaceChildren(el('li', { class: 'error' }, `Cannot list jobs: ${e.message}`));
+    }
   }
 }
+
+/** Another token: forget every job shown and list those of the new caller. */
+export function reset() {
+  generation++;
+  for (const id of [...streams.keys()]) close(id);
+  jobs.clear();
+  unauthorized = false;
+  list.replaceChildren(el('li', { class: 'muted' }, 'loading…'));
+  return refresh();
+}
+
+/** Whether job `id` is in the list. */
+export function has(id) { return jobs.has(id); }
 
 /** A job created by this page: show it at once and follow it. */
 export function track(job) { upsert(job); }
@@ -129,5 +158,5 @@ export function setupJobs(h) {
   handlers = { ...handlers, ...h };
   document.getElementById('refresh').addEventListener('click', refresh);
   refresh();
-  setInterval(refresh, POLL_MS);
+  setInterval(() => { if (!unauthorized) refresh(); }, POLL_MS);
 }

@@ -1,16 +1,25 @@
 // One job's view: its state, the model in the 3D viewer with a toggle per element type and the
 // picked element's extras, the evaluation table when the result has one, the result JSON and
 // model for download, and the artifacts as a gallery (images as thumbnails, the rest as links).
+// With a token set, thumbnails are fetched with it and shown from object URLs, revoked when the
+// view is replaced; downloads go through `app.js`'s click handler for the same reason.
 
-import { request, el, formatBytes, isStale, jobLabel } from './api.js';
+import { request, fetchBlob, token, el, formatBytes, isStale, jobLabel } from './api.js';
 import { Viewer } from './viewer.js';
 
 const body = document.getElementById('job-body');
 const heading = document.getElementById('job-heading');
-let current = null; // { id, status, viewer }
+let current = null; // { id, status, job, viewer, urls }
+
+/** Let go of what view `view` holds: its WebGL context and its object URLs. */
+function release(view) {
+  view?.viewer?.dispose();
+  for (const url of view?.urls ?? []) URL.revokeObjectURL(url);
+  if (view) view.urls = [];
+}
 
 export function showNothing() {
-  current?.viewer?.dispose();
+  release(current);
   current = null;
   heading.textContent = 'Job';
   body.replaceChildren(el('p', { class: 'muted' }, 'Pick a job from the list, submit one, or try a demo.'));
@@ -24,8 +33,8 @@ export async function showJob(job) {
     updateState(job);
     return;
   }
-  current?.viewer?.dispose();
-  current = { id: job.id, status: job.status, job, viewer: null };
+  release(current);
+  current = { id: job.id, status: job.status, job, viewer: null, urls: [] };
   heading.textContent = jobLabel(job);
   body.replaceChildren(stateBlock(job));
   updateState(job);
@@ -105,7 +114,7 @@ async function showOutputs(job, mine) {
     ? evaluationBlock(result.value.evaluation)
     : el('p', { class: 'error' }, `Cannot load the result: ${result.reason.message}`));
   gallery.replaceChildren(artifacts.status === 'fulfilled'
-    ? artifactsBlock(job, artifacts.value)
+    ? artifactsBlock(job, artifacts.value, mine)
     : el('p', { class: 'error' }, `Cannot list the artifacts: ${artifacts.reason.message}`));
 }
 
@@ -170,16 +179,33 @@ function recordTable(caption, records, keyed) {
       columns.map((c) => el('td', {}, formatValue(c, r[c]))))))));
 }
 
-function artifactsBlock(job, artifacts) {
+/** Show the image at `href` in `img` (and open it from `link`) through an object URL of view `mine`. */
+async function thumbnail(href, img, link, mine) {
+  try {
+    const url = URL.createObjectURL(await fetchBlob(href));
+    if (current !== mine) { URL.revokeObjectURL(url); return; }
+    mine.urls.push(url);
+    img.src = url;
+    link.href = url;
+  } catch (e) {
+    img.replaceWith(el('span', { class: 'error' }, `${img.alt}: ${e.message}`));
+  }
+}
+
+function artifactsBlock(job, artifacts, mine) {
   const images = artifacts.filter((a) => a.media_type.startsWith('image/'));
   const others = artifacts.filter((a) => !a.media_type.startsWith('image/'));
   const href = (a) => `${job.links.artifacts}/${encodeURIComponent(a.name)}`;
+  const viaFetch = Boolean(token());
+  const figure = (a) => {
+    const img = el('img', { src: viaFetch ? null : href(a), alt: `${a.name} (${a.stage})`, loading: 'lazy' });
+    const link = el('a', { href: href(a), target: '_blank', rel: 'noopener' }, img);
+    if (viaFetch) thumbnail(href(a), img, link, mine);
+    return el('figure', {}, link,
+      el('figcaption', {}, el('span', {}, a.name), el('span', { class: 'muted' }, ` ${a.stage} · ${formatBytes(a.bytes)}`)));
+  };
   return el('div', {},
-    images.length ? el('ul', { class: 'gallery' }, images.map((a) => el('li', {},
-      el('figure', {},
-        el('a', { href: href(a), target: '_blank', rel: 'noopener' },
-          el('img', { src: href(a), alt: `${a.name} (${a.stage})`, loading: 'lazy' })),
-        el('figcaption', {}, el('span', {}, a.name), el('span', { class: 'muted' }, ` ${a.stage} · ${formatBytes(a.bytes)}`)))))) : null,
+    images.length ? el('ul', { class: 'gallery' }, images.map((a) => el('li', {}, figure(a)))) : null,
     others.length ? el('ul', { class: 'downloads-list' }, others.map((a) => el('li', {},
       el('a', { href: href(a), download: a.name }, a.name),
       el('span', { class: 'muted' }, ` ${a.media_type} · ${a.stage} · ${formatBytes(a.bytes)}`)))) : null,

@@ -4,11 +4,13 @@
 //
 // The model is z-up; its root node `avrecon:z_up` turns it into glTF's y-up, so three.js shows
 // it upright as loaded. GLTFLoader strips `:` from object names, so the original node names are
-// read back through the loader's node associations.
+// read back through the loader's node associations. The glb is fetched by `api.js` (so the
+// bearer token goes with it) and handed to the loader as bytes.
 
 import * as THREE from 'three';
 import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
+import { fetchBytes } from './api.js';
 
 /** The element types with a toggle, in display order: node-name prefix and label. */
 export const ELEMENT_TYPES = [
@@ -88,8 +90,10 @@ export class Viewer {
     this.controls.update();
   }
 
+  /** Load the model at `url`: fetched by the page (with the token, when one is set), then parsed. */
   async load(url) {
-    const gltf = await new GLTFLoader().loadAsync(url);
+    const bytes = await fetchBytes(url);
+    const gltf = await new GLTFLoader().parseAsync(bytes, '');
     const root = gltf.scene;
     const nodes = gltf.parser.json.nodes ?? [];
     for (const [object, assoc] of gltf.parser.associations) {

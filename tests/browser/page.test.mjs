@@ -5,6 +5,8 @@
 // CAPTURE_DIR holds a sonar capture (manifest.json, frame_*.png), as `avrecon synth sonar`
 // writes it; without it the capture of the service's first sonar example is downloaded. The
 // service must run workers: jobs are uploaded through the form and must finish on their own.
+// With AVRECON_TEST_TOKENS=ALICE_SECRET,BOB_SECRET the service is expected to have auth on with
+// those two tokens, and the auth run is done instead (`authMain`).
 // Prints one line per check; exits non-zero on the first failure.
 
 import fs from 'node:fs';
@@ -22,6 +24,7 @@ fs.mkdirSync(shots, { recursive: true });
 const executablePath = process.env.AVRECON_CHROMIUM || '/usr/bin/chromium';
 const TIMEOUT = 60_000;
 const BACKGROUND = [0x1b, 0x20, 0x27]; // the viewer's clear colour (viewer.js)
+const TOKENS = process.env.AVRECON_TEST_TOKENS ? process.env.AVRECON_TEST_TOKENS.split(',') : null;
 
 function check(ok, what, detail = '') {
   if (!ok) throw new Error(`FAILED: ${what}${detail ? `: ${detail}` : ''}`);
@@ -30,6 +33,7 @@ function check(ok, what, detail = '') {
 
 async function captureDir() {
   if (captureArg) return captureArg;
+  if (TOKENS) throw new Error('the auth run needs CAPTURE_DIR');
   const dir = fs.mkdtempSync(path.join(os.tmpdir(), 'avrecon-capture-'));
   const examples = await (await fetch(`${base}/v1/examples`)).json();
   const sonar = examples.find((e) => e.kind === 'sonar');
@@ -98,14 +102,7 @@ async function modelShown(page, what) {
   return stats;
 }
 
-async function main() {
-  const capture = await captureDir();
-  const frames = fs.readdirSync(capture).filter((f) => /^frame_\d+\./.test(f))
-    .sort((a, b) => a.localeCompare(b, undefined, { numeric: true })).map((f) => path.join(capture, f));
-  const manifestPath = path.join(capture, 'manifest.json');
-  const manifest = JSON.parse(fs.readFileSync(manifestPath, 'utf8'));
-  check(frames.length >= 2, 'the capture has frames', `${frames.length} frames in ${capture}`);
-
+async function launch() {
   // A fresh profile each run (playwright passes it as --user-data-dir).
   const profile = fs.mkdtempSync(path.join(os.tmpdir(), 'avrecon-chromium-'));
   const context = await chromium.launchPersistentContext(profile, {
@@ -116,6 +113,19 @@ async function main() {
       '--disable-background-networking', '--disable-component-update', '--disable-sync',
       '--enable-unsafe-swiftshader'],
   });
+  return { profile, context };
+}
+
+async function main() {
+  if (TOKENS) return authMain();
+  const capture = await captureDir();
+  const frames = fs.readdirSync(capture).filter((f) => /^frame_\d+\./.test(f))
+    .sort((a, b) => a.localeCompare(b, undefined, { numeric: true })).map((f) => path.join(capture, f));
+  const manifestPath = path.join(capture, 'manifest.json');
+  const manifest = JSON.parse(fs.readFileSync(manifestPath, 'utf8'));
+  check(frames.length >= 2, 'the capture has frames', `${frames.length} frames in ${capture}`);
+
+  const { profile, context } = await launch();
   const problems = [];
   const foreign = [];
   const streams = [];
@@ -146,6 +156,8 @@ async function main() {
     await page.goto(base, { waitUntil: 'networkidle' });
     await page.locator('#demo-buttons button').first().waitFor({ timeout: TIMEOUT });
     check(problems.length === 0, 'the page loads with no console errors', problems.join('; '));
+    check(await page.locator('#token-status.prompt').count() === 0 && await page.locator('#token-status').textContent() === '',
+      'auth off: no token is asked for');
     check(await page.locator('#examples a[download]').count() >= 4, 'example captures are offered for download');
     const exampleHref = await page.locator('#examples a[download]').first().getAttribute('href');
     const exampleFile = await page.request.get(`${origin}${exampleHref}`);
@@ -331,6 +343,217 @@ async function main() {
 
     check(foreign.length === 0, 'nothing was fetched from outside the service', foreign.join(' '));
     check(problems.length === 0, 'no console errors in the whole run', problems.join('; '));
+  } finally {
+    await context.close();
+    fs.rmSync(profile, { recursive: true, force: true });
+  }
+}
+
+/** The page with auth on: the token prompt, alice's upload to a drawn model, bob's empty list. */
+async function authMain() {
+  const [alice, bob] = TOKENS;
+  const frames = fs.readdirSync(captureArg).filter((f) => /^frame_\d+\./.test(f))
+    .sort((a, b) => a.localeCompare(b, undefined, { numeric: true })).map((f) => path.join(captureArg, f));
+  const manifestPath = path.join(captureArg, 'manifest.json');
+  const direct = await fetch(`${base}/v1/jobs`);
+  check(direct.status === 401 && /^Bearer/.test(direct.headers.get('www-authenticate') ?? ''),
+    'the service has auth on', `${direct.status} ${direct.headers.get('www-authenticate')}`);
+
+  const { profile, context } = await launch();
+  const problems = [];
+  const foreign = [];
+  const unauthorized = []; // the expected 401s: console lines for /v1 answers of 401
+  const sent = []; // [url, Authorization header] of every /v1 request
+  try {
+    const page = context.pages()[0] ?? await context.newPage();
+    page.on('console', (m) => {
+      if (m.type() !== 'error') return;
+      const at = m.location()?.url ?? '';
+      if (m.text() === 'Failed to load resource: the server responded with a status of 401 (Unauthorized)'
+        && new URL(at, origin).origin === origin && new URL(at, origin).pathname.startsWith('/v1/')) {
+        unauthorized.push(at);
+        return;
+      }
+      problems.push(`console: ${m.text()} (${at})`);
+    });
+    page.on('pageerror', (e) => problems.push(`page error: ${e.message}`));
+    page.on('requestfailed', (r) => {
+      if (r.url().endsWith('/events') && r.failure()?.errorText === 'net::ERR_ABORTED') return;
+      problems.push(`request failed: ${r.url()} ${r.failure()?.errorText}`);
+    });
+    page.on('request', (r) => {
+      const url = r.url();
+      if (!url.startsWith(origin) && !url.startsWith('data:') && !url.startsWith('blob:')) foreign.push(url);
+      if (url.startsWith(`${origin}/v1/`)) sent.push([url, r.headers().authorization ?? '']);
+    });
+    page.on('dialog', (d) => d.accept());
+    const status = page.locator('#token-status');
+    const promptShown = async (pattern) => {
+      await page.waitForFunction((src) => {
+        const s = document.getElementById('token-status');
+        return s.classList.contains('prompt') && new RegExp(src).test(s.textContent);
+      }, pattern.source, { timeout: TIMEOUT });
+      return status.textContent();
+    };
+    const useToken = async (secret) => {
+      await page.fill('#token', secret);
+      await page.press('#token', 'Enter');
+    };
+    const accepted = () => page.waitForFunction(() => document.getElementById('token-status').classList.contains('ok'), null, { timeout: TIMEOUT });
+
+    // 1. No token: the page loads, every /v1 call is refused, and the prompt says why.
+    await page.goto(base, { waitUntil: 'networkidle' });
+    const prompt = await promptShown(/needs a token/);
+    check(true, 'with no token the page prompts for one', prompt);
+    check(unauthorized.length > 0 && problems.length === 0, 'the page loads with no console errors but the expected 401s',
+      `${unauthorized.length} × 401; ${problems.join('; ')}`);
+    check(/Enter a token/.test(await page.locator('#jobs').textContent()), 'the jobs list asks for a token, not an error',
+      await page.locator('#jobs').textContent());
+    check(await page.locator('#jobs .error, #demo-buttons .error').count() === 0, 'no generic error is shown');
+    await page.screenshot({ path: path.join(shots, 'token-prompt-1280.png') });
+    await page.screenshot({ path: path.join(shots, 'token-prompt-header.png'), clip: { x: 0, y: 0, width: 1280, height: 160 } });
+    const box = await page.locator('#token').boundingBox();
+    const promptBox = await status.boundingBox();
+    check(Math.abs(promptBox.x - box.x) < 200 && promptBox.y - (box.y + box.height) < 40, 'the prompt sits next to the token field',
+      `field at ${Math.round(box.x)},${Math.round(box.y)}, prompt at ${Math.round(promptBox.x)},${Math.round(promptBox.y)}`);
+    check(await page.getAttribute('#token', 'type') === 'password', 'the token field is a password field');
+    check(await page.locator('label[for="token"]').count() === 1, 'the token field has a label');
+
+    // Keyboard: Tab reaches the token field with a focus ring.
+    await page.locator('body').focus();
+    let reached = false;
+    for (let i = 0; i < 20 && !reached; i++) {
+      await page.keyboard.press('Tab');
+      reached = await page.evaluate(() => document.activeElement?.id === 'token');
+    }
+    const ring = await page.evaluate(() => getComputedStyle(document.activeElement).outlineStyle);
+    check(reached && ring !== 'none', 'Tab reaches the token field, with a visible focus ring', ring);
+
+    // 2. Alice's token: kept in sessionStorage only, never in the URL; the service accepts it.
+    await page.keyboard.type(alice);
+    await page.keyboard.press('Enter');
+    await accepted();
+    check(true, "alice's token is accepted", await status.textContent());
+    const stored = await page.evaluate(() => [sessionStorage.getItem('avrecon.token'), JSON.stringify(localStorage)]);
+    check(stored[0] === alice && !stored[1].includes(alice), 'the token is in sessionStorage, not localStorage');
+    check(await page.inputValue('#token') === '', 'the field is emptied once the token is set');
+    await page.locator('#demo-buttons button').first().waitFor({ timeout: TIMEOUT });
+    check(await page.locator('#examples a[download]').count() >= 4, 'the examples are listed with the token');
+    check(/No jobs yet/.test(await page.locator('#jobs').textContent()), 'alice starts with no jobs');
+    await page.locator('#examples button', { hasText: 'Load into the form' }).first().click();
+    await page.waitForFunction(() => document.querySelectorAll('#file-rows li.file-row').length > 0
+      && document.getElementById('manifest').value.includes('"kind"'), null, { timeout: TIMEOUT });
+    check(true, 'with the token, an example loads into the form');
+    const exampleLink = page.locator('#examples a[download]').first();
+    const [exampleSaved] = await Promise.all([page.waitForEvent('download', { timeout: TIMEOUT }), exampleLink.click()]);
+    check(exampleSaved.suggestedFilename() === await exampleLink.getAttribute('download')
+      && fs.statSync(await exampleSaved.path()).size > 0, 'with the token, an example file downloads', exampleSaved.suggestedFilename());
+    await page.click('#clear');
+
+    // 3. An upload through the form, followed live to done; the model is drawn, thumbnails load.
+    await page.setInputFiles('#manifest-file', manifestPath);
+    await page.waitForFunction(() => document.getElementById('manifest').value.includes('"kind"'));
+    await page.setInputFiles('#capture-files', frames);
+    const [created] = await Promise.all([
+      page.waitForResponse((r) => r.url().endsWith('/v1/jobs') && r.request().method() === 'POST'),
+      page.click('#submit'),
+    ]);
+    check(created.status() === 202, "alice's upload is accepted", String(created.status()));
+    const job = await created.json();
+    const row = await waitForJob(page, job.id);
+    check(await row.getAttribute('data-status') === 'succeeded', "alice's job succeeds");
+    check(await row.locator('progress').evaluate((p) => p.value) === 1, 'its progress bar reaches done');
+    const events = sent.filter(([u]) => u.endsWith(`/v1/jobs/${job.id}/events`));
+    check(events.length > 0 && events.every(([, a]) => a === `Bearer ${alice}`), 'the event stream is read with the token',
+      `${events.length} stream(s)`);
+
+    // Live progress by the fetch-read event stream, with the harness's slow `test` kind.
+    const info = await (await page.request.get(`${origin}/v1/info`, { headers: { Authorization: `Bearer ${alice}` } })).json();
+    if (info.kinds.includes('test')) {
+      await page.click('#clear');
+      await page.fill('#manifest', JSON.stringify({ kind: 'test', steps: 20, step_ms: 100, wait_for_cancel: true }));
+      const [slow] = await Promise.all([
+        page.waitForResponse((r) => r.url().endsWith('/v1/jobs') && r.request().method() === 'POST'),
+        page.click('#submit'),
+      ]);
+      const slowJob = await slow.json();
+      const slowRow = page.locator(`#jobs li[data-id="${slowJob.id}"]`);
+      const seen = new Set();
+      for (let i = 0; i < 400 && seen.size < 3; i++) {
+        const [st, value] = await slowRow.evaluate((li) => [li.dataset.status, li.querySelector('progress').value]).catch(() => ['', 0]);
+        if (st === 'running' && value > 0 && value < 1) seen.add(value);
+        await page.waitForTimeout(25);
+      }
+      check(seen.size >= 3, 'with the token the progress bar moves while the job runs', [...seen].map((v) => v.toFixed(2)).join(' → '));
+      await slowRow.locator('button', { hasText: 'Cancel' }).click();
+      await page.waitForFunction((id) => document.querySelector(`#jobs li[data-id="${id}"]`)?.dataset.status === 'cancelled', slowJob.id, { timeout: TIMEOUT });
+      check(true, 'Cancel works with the token');
+    } else {
+      console.log('skip - no `test` kind here: live progress is not checked');
+    }
+
+    await page.locator(`#jobs li[data-id="${job.id}"] .job-select`).click();
+    await modelShown(page, "alice's sonar job");
+    const thumbs = page.locator('#artifacts .gallery img');
+    check(await thumbs.count() >= frames.length, 'the artifacts are in the gallery', `${await thumbs.count()} images`);
+    await page.waitForFunction(() => [...document.querySelectorAll('#artifacts img')].every((i) => i.complete && i.naturalWidth > 0), null, { timeout: TIMEOUT });
+    const srcs = await thumbs.evaluateAll((xs) => xs.map((x) => x.src));
+    check(srcs.every((s) => s.startsWith('blob:')), 'every thumbnail loaded, fetched with the token', srcs[0]);
+    const model = sent.filter(([u]) => u.endsWith(`/v1/jobs/${job.id}/model.glb`) || u.includes(`/v1/jobs/${job.id}/model`));
+    check(model.length > 0 && model.every(([, a]) => a === `Bearer ${alice}`), 'the model is fetched with the token');
+    const [saved] = await Promise.all([
+      page.waitForEvent('download', { timeout: TIMEOUT }),
+      page.click('a:has-text("Download result JSON")'),
+    ]);
+    const savedPath = await saved.path();
+    const savedJson = JSON.parse(fs.readFileSync(savedPath, 'utf8'));
+    check(saved.suggestedFilename() === `result-${job.id}.json` && 'points' in savedJson, 'the result JSON downloads with the token',
+      saved.suggestedFilename());
+    await page.screenshot({ path: path.join(shots, 'auth-sonar-1280.png'), fullPage: true });
+
+    // A demo: the examples routes are under /v1 too.
+    const example = await page.locator('#demo-buttons button').first().getAttribute('data-example');
+    const [demo] = await Promise.all([
+      page.waitForResponse((r) => r.url().includes(`/v1/examples/${example}/jobs`)),
+      page.click(`#demo-buttons button[data-example="${example}"]`),
+    ]);
+    check(demo.status() === 202, `with the token, demo ${example} starts a job`);
+    const demoJob = await demo.json();
+    await waitForJob(page, demoJob.id);
+    await page.waitForFunction((id) => location.hash === `#job=${id}`, demoJob.id);
+    await modelShown(page, `demo ${example} with the token`);
+    check(!page.url().includes(alice), 'the token is never in the URL', page.url());
+
+    // 4. Bob's token: alice's jobs are not his, the list is empty and her job view is gone.
+    await useToken(bob);
+    await accepted();
+    await page.waitForFunction(() => /No jobs yet/.test(document.getElementById('jobs').textContent), null, { timeout: TIMEOUT });
+    check(await page.locator('#jobs li[data-id]').count() === 0, 'bob sees no jobs: the isolation shows in the list');
+    check(await page.locator('#viewer').count() === 0 && !page.url().includes('#job='), "alice's job view is closed for bob");
+
+    // 5. A wrong token: the 401 prompt, the list asks for a token, the focus is back in the field.
+    const before401 = unauthorized.length;
+    await useToken('not-a-known-token-0000000');
+    const wrong = await promptShown(/not accepted/);
+    check(true, 'a wrong token brings up the 401 prompt', wrong);
+    check(unauthorized.length > before401, 'the wrong token was refused with 401', `${unauthorized.length - before401} × 401`);
+    await page.waitForFunction(() => /Enter a token/.test(document.getElementById('jobs').textContent), null, { timeout: TIMEOUT });
+    check(true, 'with the wrong token the jobs list asks for a token');
+    check(await page.evaluate(() => document.activeElement?.id) === 'token', 'the focus is back in the token field');
+    await page.evaluate(() => window.scrollTo(0, 0));
+    await page.screenshot({ path: path.join(shots, 'token-wrong-1280.png'), clip: { x: 0, y: 0, width: 1280, height: 160 } });
+
+    // 6. Back to alice: her jobs are there again; Forget drops the token.
+    await useToken(alice);
+    await accepted();
+    await page.locator(`#jobs li[data-id="${job.id}"]`).waitFor({ timeout: TIMEOUT });
+    check(true, "alice's token again: her jobs are back");
+    await page.click('#token-forget');
+    await promptShown(/needs a token/);
+    check(await page.evaluate(() => sessionStorage.getItem('avrecon.token')) === null, 'Forget removes the token from sessionStorage');
+    check(sent.every(([u]) => !u.includes(alice) && !u.includes(bob)), 'no request URL carries a token');
+    check(foreign.length === 0, 'nothing was fetched from outside the service', foreign.join(' '));
+    check(problems.length === 0, 'no console errors in the whole run but the expected 401s', problems.join('; '));
   } finally {
     await context.close();
     fs.rmSync(profile, { recursive: true, force: true });
