@@ -269,31 +269,13 @@ fn combined(
         vision.scene(&result, vision_params).map_err(|e| PipelineError::failed("export", e))?;
     let err =
         |e: crate::core::export::glb::GlbError| PipelineError::failed("export", e.to_string());
-    for (i, (r, record)) in reflectors.iter().zip(&records).enumerate() {
-        let Some(point) = record["point_m"].as_array().and_then(|p| to_array3(p)) else { continue };
-        let colour = if r.accepted { 0xE8_4A_27 } else { 0x80_80_80 };
-        scene
-            .add(
-                NodeId::ROOT,
-                &format!("reflector:{i}"),
-                Shape::Marker { centre_m: point, size_m: params.marker_m },
-                Rgba::from_srgb_hex(colour),
-                record.clone(),
-            )
-            .map_err(err)?;
-    }
-    for (name, at) in [("sensor:array", array_m), ("sensor:source", source_in_room)] {
-        let at = [at.x, at.y, at.z];
-        scene
-            .add(
-                NodeId::ROOT,
-                name,
-                Shape::Marker { centre_m: at, size_m: 2.0 * params.marker_m },
-                Rgba::from_srgb_hex(0x3A_7B_D5),
-                json!({"position_m": at}),
-            )
-            .map_err(err)?;
-    }
+    let markers = reflectors.iter().zip(&records).map(|(r, record)| {
+        let point = record["point_m"].as_array().and_then(|p| to_array3(p));
+        (r.accepted, point, record.clone())
+    });
+    let (array, source) =
+        ([array_m.x, array_m.y, array_m.z], [source_in_room.x, source_in_room.y, source_in_room.z]);
+    add_audio_markers(&mut scene, markers, array, source, params.marker_m).map_err(err)?;
     result["reflectors"] = Value::Array(records);
     ctx.write_model(scene.to_glb().map_err(err)?)?;
     ctx.write_result(result)
@@ -598,6 +580,41 @@ fn evaluate(truth: &Truth, room: &AudioRoom) -> Option<Value> {
     }))
 }
 
+/// The audio markers of a room model: `reflector:{i}` at each reflection point (grey when not
+/// accepted; a reflector without a point keeps its index and gets no node), and
+/// `sensor:array`, `sensor:source`.
+fn add_audio_markers(
+    scene: &mut SceneBuilder,
+    reflectors: impl IntoIterator<Item = (bool, Option<[f64; 3]>, Value)>,
+    array_m: [f64; 3],
+    source_m: [f64; 3],
+    marker_m: f64,
+) -> Result<(), crate::core::export::glb::GlbError> {
+    for (i, (accepted, point, record)) in reflectors.into_iter().enumerate() {
+        let Some(point) = point else { continue };
+        let colour = if accepted { 0xE8_4A_27 } else { 0x80_80_80 };
+        let shape = Shape::Marker { centre_m: point, size_m: marker_m };
+        scene.add(
+            NodeId::ROOT,
+            &format!("reflector:{i}"),
+            shape,
+            Rgba::from_srgb_hex(colour),
+            record,
+        )?;
+    }
+    for (name, at) in [("sensor:array", array_m), ("sensor:source", source_m)] {
+        let shape = Shape::Marker { centre_m: at, size_m: 2.0 * marker_m };
+        scene.add(
+            NodeId::ROOT,
+            name,
+            shape,
+            Rgba::from_srgb_hex(0x3A_7B_D5),
+            json!({"position_m": at}),
+        )?;
+    }
+    Ok(())
+}
+
 fn model(
     layout: &Layout,
     reflectors: &[Reflector],
@@ -643,29 +660,11 @@ fn model(
             )
             .map_err(err)?;
     }
-    for (i, r) in reflectors.iter().enumerate() {
-        let Some(point) = r.point_m else { continue };
-        let colour = if r.accepted { 0xE8_4A_27 } else { 0x80_80_80 };
-        scene
-            .add(
-                NodeId::ROOT,
-                &format!("reflector:{i}"),
-                Shape::Marker { centre_m: point, size_m: params.marker_m },
-                Rgba::from_srgb_hex(colour),
-                serde_json::to_value(r.record()).map_err(|e| e.to_string())?,
-            )
-            .map_err(err)?;
+    let mut markers = Vec::with_capacity(reflectors.len());
+    for r in reflectors {
+        let record = serde_json::to_value(r.record()).map_err(|e| e.to_string())?;
+        markers.push((r.accepted, r.point_m, record));
     }
-    for (name, at) in [("sensor:array", [0.0; 3]), ("sensor:source", source_m)] {
-        scene
-            .add(
-                NodeId::ROOT,
-                name,
-                Shape::Marker { centre_m: at, size_m: 2.0 * params.marker_m },
-                Rgba::from_srgb_hex(0x3A_7B_D5),
-                json!({"position_m": at}),
-            )
-            .map_err(err)?;
-    }
+    add_audio_markers(&mut scene, markers, [0.0; 3], source_m, params.marker_m).map_err(err)?;
     scene.to_glb().map_err(err)
 }
