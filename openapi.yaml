@@ -696,15 +696,28 @@ components:
                 positions_m: { type: array, items: { $ref: '#/components/schemas/Vec3' } }
             array_position_m: { $ref: '#/components/schemas/Vec3' }
             array_pixel: { type: array, items: { type: number }, minItems: 2, maxItems: 2, description: '[u, v] of the top image; the 3D position comes from the depth map.' }
-            array_rotation: { $ref: '#/components/schemas/Rotation' }
+            array_rotation:
+              allOf: [ { $ref: '#/components/schemas/Rotation' } ]
+              description: 'room_from_array. Audio-only jobs: the room axes are the array''s turned by it (source_position_m is read in them); a planar array may only be turned about its normal (yaw).'
             array_height_m: { type: number, description: 'Height above the floor; resolves a planar array''s up/down ambiguity in audio-only jobs.' }
             source_position_m: { $ref: '#/components/schemas/Vec3' }
             source_pixel: { type: array, items: { type: number }, minItems: 2, maxItems: 2 }
             speed_of_sound_mps: { type: number, description: 'Default 343; or give temperature_c.' }
             temperature_c: { type: number, description: 'c = 331.3·sqrt(1 + T/273.15)' }
             time_zero: { type: string, enum: [emission, direct_path], default: direct_path }
+            sweep_band_hz:
+              type: array
+              items: { type: number }
+              minItems: 2
+              maxItems: 2
+              description: 'Start and end frequency of the exponential sweep of a recording + sweep upload; the RIRs are then computed with Farina''s inverse filter (without it: regularised spectral division, for any excitation).'
         truth: { oneOf: [ { type: 'null' }, { $ref: '#/components/schemas/Truth' } ] }
-        options: { type: object, additionalProperties: false, description: No options are accepted yet. }
+        options:
+          type: object
+          additionalProperties: false
+          properties:
+            audio_window_ms: { type: number, minimum: 5, maximum: 500, default: 25, description: 'Audio: the part of the response after the direct sound that is analysed; a hall needs its far walls'' round trip (e.g. 70 ms for walls 10 m away).' }
+            min_amplitude: { type: number, exclusiveMinimum: 0, maximum: 1, default: 0.5, description: 'Audio: normalised amplitude below which a reflection is dropped.' }
     SonarManifest:
       type: object
       additionalProperties: false
@@ -889,6 +902,21 @@ components:
                 max_error_m: { type: [number, 'null'] }
                 size_error_m: { $ref: '#/components/schemas/PartialVec3' }
                 size_relative_error: { $ref: '#/components/schemas/PartialVec3' }
+                reflectors:
+                  type: array
+                  description: 'Audio: each accepted reflector matched to the true surface (room side, or box:K:side) whose first-order image of the loudspeaker lies nearest its image source.'
+                  items:
+                    type: object
+                    additionalProperties: false
+                    required: [reflector, surface, image_error_m, azimuth_error_deg, elevation_error_deg]
+                    properties:
+                      reflector: { type: integer, minimum: 0, description: Index into reflectors. }
+                      surface: { type: [string, 'null'], description: 'null for a phantom: no true first-order image within 0.10 m.' }
+                      image_error_m: { type: number, minimum: 0 }
+                      azimuth_error_deg: { type: number }
+                      elevation_error_deg: { type: number }
+                phantoms: { type: integer, minimum: 0, description: 'Audio: accepted reflectors no true surface explains.' }
+                max_azimuth_error_deg: { type: [number, 'null'], description: 'Audio: largest azimuth error of matched reflectors within 60° of the horizon.' }
                 cuboids:
                   type: array
                   description: 'Vision: per truth box, the cuboid overlapping it most.'

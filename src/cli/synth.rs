@@ -8,7 +8,8 @@
 //! `truth.json` (SPEC §5, in the frame the job's result will use).
 //!
 //! Without a `vision` block the manifest is audio-only: everything relative to the array centre
-//! in the array's axes, `time_zero: "emission"`, the truth inlined. With one, the ray tracer
+//! in the scene's axes (with `array_rotation` when the array is turned in the scene),
+//! `time_zero: "emission"`, the truth inlined. With one, the ray tracer
 //! also writes `top.png` and `bottom.png`, and the manifest has both halves in the vision room
 //! frame (origin at the top camera, z up, +y the wall axis nearest the top camera's forward
 //! direction): `vision.baseline_m`, and the audio block with `array_position_m`,
@@ -107,9 +108,9 @@ fn audio_room_files(scene: &RoomAudioScene) -> Result<Vec<(String, Vec<u8>)>, St
     let room_from_array =
         scene.array.rotation.rotation().map_err(|e| format!("array rotation: {e}"))?;
     let centre = scene.array.centre_m;
-    let to_array = |p: [f64; 3]| array_from_room(&room_from_array, centre, p);
-    let aabb =
-        |min_m: [f64; 3], max_m: [f64; 3]| box_in_array(&room_from_array, centre, min_m, max_m);
+    // The job's room frame: the scene's axes, origin at the array centre (SPEC §3).
+    let to_array = |p: [f64; 3]| [p[0] - centre[0], p[1] - centre[1], p[2] - centre[2]];
+    let aabb = |min_m: [f64; 3], max_m: [f64; 3]| (to_array(min_m), to_array(max_m));
     let (room_min, room_max) = aabb(scene.room.min_m, scene.room.max_m);
     let boxes: Vec<serde_json::Value> = scene
         .boxes
@@ -144,6 +145,10 @@ fn audio_room_files(scene: &RoomAudioScene) -> Result<Vec<(String, Vec<u8>)>, St
         "speed_of_sound_mps": scene.speed_of_sound_mps,
         "time_zero": "emission",
     });
+    if room_from_array.angle() > 1e-12 {
+        audio_block["array_rotation"] =
+            serde_json::to_value(scene.array.rotation).map_err(|e| e.to_string())?;
+    }
     // The floor is below the array only when the array is upright.
     let upright = (room_from_array * Vector3::z() - Vector3::z()).norm() < 1e-9;
     let height = centre[2] - scene.room.min_m[2];
@@ -151,6 +156,9 @@ fn audio_room_files(scene: &RoomAudioScene) -> Result<Vec<(String, Vec<u8>)>, St
         audio_block["array_height_m"] = json!(height);
     }
     let mut manifest = json!({"kind": "room", "audio": audio_block, "truth": truth});
+    if let Some(ms) = audio_window_for(&room_min, &room_max, &source_m, scene.speed_of_sound_mps) {
+        manifest["options"] = json!({"audio_window_ms": ms});
+    }
     if let Some(name) = &scene.name {
         manifest["name"] = json!(name);
     }
@@ -160,6 +168,30 @@ fn audio_room_files(scene: &RoomAudioScene) -> Result<Vec<(String, Vec<u8>)>, St
         ("manifest.json".to_owned(), pretty(&manifest)?),
         ("truth.json".to_owned(), pretty(&truth)?),
     ])
+}
+
+/// The analysis window a room needs when the default 25 ms after the direct sound would miss
+/// a wall's first-order echo (a hall): the latest wall echo's delay after the direct sound plus
+/// 5 ms, rounded up to 5 ms; `None` when the default suffices. Positions relative to the array
+/// centre, in the room's axes.
+fn audio_window_for(
+    min_m: &[f64; 3],
+    max_m: &[f64; 3],
+    source_m: &[f64; 3],
+    c: f64,
+) -> Option<f64> {
+    let norm = |p: [f64; 3]| p.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let latest_s = (0..3)
+        .flat_map(|a| [min_m[a], max_m[a]].map(move |wall| (a, wall)))
+        .map(|(a, wall)| {
+            let mut image = *source_m;
+            image[a] = 2.0 * wall - source_m[a];
+            (norm(image) - norm(*source_m)) / c
+        })
+        .fold(0.0, f64::max);
+    let needed_ms = (latest_s * 1e3 + 5.0) / 5.0;
+    let needed_ms = needed_ms.ceil() * 5.0;
+    (needed_ms > crate::jobs::manifest::room::DEFAULT_AUDIO_WINDOW_MS).then_some(needed_ms)
 }
 
 /// The rotation from the scene's room frame to the job's (SPEC §1): +y the wall axis nearest
@@ -254,34 +286,4 @@ fn vision_room_files(
     files.push(("manifest.json".to_owned(), pretty(&manifest)?));
     files.push(("truth.json".to_owned(), pretty(&truth)?));
     Ok(files)
-}
-
-/// `p_in_array = Rᵀ (p_in_room − centre)`.
-fn array_from_room(room_from_array: &Rotation3<f64>, centre: [f64; 3], p: [f64; 3]) -> [f64; 3] {
-    let v = room_from_array.inverse() * (Vector3::from(p) - Vector3::from(centre));
-    [v.x, v.y, v.z]
-}
-
-/// The axis-aligned bounds, in the array frame, of a room-frame box (exact when the array's
-/// axes are the room's, as SPEC §3 asks of audio-only jobs).
-fn box_in_array(
-    room_from_array: &Rotation3<f64>,
-    centre: [f64; 3],
-    min_m: [f64; 3],
-    max_m: [f64; 3],
-) -> ([f64; 3], [f64; 3]) {
-    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
-    for k in 0..8 {
-        let corner = [
-            if k & 1 == 0 { min_m[0] } else { max_m[0] },
-            if k & 2 == 0 { min_m[1] } else { max_m[1] },
-            if k & 4 == 0 { min_m[2] } else { max_m[2] },
-        ];
-        let p = array_from_room(room_from_array, centre, corner);
-        for a in 0..3 {
-            lo[a] = lo[a].min(p[a]);
-            hi[a] = hi[a].max(p[a]);
-        }
-    }
-    (lo, hi)
 }

@@ -10,8 +10,12 @@
 //! `elevation_profiles.json`), `reflectors` (image sources → planes → the audio room), `export`
 //! (result JSON, `model.glb`).
 //!
-//! In an audio-only job the room frame is the array frame (SPEC §3): origin at the array
-//! centre, axes the array's, which the lab aligns with the walls; `array_rotation` is not applied.
+//! In an audio-only job the room frame's origin is the array centre (SPEC §3) and its axes are
+//! the array's, which the lab aligns with the walls — or, when `array_rotation` is given
+//! (room_from_array), the array's axes turned by it, and `source_position_m` is read in those
+//! room axes. Picked directions are turned into the room axes before reflectors are placed, so
+//! every reflector (direction, image source, point, plane) is reported in the room frame. A
+//! planar array may only be turned about its normal (its up/down ambiguity is about its plane).
 //! A boundary no reflector was found for is `null` in `room.boundaries`, and `null` in the
 //! matching coordinates of `room.min_m`, `max_m` and `size_m`.
 //!
@@ -19,7 +23,8 @@
 //! the vision room, planes and cuboids with the audio reflectors beside them: the room frame is
 //! the vision one (origin at the top camera), `array_position_m`/`array_pixel`,
 //! `array_rotation` (room_from_array) and `source_position_m`/`source_pixel` are read in that
-//! frame, and every reflector (image source, point, plane) is moved into it. The audio room box
+//! frame, and every reflector (direction, image source, point, plane) is turned and moved into
+//! it. The audio room box
 //! itself is not fused into `room`.
 //!
 //! `elements` (eq. 7 of the layout paper) of an audio-only job: `[1, x_min, x_max, y_min, y_max,
@@ -30,11 +35,12 @@ use nalgebra::{Rotation3, Vector3};
 use serde_json::{Value, json};
 
 use crate::core::audio::beamformer::{
-    Beamformer, BeamformerParams, EnergyMap, RenderParams, render_azimuth_time_png,
+    AnalysisWindow, Beamformer, BeamformerParams, EnergyMap, RenderParams, direction_angles,
+    direction_vector, render_azimuth_time_png,
 };
 use crate::core::audio::deconvolve::{DeconvolutionMethod, DeconvolveParams, deconvolve};
 use crate::core::audio::filter::{HighPassParams, high_pass_zero_phase};
-use crate::core::audio::peaks::{PeakParams, PeakSet, TimeZero, pick_peaks};
+use crate::core::audio::peaks::{Peak, PeakParams, PeakSet, TimeZero, pick_peaks};
 use crate::core::audio::reflectors::{
     AudioRoom, Boundary, Reflector, ReflectorParams, Setup, Side, audio_room, locate_reflectors,
 };
@@ -52,9 +58,10 @@ use crate::problem::Problem;
 /// Tunables of a room job, one struct per stage.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RoomParams {
-    /// Regularisation of the spectral division of `recording` by `sweep` (relative to the
-    /// sweep's peak power spectrum; default 1e-6).
-    pub deconvolution_epsilon: f64,
+    /// How `recording` is divided by `sweep`: regularised spectral division (default, ε = 1e-6
+    /// of the sweep's peak power spectrum), or Farina's inverse filter when the manifest gives
+    /// the sweep's band.
+    pub deconvolution: DeconvolutionMethod,
     pub high_pass: HighPassParams,
     pub beamformer: BeamformerParams,
     pub peaks: PeakParams,
@@ -73,7 +80,7 @@ pub struct RoomParams {
 impl Default for RoomParams {
     fn default() -> Self {
         Self {
-            deconvolution_epsilon: 1e-6,
+            deconvolution: DeconvolutionMethod::Regularised { epsilon: 1e-6 },
             high_pass: HighPassParams::default(),
             beamformer: BeamformerParams::default(),
             peaks: PeakParams::default(),
@@ -83,6 +90,25 @@ impl Default for RoomParams {
             unknown_extent_m: 1.0,
             marker_m: 0.05,
         }
+    }
+}
+
+impl RoomParams {
+    /// The defaults with the manifest's `options` (analysis window, amplitude threshold) and,
+    /// for a recording with a known `sweep_band_hz`, Farina's inverse filter.
+    pub fn for_manifest(m: &RoomManifest) -> Self {
+        let mut params = Self::default();
+        if let AnalysisWindow::AfterDirectSound { after_s, .. } = &mut params.beamformer.window {
+            *after_s = m.options.audio_window_s();
+        }
+        if let Some(a) = m.options.min_amplitude {
+            params.peaks.min_amplitude = a;
+        }
+        params.deconvolution = match m.audio.as_ref().and_then(|a| a.sweep_band_hz) {
+            Some([start_hz, end_hz]) => DeconvolutionMethod::Farina { start_hz, end_hz },
+            None => params.deconvolution,
+        };
+        params
     }
 }
 
@@ -99,7 +125,7 @@ impl Pipeline for RoomPipeline {
 
     fn run(&self, inputs: &JobInputs, ctx: &JobContext<'_>) -> Result<(), PipelineError> {
         let m: RoomManifest = parse_typed(&inputs.manifest).map_err(PipelineError::Failed)?;
-        let params = RoomParams::default();
+        let params = RoomParams::for_manifest(&m);
         let vision_params = VisionParams::default();
         match (&m.vision, &m.audio) {
             (Some(vision), None) => {
@@ -128,13 +154,16 @@ impl Pipeline for RoomPipeline {
                 let first = audio_first_stage(inputs);
                 ctx.plan(&audio_stages(first));
                 let source_m = audio.source_position_m.unwrap_or([0.0; 3]);
-                let (room, reflectors) = audio_half(audio, source_m, inputs, ctx, &params)?;
+                let room_from_array = room_from_array(audio)?;
+                let (room, reflectors) =
+                    audio_half(audio, source_m, &room_from_array, inputs, ctx, &params)?;
                 ctx.stage("export")?;
                 let layout = Layout::new(&room, &reflectors, &params);
                 let model = model(&layout, &reflectors, source_m, &params)
                     .map_err(|e| PipelineError::failed("export", e))?;
                 ctx.write_model(model)?;
-                let evaluation = m.truth.as_ref().and_then(|t| evaluate(t, &room));
+                let evaluation =
+                    m.truth.as_ref().and_then(|t| evaluate(t, &room, &reflectors, source_m));
                 ctx.write_result(result_json(&layout, &reflectors, source_m, evaluation))
             }
             (None, None) => {
@@ -159,11 +188,25 @@ fn audio_stages(first: &'static str) -> Vec<(&'static str, f64)> {
     ]
 }
 
+/// The manifest's `array_rotation` (room_from_array), identity when absent.
+fn room_from_array(audio: &AudioSpec) -> Result<Rotation3<f64>, PipelineError> {
+    match &audio.array_rotation {
+        Some(rotation) => crate::jobs::manifest::to_pose([0.0; 3], rotation, "/audio/array")
+            .map(|p: Pose| p.world_from_sensor.rotation.to_rotation_matrix())
+            .map_err(|e| PipelineError::failed("reflectors", e.message)),
+        None => Ok(Rotation3::identity()),
+    }
+}
+
 /// The audio stages up to `reflectors`, with the loudspeaker at `source_m` relative to the
-/// array centre in the array's axes. Returns the audio room and the reflectors (array frame).
+/// array centre in the room's axes. The picked directions are turned into the room's axes
+/// (`room_from_array`) before reflectors are placed, so that the axis tests and the Manhattan
+/// snap use the walls' axes. Returns the audio room and the reflectors, in the room's axes
+/// with the origin at the array centre.
 fn audio_half(
     audio: &AudioSpec,
     source_m: [f64; 3],
+    room_from_array: &Rotation3<f64>,
     inputs: &JobInputs,
     ctx: &JobContext<'_>,
     params: &RoomParams,
@@ -213,10 +256,21 @@ fn audio_half(
 
     ctx.stage("reflectors")?;
     let setup = Setup { source_m, speed_of_sound_mps: c, array_height_m: audio.array_height_m };
-    let reflectors = locate_reflectors(&peaks.reflections, &setup, &params.reflectors)
+    let reflections: Vec<Peak> =
+        peaks.reflections.iter().map(|p| rotate_peak(p, room_from_array)).collect();
+    let reflectors = locate_reflectors(&reflections, &setup, &params.reflectors)
         .map_err(|e| PipelineError::failed("reflectors", e.to_string()))?;
     let room = audio_room(&reflectors, &setup, &params.reflectors);
     Ok((room, reflectors))
+}
+
+/// A peak's direction in the room's axes. A planar array's `|el|` stays meaningful because the
+/// manifest allows it only rotations about its own normal (yaw).
+fn rotate_peak(peak: &Peak, room_from_array: &Rotation3<f64>) -> Peak {
+    let u = Vector3::from(direction_vector(peak.azimuth_rad, peak.elevation_rad));
+    let v = room_from_array * u;
+    let (azimuth_rad, elevation_rad) = direction_angles([v.x, v.y, v.z]);
+    Peak { azimuth_rad, elevation_rad, ..*peak }
 }
 
 /// A combined job: the vision result with the audio reflectors moved into its room frame
@@ -239,16 +293,12 @@ fn combined(
     };
     let array_m = position(audio.array_position_m, audio.array_pixel, "array")?;
     let source_in_room = position(audio.source_position_m, audio.source_pixel, "source")?;
-    let room_from_array = match &audio.array_rotation {
-        Some(rotation) => crate::jobs::manifest::to_pose([0.0; 3], rotation, "/audio/array")
-            .map(|p: Pose| p.world_from_sensor.rotation.to_rotation_matrix())
-            .map_err(|e| PipelineError::failed("reflectors", e.message))?,
-        None => Rotation3::identity(),
-    };
-    let source_in_array = room_from_array.inverse() * (source_in_room - array_m);
+    let room_from_array = room_from_array(audio)?;
+    let source_from_array = source_in_room - array_m;
     let (_, reflectors) = audio_half(
         audio,
-        [source_in_array.x, source_in_array.y, source_in_array.z],
+        [source_from_array.x, source_from_array.y, source_from_array.z],
+        &room_from_array,
         inputs,
         ctx,
         params,
@@ -260,7 +310,7 @@ fn combined(
         .iter()
         .map(|r| {
             let record = serde_json::to_value(r.record()).unwrap_or(Value::Null);
-            reflector_in_room(record, &room_from_array, &array_m)
+            reflector_in_room(record, &array_m)
         })
         .collect();
     result["sensors"]["array_centre_m"] = json!([array_m.x, array_m.y, array_m.z]);
@@ -288,15 +338,11 @@ fn to_array3(values: &[Value]) -> Option<[f64; 3]> {
     }
 }
 
-/// A reflector record (array frame) in the room frame: `p_in_room = R · p_in_array + a`.
-fn reflector_in_room(
-    mut record: Value,
-    room_from_array: &Rotation3<f64>,
-    array_m: &Vector3<f64>,
-) -> Value {
+/// A reflector record (room axes, origin at the array centre) in the room frame:
+/// `p_in_room = p + a`.
+fn reflector_in_room(mut record: Value, array_m: &Vector3<f64>) -> Value {
     let point = |v: &Value| {
-        let p = Vector3::from(to_array3(v.as_array()?)?);
-        let q = room_from_array * p + array_m;
+        let q = Vector3::from(to_array3(v.as_array()?)?) + array_m;
         Some(json!([q.x, q.y, q.z]))
     };
     for key in ["image_source_m", "point_m"] {
@@ -307,9 +353,7 @@ fn reflector_in_room(
     let normal = record["plane"]["normal"].as_array().and_then(|n| to_array3(n));
     let offset = record["plane"]["offset_m"].as_f64();
     if let (Some(n), Some(offset)) = (normal, offset) {
-        let n = room_from_array * Vector3::from(n);
-        record["plane"]["normal"] = json!([n.x, n.y, n.z]);
-        record["plane"]["offset_m"] = json!(offset + n.dot(array_m));
+        record["plane"]["offset_m"] = json!(offset + Vector3::from(n).dot(array_m));
     }
     record
 }
@@ -363,10 +407,7 @@ fn read_rir(inputs: &JobInputs, recorded: bool, params: &RoomParams) -> Result<R
         .into_iter()
         .next()
         .ok_or_else(|| PipelineError::failed("deconvolve", "the sweep has no channel"))?;
-    let dp = DeconvolveParams {
-        method: DeconvolutionMethod::Regularised { epsilon: params.deconvolution_epsilon },
-        output_len: None,
-    };
+    let dp = DeconvolveParams { method: params.deconvolution, output_len: None };
     deconvolve(&recording, &sweep, rate, &dp)
         .map_err(|e| PipelineError::failed("deconvolve", e.to_string()))
 }
@@ -550,7 +591,12 @@ fn result_json(
 
 /// Per boundary: truth, estimate and error; per axis the room-size error. `None` without a
 /// truth room.
-fn evaluate(truth: &Truth, room: &AudioRoom) -> Option<Value> {
+fn evaluate(
+    truth: &Truth,
+    room: &AudioRoom,
+    reflectors: &[Reflector],
+    source_m: [f64; 3],
+) -> Option<Value> {
     let t = truth.room.as_ref()?;
     let truth_of =
         |side: Side| if side.sign() < 0.0 { t.min_m[side.axis()] } else { t.max_m[side.axis()] };
@@ -572,12 +618,89 @@ fn evaluate(truth: &Truth, room: &AudioRoom) -> Option<Value> {
             Some(((hi - lo) - (t.max_m[a] - t.min_m[a])).abs())
         })
         .collect();
+    let (matches, phantoms, max_azimuth_error_deg) =
+        evaluate_reflectors(truth, reflectors, source_m);
     Some(json!({
         "boundaries": boundaries,
         "found": errors.len(),
         "max_error_m": errors.iter().copied().reduce(f64::max),
         "size_error_m": size_error,
+        "reflectors": matches,
+        "phantoms": phantoms,
+        "max_azimuth_error_deg": max_azimuth_error_deg,
     }))
+}
+
+/// An accepted reflector whose image source lies farther than this from every true first-order
+/// image is a phantom, metres.
+const PHANTOM_IMAGE_DISTANCE_M: f64 = 0.10;
+
+/// Each accepted reflector matched to the true surface (room side or box face) whose
+/// first-order image of the loudspeaker lies nearest its image source: the surface, the image
+/// distance and the direction errors. Returns the matches, the number of phantoms (no true image
+/// within [`PHANTOM_IMAGE_DISTANCE_M`]) and the largest azimuth error of the matched reflectors
+/// whose true elevation is within 60° of the horizon (azimuth means little nearer the poles).
+fn evaluate_reflectors(
+    truth: &Truth,
+    reflectors: &[Reflector],
+    source_m: [f64; 3],
+) -> (Vec<Value>, usize, Option<f64>) {
+    use crate::core::audio::beamformer::direction_angles;
+    use crate::core::audio::reflectors::{Plane, mirror};
+    let source = truth.source_m.unwrap_or(source_m);
+    let faces = |prefix: String, min_m: [f64; 3], max_m: [f64; 3]| {
+        Side::ALL.map(|side| {
+            let mut normal = [0.0; 3];
+            normal[side.axis()] = side.sign();
+            let at = if side.sign() < 0.0 { min_m[side.axis()] } else { max_m[side.axis()] };
+            (format!("{prefix}{}", side.as_str()), Plane { normal, offset_m: side.sign() * at })
+        })
+    };
+    let mut surfaces: Vec<(String, Plane)> = Vec::new();
+    if let Some(r) = &truth.room {
+        surfaces.extend(faces(String::new(), r.min_m, r.max_m));
+    }
+    for (k, b) in truth.boxes.iter().enumerate() {
+        surfaces.extend(faces(format!("box:{k}:"), b.min_m, b.max_m));
+    }
+    let images: Vec<(String, [f64; 3])> =
+        surfaces.into_iter().map(|(name, plane)| (name, mirror(&plane, source))).collect();
+    let mut matches = Vec::new();
+    let mut phantoms = 0;
+    let mut worst_azimuth: Option<f64> = None;
+    for (i, r) in reflectors.iter().enumerate().filter(|(_, r)| r.accepted) {
+        let distance = |p: &[f64; 3]| {
+            let d = [
+                p[0] - r.image_source_m[0],
+                p[1] - r.image_source_m[1],
+                p[2] - r.image_source_m[2],
+            ];
+            norm(d)
+        };
+        let Some((name, image)) =
+            images.iter().min_by(|a, b| distance(&a.1).total_cmp(&distance(&b.1)))
+        else {
+            continue;
+        };
+        let (azimuth, elevation) = direction_angles(*image);
+        let d_az = (r.azimuth_rad - azimuth + std::f64::consts::PI)
+            .rem_euclid(2.0 * std::f64::consts::PI)
+            - std::f64::consts::PI;
+        let image_error_m = distance(image);
+        let phantom = image_error_m > PHANTOM_IMAGE_DISTANCE_M;
+        phantoms += usize::from(phantom);
+        if !phantom && elevation.abs() <= 60.0_f64.to_radians() {
+            worst_azimuth = Some(worst_azimuth.unwrap_or(0.0).max(d_az.abs().to_degrees()));
+        }
+        matches.push(json!({
+            "reflector": i,
+            "surface": if phantom { Value::Null } else { json!(name) },
+            "image_error_m": image_error_m,
+            "azimuth_error_deg": d_az.to_degrees(),
+            "elevation_error_deg": (r.elevation_rad - elevation).to_degrees(),
+        }));
+    }
+    (matches, phantoms, worst_azimuth)
 }
 
 /// The audio markers of a room model: `reflector:{i}` at each reflection point (grey when not

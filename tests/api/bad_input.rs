@@ -406,6 +406,28 @@ async fn room_audio_content_is_checked_at_upload() {
     poke(&mut nan_sweep, 5 * 4, &f32::NAN.to_le_bytes());
     expect(&app, &audio, &[("recording", recording), ("sweep", nan_sweep)], 422, "sweep").await;
 
+    // A sweep band outside the sweep's Nyquist frequency, or given for impulse responses.
+    let recording = wav_bytes(4, 4800, SampleFormat::F32);
+    let sweep = wav_bytes(1, 2400, SampleFormat::F32);
+    let mut band = audio.clone();
+    band["audio"]["sweep_band_hz"] = json!([20.0, 96_000.0]);
+    let parts = [("recording", recording), ("sweep", sweep)];
+    expect(&app, &band, &parts, 422, "/audio/sweep_band_hz").await;
+    band["audio"]["sweep_band_hz"] = json!([20.0, 20_000.0]);
+    expect(&app, &band, &[("rir", good.clone())], 422, "/audio/sweep_band_hz").await;
+
+    // Options out of range, and a planar array tilted out of its plane.
+    for (key, value) in [("audio_window_ms", json!(1.0)), ("min_amplitude", json!(0.0))] {
+        let mut bad = audio.clone();
+        bad["options"] = json!({ key: value });
+        expect(&app, &bad, &[("rir", good.clone())], 422, &format!("/options/{key}")).await;
+    }
+    let mut tilted = room_manifest(false, true);
+    tilted["audio"]["array"] = json!({"preset": "dual-circle-48"});
+    tilted["audio"]["array_rotation"] = json!({"ypr_deg": [0.0, 10.0, 0.0]});
+    let wide = wav_bytes(48, 4800, SampleFormat::F32);
+    expect(&app, &tilted, &[("rir", wide)], 422, "/audio/array_rotation").await;
+
     // The earlier job is untouched and still runs.
     app.drain().await;
     let id = earlier["id"].as_str().expect("id");

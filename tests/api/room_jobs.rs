@@ -147,5 +147,125 @@ async fn mono_files_and_a_sweep_recording_give_the_same_room() {
     assert!(result["timings_ms"]["deconvolve"].is_u64(), "{result}");
     assert_eq!(result["evaluation"]["found"], 6, "{}", result["evaluation"]);
     assert!(result["evaluation"]["max_error_m"].as_f64().is_some_and(|e| e <= 0.01));
+
+    // The same recording with the sweep's band given: Farina's inverse filter.
+    let mut farina: Value = serde_json::from_str(&manifest).expect("manifest");
+    farina["audio"]["sweep_band_hz"] = json!([params.sweep.start_hz, params.sweep.end_hz]);
+    let result = result_of(&app, &farina.to_string(), &parts).await;
+    eprintln!("UR2 from a sweep recording, Farina: {}", result["evaluation"]);
+    assert_eq!(result["evaluation"]["found"], 6, "{}", result["evaluation"]);
+    assert!(result["evaluation"]["max_error_m"].as_f64().is_some_and(|e| e <= 0.01));
+    assert_eq!(result["evaluation"]["phantoms"], 0, "{}", result["evaluation"]);
+    app.stop().await;
+}
+
+/// An audio-only job whose array is turned 30° in yaw in the room: with `array_rotation` the
+/// directions are turned into the room's axes before the walls are placed, so the box comes out
+/// in the room's axes as if the array had been aligned.
+#[tokio::test]
+async fn a_turned_array_with_its_rotation_gives_the_room_in_the_rooms_axes() {
+    use avrecon::synth::room_audio::RotationSpec;
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/room-audio-lr/scene.json");
+    let mut scene: RoomAudioScene =
+        serde_json::from_str(&std::fs::read_to_string(path).expect("scene")).expect("parses");
+    scene.array.rotation = RotationSpec::YprDeg([30.0, 0.0, 0.0]);
+    let files = room_files(&scene).expect("renders");
+    let manifest = String::from_utf8_lossy(file(&files, "manifest.json")).into_owned();
+    assert!(manifest.contains("array_rotation"), "{manifest}");
+    let app = TestApp::spawn(0).await;
+    let result = result_of(&app, &manifest, &[("rir", file(&files, "rir.wav").to_vec())]).await;
+    let e = &result["evaluation"];
+    eprintln!("LR, array turned 30°: {e}");
+    assert_eq!(e["found"], 6, "{e}");
+    assert!(e["max_error_m"].as_f64().is_some_and(|m| m <= 0.02), "{e}");
+    assert_eq!(e["phantoms"], 0, "{e}");
+
+    // Without the rotation the walls are seen 30° off the array's axes: not a room.
+    let mut unturned: Value = serde_json::from_str(&manifest).expect("manifest");
+    unturned["audio"].as_object_mut().expect("audio").remove("array_rotation");
+    let result =
+        result_of(&app, &unturned.to_string(), &[("rir", file(&files, "rir.wav").to_vec())]).await;
+    assert!(
+        result["evaluation"]["found"].as_u64().is_some_and(|n| n < 6),
+        "{}",
+        result["evaluation"]
+    );
+    app.stop().await;
+}
+
+/// The paper's dual circle with its two rings 6 cm apart in height (inner at +3 cm, outer at
+/// −3 cm): the same 48 channels, but a 3D array that tells up from down.
+fn split_dual_circle() -> Vec<[f64; 3]> {
+    let preset = avrecon::jobs::manifest::room::ArraySpec {
+        preset: Some(avrecon::jobs::manifest::room::ArrayPreset::DualCircle48),
+        positions_m: None,
+    };
+    preset
+        .positions_m()
+        .into_iter()
+        .enumerate()
+        .map(|(i, m)| [m[0], m[1], if i < 24 { 0.03 } else { -0.03 }])
+        .collect()
+}
+
+/// Issue 4 point 9: the paper's four rooms (order 3, 30 dB SNR, diffuse tail), each measured by
+/// the planar `dual-circle-48` with `array_height_m` and by a 3D array without it (except in
+/// UR2, where the table shadows the floor's first-order echo at every mic, so only the height
+/// can place the floor). Tolerances: every boundary within 2 cm (measured ≤ 3.7 mm over six
+/// noise seeds), no phantom reflector (an accepted one that no true surface explains), azimuth
+/// error of the accepted reflectors ≤ 2° (measured ≤ 1.0°). S1, a 14.6 m × 17.1 m hall, is
+/// analysed over 60 ms after the direct sound (`options.audio_window_ms`, which the simulator
+/// writes into its manifest): its far walls are 10 m away.
+#[tokio::test]
+async fn the_papers_four_rooms_are_found_within_2_cm_by_a_planar_and_a_3d_array() {
+    use avrecon::synth::room_audio::{PaperRoom, paper_scene};
+    let app = TestApp::spawn(0).await;
+    let planar = avrecon::jobs::manifest::room::ArraySpec {
+        preset: Some(avrecon::jobs::manifest::room::ArrayPreset::DualCircle48),
+        positions_m: None,
+    }
+    .positions_m();
+    for room in PaperRoom::ALL {
+        for (array, mics) in
+            [("dual-circle-48", planar.clone()), ("split rings", split_dual_circle())]
+        {
+            let mut scene = paper_scene(room, mics);
+            scene.length_s = 0.1;
+            let files = room_files(&scene).expect("renders");
+            let mut manifest: Value =
+                serde_json::from_slice(file(&files, "manifest.json")).expect("manifest");
+            let three_d = array != "dual-circle-48";
+            if three_d && room != PaperRoom::Ur2 {
+                manifest["audio"].as_object_mut().expect("audio").remove("array_height_m");
+            }
+            // The simulator asks for a longer window where the hall needs it.
+            let window = manifest["options"]["audio_window_ms"].as_f64();
+            assert_eq!(window.is_some(), room == PaperRoom::S1, "{manifest}");
+            let result = result_of(
+                &app,
+                &manifest.to_string(),
+                &[("rir", file(&files, "rir.wav").to_vec())],
+            )
+            .await;
+            let e = &result["evaluation"];
+            let what = format!("{} with {array}", room.name());
+            eprintln!(
+                "{what}: max error {} m, phantoms {}, max azimuth error {}°",
+                e["max_error_m"], e["phantoms"], e["max_azimuth_error_deg"]
+            );
+            assert_eq!(e["found"], 6, "{what}: {e}");
+            assert!(e["max_error_m"].as_f64().is_some_and(|m| m <= 0.02), "{what}: {e}");
+            assert_eq!(e["phantoms"], 0, "{what}: {e}");
+            assert!(e["max_azimuth_error_deg"].as_f64().is_some_and(|a| a <= 2.0), "{what}: {e}");
+            let planes = result["planes"].as_array().expect("planes");
+            assert_eq!(planes.iter().filter(|p| p["role"] == "boundary").count(), 6, "{what}");
+            // With the 3D array and no height given, the floor is measured.
+            if three_d && room != PaperRoom::Ur2 {
+                let floor = planes.iter().find(|p| p["boundary"] == "-z").expect("floor plane");
+                assert!(floor["reflector"].is_u64(), "{what}: {floor}");
+            }
+        }
+    }
     app.stop().await;
 }

@@ -12,6 +12,12 @@
 //!   `n·(I + S)/2`, so `n·p = offset` on the plane. Exact for any loudspeaker position.
 //!   [`PlaneModel::MidpointToArray`] is the paper's: the plane through `I/2` with normal `I/|I|`,
 //!   right only when the loudspeaker sits at the array centre.
+//! - **Manhattan snap** (`snap_to_axes`, default on): the delay is measured far better than the
+//!   direction (a planar array's elevation near its own plane is off by degrees, which tilts the
+//!   plane and moves where it crosses its axis by centimetres). A plane within
+//!   `axis_tolerance_rad` of an axis is therefore re-placed exactly perpendicular to it: its
+//!   image is the source with that one coordinate changed, `|I| = c · toa` fixes that
+//!   coordinate ([`snap_to_axis`]), and the direction only chose the axis and side.
 //! - **Reflection point**: the specular point of the path `S → X → R` (receiver `R` = array
 //!   centre). For `X` on the plane `|S − X| = |I − X|`, so the path length `|I − X| + |X − R|`
 //!   is least, and the law of reflection holds, where the segment `R → I` crosses the plane:
@@ -57,8 +63,14 @@ pub struct ReflectorParams {
     pub plane_model: PlaneModel,
     /// Delay tolerance of the higher-order test, seconds (default 0.15 ms ≈ 5 cm of path).
     pub order_delay_tolerance_s: f64,
-    /// Direction tolerance of the higher-order test, radians (default 5°).
-    pub order_angle_tolerance_rad: f64,
+    /// Azimuth tolerance of the higher-order test, radians of arc at the measured elevation
+    /// (`Δaz · cos el`; default 5°).
+    pub order_azimuth_tolerance_rad: f64,
+    /// Elevation tolerance of the higher-order test, radians (default 20°: a planar or flat
+    /// array measures elevation far worse than azimuth, and an echo arriving together with its
+    /// mirror image in floor or ceiling is read between the two — seen 16–18° off on the
+    /// paper's rooms).
+    pub order_elevation_tolerance_rad: f64,
     /// Highest order tested (default 3; 1 disables the test).
     pub max_order: usize,
     /// A plane is axis-aligned when its normal is within this of an axis, radians (default 10°).
@@ -66,6 +78,9 @@ pub struct ReflectorParams {
     /// How close a downward horizontal plane must be to `−array_height_m` to be the floor,
     /// metres (default 0.10).
     pub floor_tolerance_m: f64,
+    /// Re-place an axis-aligned plane from the delay alone (module docs, "Manhattan snap";
+    /// default true). Applies to [`PlaneModel::Bisector`].
+    pub snap_to_axes: bool,
 }
 
 impl Default for ReflectorParams {
@@ -73,10 +88,12 @@ impl Default for ReflectorParams {
         Self {
             plane_model: PlaneModel::Bisector,
             order_delay_tolerance_s: 0.15e-3,
-            order_angle_tolerance_rad: 5.0_f64.to_radians(),
+            order_azimuth_tolerance_rad: 5.0_f64.to_radians(),
+            order_elevation_tolerance_rad: 20.0_f64.to_radians(),
             max_order: 3,
             axis_tolerance_rad: 10.0_f64.to_radians(),
             floor_tolerance_m: 0.10,
+            snap_to_axes: true,
         }
     }
 }
@@ -215,6 +232,7 @@ fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
 fn norm(a: [f64; 3]) -> f64 {
     dot(a, a).sqrt()
 }
+#[cfg(test)]
 fn angle(a: [f64; 3], b: [f64; 3]) -> f64 {
     let n = norm(a) * norm(b);
     if n > 0.0 { (dot(a, b) / n).clamp(-1.0, 1.0).acos() } else { PI }
@@ -289,6 +307,16 @@ pub fn specular_point(plane: &Plane, receiver_m: [f64; 3], image_m: [f64; 3]) ->
     (0.0..=1.0).contains(&s).then(|| add(receiver_m, scale(dir, s)))
 }
 
+/// Whether a measured image direction agrees with a predicted one within the higher-order
+/// test's azimuth and elevation tolerances.
+fn direction_matches(measured: [f64; 3], predicted: [f64; 3], params: &ReflectorParams) -> bool {
+    let (az_m, el_m) = super::beamformer::direction_angles(measured);
+    let (az_p, el_p) = super::beamformer::direction_angles(predicted);
+    let d_az = (az_m - az_p + PI).rem_euclid(2.0 * PI) - PI;
+    (d_az * el_m.cos()).abs() <= params.order_azimuth_tolerance_rad
+        && (el_m - el_p).abs() <= params.order_elevation_tolerance_rad
+}
+
 fn axis_index(normal: [f64; 3], tolerance_rad: f64) -> Option<usize> {
     (0..3).find(|&i| normal[i].abs() >= tolerance_rad.cos())
 }
@@ -297,18 +325,80 @@ fn axis_index(normal: [f64; 3], tolerance_rad: f64) -> Option<usize> {
 #[derive(Debug, Clone, Copy)]
 struct Candidate {
     elevation_rad: f64,
+    /// The image source: measured, or snapped with the plane.
     image_m: [f64; 3],
+    /// The image source as measured (`c · toa · u`).
+    measured_image_m: [f64; 3],
+    /// The plane from the measured direction (the up/down tests read its tilt).
+    measured_plane: Option<Plane>,
+    /// The plane the reflector reports: `measured_plane`, or its axis-aligned snap.
     plane: Option<Plane>,
 }
 
-fn candidate(peak: &Peak, elevation_rad: f64, setup: &Setup, model: PlaneModel) -> Candidate {
+fn candidate(
+    peak: &Peak,
+    elevation_rad: f64,
+    setup: &Setup,
+    params: &ReflectorParams,
+) -> Candidate {
     let image =
         image_source_m(peak.toa_s, peak.azimuth_rad, elevation_rad, setup.speed_of_sound_mps);
-    let plane = match model {
+    let measured_plane = match params.plane_model {
         PlaneModel::Bisector => bisector_plane(setup.source_m, image),
         PlaneModel::MidpointToArray => midpoint_plane(image),
     };
-    Candidate { elevation_rad, image_m: image, plane }
+    let snapped = (params.snap_to_axes && params.plane_model == PlaneModel::Bisector)
+        .then_some(measured_plane)
+        .flatten()
+        .and_then(|p| axis_index(p.normal, params.axis_tolerance_rad))
+        .and_then(|axis| snap_to_axis(setup.source_m, image, axis));
+    match snapped {
+        Some((image_m, plane)) => Candidate {
+            elevation_rad,
+            image_m,
+            measured_image_m: image,
+            measured_plane,
+            plane: Some(plane),
+        },
+        None => Candidate {
+            elevation_rad,
+            image_m: image,
+            measured_image_m: image,
+            measured_plane,
+            plane: measured_plane,
+        },
+    }
+}
+
+/// The image of `source_m` in the plane perpendicular to `axis` that lies as far from the
+/// array centre as the measured `image_m` and on its side of the source: the other two
+/// coordinates are the source's, so only the delay places the plane. `None` when no such plane
+/// exists (the delay is shorter than the source's distance off that axis).
+pub fn snap_to_axis(
+    source_m: [f64; 3],
+    image_m: [f64; 3],
+    axis: usize,
+) -> Option<([f64; 3], Plane)> {
+    let off_axis: f64 = (0..3).filter(|&b| b != axis).map(|b| source_m[b] * source_m[b]).sum();
+    let along = dot(image_m, image_m) - off_axis;
+    if along <= 0.0 {
+        return None;
+    }
+    let side = if image_m[axis] >= source_m[axis] { 1.0 } else { -1.0 };
+    // The image's coordinate on the axis: on the measured image's side of the source.
+    let mut coordinate = along.sqrt();
+    if (coordinate - source_m[axis]) * side < 0.0 {
+        coordinate = -coordinate;
+        if (coordinate - source_m[axis]) * side < 0.0 {
+            return None;
+        }
+    }
+    let mut snapped = source_m;
+    snapped[axis] = coordinate;
+    let mut normal = [0.0; 3];
+    normal[axis] = side;
+    let wall = 0.5 * (coordinate + source_m[axis]);
+    Some((snapped, Plane { normal, offset_m: side * wall }))
 }
 
 /// Images of the source in sequences of 2…`max_order` planes (no plane twice in a row), with
@@ -373,12 +463,9 @@ pub fn locate_reflectors(
         let ambiguous = peak.elevation_ambiguous && peak.elevation_rad.abs() > 1e-9;
         let el = peak.elevation_rad.abs();
         let cands: Vec<Candidate> = if ambiguous {
-            vec![
-                candidate(peak, el, setup, params.plane_model),
-                candidate(peak, -el, setup, params.plane_model),
-            ]
+            vec![candidate(peak, el, setup, params), candidate(peak, -el, setup, params)]
         } else {
-            vec![candidate(peak, peak.elevation_rad, setup, params.plane_model)]
+            vec![candidate(peak, peak.elevation_rad, setup, params)]
         };
         let build = |cand: &Candidate, sign: ElevationSign| {
             let plane = cand.plane.unwrap_or(Plane { normal: [0.0, 0.0, 1.0], offset_m: 0.0 });
@@ -411,7 +498,7 @@ pub fn locate_reflectors(
             }
             cands
                 .iter()
-                .find(|cd| angle(cd.image_m, *image) <= params.order_angle_tolerance_rad)
+                .find(|cd| direction_matches(cd.measured_image_m, *image, params))
                 .map(|cd| (*cd, seq.clone()))
         });
         if let Some((cand, seq)) = matched {
@@ -454,8 +541,9 @@ fn resolve_sign(
     params: &ReflectorParams,
 ) -> (Candidate, ElevationSign) {
     let (up, down) = (cands[0], cands[1]);
-    let axis =
-        |c: &Candidate| c.plane.and_then(|p| axis_index(p.normal, params.axis_tolerance_rad));
+    let axis = |c: &Candidate| {
+        c.measured_plane.and_then(|p| axis_index(p.normal, params.axis_tolerance_rad))
+    };
     match (axis(&up), axis(&down)) {
         (Some(_), None) => (up, ElevationSign::ByAxisAlignment),
         (None, Some(_)) => (down, ElevationSign::ByAxisAlignment),
@@ -474,7 +562,8 @@ fn resolve_sign(
         // Both near the same vertical-plane axis: the right sign gives the exact normal.
         (Some(_), Some(_)) => {
             let tilt = |c: &Candidate| {
-                c.plane.map_or(PI, |p| p.normal.iter().map(|v| v.abs()).fold(0.0, f64::max).acos())
+                c.measured_plane
+                    .map_or(PI, |p| p.normal.iter().map(|v| v.abs()).fold(0.0, f64::max).acos())
             };
             if tilt(&down) < tilt(&up) {
                 (down, ElevationSign::ByAxisAlignment)
@@ -658,6 +747,37 @@ mod tests {
         for (x, y) in a.iter().zip(&b) {
             assert!((x.plane.offset_m - y.plane.offset_m).abs() < 1e-9);
         }
+    }
+
+    #[test]
+    fn the_manhattan_snap_places_a_wall_from_the_delay_alone() {
+        use super::super::beamformer::direction_vector;
+        let source = [0.3, -1.2, 0.1];
+        let wall = axis_plane(Side::PosX, 2.0);
+        let image = mirror(&wall, source);
+        // The direction read 6° too high (a planar array near its own plane), the delay exact.
+        let (az, el) = direction_angles(image);
+        let measured = scale(direction_vector(az, el + 6.0_f64.to_radians()), norm(image));
+        let tilted = bisector_plane(source, measured).expect("plane");
+        let crossing = tilted.offset_m / tilted.normal[0];
+        assert!((crossing - 2.0).abs() > 0.01, "the tilted plane is off: {crossing}");
+        let (snapped, plane) = snap_to_axis(source, measured, 0).expect("snap");
+        assert!((plane.offset_m - 2.0).abs() < 1e-9 && plane.normal == [1.0, 0.0, 0.0]);
+        assert!(norm(sub(snapped, image)) < 1e-9);
+        // A -x wall, and a delay too short for any plane on that axis.
+        let back = axis_plane(Side::NegX, -1.5);
+        let (_, plane) = snap_to_axis(source, mirror(&back, source), 0).expect("snap");
+        assert!((plane.offset_m - 1.5).abs() < 1e-9 && plane.normal == [-1.0, 0.0, 0.0]);
+        assert!(snap_to_axis(source, [0.1, 0.0, 0.0], 0).is_none());
+        // Through the whole chain: the tilted reading gives the exact wall.
+        let mut peak = peak_of(source, &[wall], false);
+        peak.elevation_rad += 6.0_f64.to_radians();
+        let out = locate_reflectors(&[peak], &setup(source, None), &ReflectorParams::default())
+            .expect("reflectors");
+        assert!((out[0].plane.offset_m - 2.0).abs() < 1e-9, "{:?}", out[0].plane);
+        let off = ReflectorParams { snap_to_axes: false, ..ReflectorParams::default() };
+        let out = locate_reflectors(&[peak], &setup(source, None), &off).expect("reflectors");
+        assert!((out[0].plane.offset_m / out[0].plane.normal[0] - 2.0).abs() > 0.01);
     }
 
     #[test]

@@ -58,6 +58,11 @@ pub struct AudioSpec {
     pub temperature_c: Option<f64>,
     #[serde(default)]
     pub time_zero: TimeZero,
+    /// Start and end frequency of the exponential sweep of a `recording` + `sweep` upload, Hz:
+    /// the RIRs are then computed with Farina's inverse filter; without it, by regularised
+    /// spectral division (any excitation).
+    #[serde(default)]
+    pub sweep_band_hz: Option<[f64; 2]>,
 }
 
 impl AudioSpec {
@@ -116,10 +121,43 @@ pub enum TimeZero {
     DirectPath,
 }
 
-/// Tunables of a room job; none are accepted yet, so any field is refused by name.
+/// Tunables of a room job (any other field is refused by name).
 #[derive(Debug, Clone, Default, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct RoomOptions {}
+pub struct RoomOptions {
+    /// Audio: how much of the response after the direct sound is analysed, milliseconds
+    /// (default 25; a large hall needs its far walls' round trip, e.g. 70 for 10 m).
+    #[serde(default)]
+    pub audio_window_ms: Option<f64>,
+    /// Audio: normalised amplitude below which a reflection is dropped (default 0.5).
+    #[serde(default)]
+    pub min_amplitude: Option<f64>,
+}
+
+/// Default of [`RoomOptions::audio_window_ms`].
+pub const DEFAULT_AUDIO_WINDOW_MS: f64 = 25.0;
+
+impl RoomOptions {
+    /// The analysed span after the direct sound, seconds.
+    pub fn audio_window_s(&self) -> f64 {
+        self.audio_window_ms.unwrap_or(DEFAULT_AUDIO_WINDOW_MS) * 1e-3
+    }
+
+    fn check(&self, errors: &mut Errors) {
+        if let Some(ms) = self.audio_window_ms {
+            check_number(
+                errors,
+                "/options/audio_window_ms",
+                ms,
+                |ms| (5.0..=500.0).contains(&ms),
+                "milliseconds between 5 and 500",
+            );
+        }
+        if let Some(a) = self.min_amplitude {
+            check_number(errors, "/options/min_amplitude", a, |a| a > 0.0 && a <= 1.0, "in (0, 1]");
+        }
+    }
+}
 
 /// Parse and check a room upload.
 ///
@@ -139,6 +177,7 @@ pub fn validate(upload: &Upload<'_>) -> Result<RoomManifest, Problem> {
     if manifest.vision.is_none() && manifest.audio.is_none() {
         errors.add("/", "a room job needs a vision block, an audio block, or both");
     }
+    manifest.options.check(&mut errors);
     match &manifest.vision {
         Some(vision) => check_vision(upload, vision, &mut errors),
         None => {
@@ -150,7 +189,9 @@ pub fn validate(upload: &Upload<'_>) -> Result<RoomManifest, Problem> {
         }
     }
     match &manifest.audio {
-        Some(audio) => check_audio(upload, audio, manifest.vision.is_some(), &mut errors),
+        Some(audio) => {
+            check_audio(upload, audio, &manifest.options, manifest.vision.is_some(), &mut errors)
+        }
         None => {
             for name in ["rir", "recording", "sweep"] {
                 if upload.parts_named(name).next().is_some() {
@@ -235,7 +276,13 @@ pub fn read_wav_info(part: &UploadedPart) -> Result<wav::WavInfo, String> {
     wav::read_info(&mut BufReader::new(file)).map_err(|e| e.to_string())
 }
 
-fn check_audio(upload: &Upload<'_>, audio: &AudioSpec, has_vision: bool, errors: &mut Errors) {
+fn check_audio(
+    upload: &Upload<'_>,
+    audio: &AudioSpec,
+    options: &RoomOptions,
+    has_vision: bool,
+    errors: &mut Errors,
+) {
     let limits = upload.limits;
     let mics = match (&audio.array.preset, &audio.array.positions_m) {
         (Some(_), None) => audio.array.positions_m().len(),
@@ -292,10 +339,23 @@ fn check_audio(upload: &Upload<'_>, audio: &AudioSpec, has_vision: bool, errors:
         );
     }
     check_positions(audio, errors);
-    if let Some(rotation) = &audio.array_rotation
-        && let Err(e) = to_pose([0.0; 3], rotation, "/audio/array")
-    {
-        errors.push(e);
+    if let Some(rotation) = &audio.array_rotation {
+        match to_pose([0.0; 3], rotation, "/audio/array") {
+            Err(e) => errors.push(e),
+            Ok(pose) => {
+                let z = pose.world_from_sensor.rotation * nalgebra::Vector3::z();
+                let mics = audio.array.positions_m();
+                let planar =
+                    mics.iter().all(|m| mics.first().is_some_and(|a| (m[2] - a[2]).abs() < 1e-9));
+                if planar && (z - nalgebra::Vector3::z()).norm() > 1e-6 {
+                    errors.add(
+                        "/audio/array_rotation",
+                        "a planar array cannot tell up from down about its own plane, so it may \
+                         only be turned about its normal (yaw); mount it level",
+                    );
+                }
+            }
+        }
     }
     if let Some(c) = audio.speed_of_sound_mps {
         check_number(
@@ -339,10 +399,16 @@ fn check_audio(upload: &Upload<'_>, audio: &AudioSpec, has_vision: bool, errors:
             errors.add("rir", "the impulse responses are missing (part rir, or recording + sweep)")
         }
         (false, true) => {
+            if audio.sweep_band_hz.is_some() {
+                errors.add(
+                    "/audio/sweep_band_hz",
+                    "describes the sweep of a recording + sweep upload; these are impulse responses",
+                );
+            }
             let before = errors.0.len();
             check_wavs(&rirs, "rir", mics, limits, errors);
             if errors.0.len() == before {
-                check_responses(&rirs, audio, errors);
+                check_responses(&rirs, audio, options, errors);
             }
         }
         (true, false) => {
@@ -361,6 +427,22 @@ fn check_audio(upload: &Upload<'_>, audio: &AudioSpec, has_vision: bool, errors:
                 recordings.first().map(|p| read_wav_info(p)).unwrap_or(Err(String::new())),
                 sweeps.first().map(|p| read_wav_info(p)),
             ) {
+                if let Some([f1, f2]) = audio.sweep_band_hz
+                    && !(f1.is_finite()
+                        && f2.is_finite()
+                        && f1 > 0.0
+                        && f1 < f2
+                        && f2 <= 0.5 * f64::from(s.sample_rate_hz))
+                {
+                    errors.add(
+                        "/audio/sweep_band_hz",
+                        format!(
+                            "[{f1}, {f2}] Hz: need 0 < start < end ≤ {} Hz (the sweep's Nyquist \
+                             frequency)",
+                            0.5 * f64::from(s.sample_rate_hz)
+                        ),
+                    );
+                }
                 if r.sample_rate_hz != s.sample_rate_hz {
                     errors.add(
                         "sweep",
@@ -431,14 +513,13 @@ fn source_distance_m(audio: &AudioSpec) -> Option<f64> {
 
 /// Impulse responses must cover the direct sound plus the analysis window after it, and float
 /// files must hold finite samples.
-fn check_responses(parts: &[&UploadedPart], audio: &AudioSpec, errors: &mut Errors) {
-    let window = crate::core::audio::beamformer::BeamformerParams::default().window;
-    let after_s = match window {
-        crate::core::audio::beamformer::AnalysisWindow::AfterDirectSound { after_s, .. } => after_s,
-        crate::core::audio::beamformer::AnalysisWindow::Fixed { start_s, duration_s } => {
-            start_s + duration_s
-        }
-    };
+fn check_responses(
+    parts: &[&UploadedPart],
+    audio: &AudioSpec,
+    options: &RoomOptions,
+    errors: &mut Errors,
+) {
+    let after_s = options.audio_window_s();
     let direct_s = source_distance_m(audio).unwrap_or(0.0) / audio.speed_of_sound_mps();
     let needed_s = direct_s + after_s;
     let repeated = parts.len() > 1;
