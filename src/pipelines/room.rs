@@ -31,12 +31,14 @@
 //! z_min, z_max, label, materials]` per plane, in the order of `planes`. Label index table: 0 =
 //! unknown (audio names nothing). The material mask is 0 (audio measures no materials).
 
+use std::sync::{Arc, Mutex};
+
 use nalgebra::{Rotation3, Vector3};
 use serde_json::{Value, json};
 
 use crate::core::audio::beamformer::{
-    AnalysisWindow, Beamformer, BeamformerParams, EnergyMap, RenderParams, direction_angles,
-    direction_vector, render_azimuth_time_png,
+    AnalysisWindow, BeamformError, Beamformer, BeamformerParams, EnergyMap, RenderParams,
+    direction_angles, direction_vector, render_azimuth_time_png,
 };
 use crate::core::audio::deconvolve::{DeconvolutionMethod, DeconvolveParams, deconvolve};
 use crate::core::audio::filter::{HighPassParams, high_pass_zero_phase};
@@ -188,6 +190,43 @@ fn audio_stages(first: &'static str) -> Vec<(&'static str, f64)> {
     ]
 }
 
+/// How many beamformer designs the process keeps (one per array, sample rate, speed of sound
+/// and parameters; each is a few MB).
+const DESIGNS_KEPT: usize = 8;
+
+/// The beamformer for an array, designed once per process: its weights and per-direction
+/// normalisers depend only on the array, the sample rate, the speed of sound and the
+/// parameters, and cost more than the map itself, while a lab sends job after job from the
+/// same array. Least recently used designs are dropped beyond [`DESIGNS_KEPT`].
+fn designed_beamformer(
+    mics: &[[f64; 3]],
+    sample_rate_hz: u32,
+    c: f64,
+    params: &BeamformerParams,
+) -> Result<Arc<Beamformer>, BeamformError> {
+    type Key = (Vec<[f64; 3]>, u32, f64, BeamformerParams);
+    static DESIGNS: Mutex<Vec<(Key, Arc<Beamformer>)>> = Mutex::new(Vec::new());
+    let key: Key = (mics.to_vec(), sample_rate_hz, c, *params);
+    let lock = || DESIGNS.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    {
+        let mut designs = lock();
+        if let Some(i) = designs.iter().position(|(k, _)| *k == key) {
+            let entry = designs.remove(i);
+            let bf = Arc::clone(&entry.1);
+            designs.push(entry);
+            return Ok(bf);
+        }
+    }
+    // Designed outside the lock: two jobs may both design a new array once.
+    let bf = Arc::new(Beamformer::new(mics, sample_rate_hz, c, params)?);
+    let mut designs = lock();
+    if designs.len() >= DESIGNS_KEPT {
+        designs.remove(0);
+    }
+    designs.push((key, Arc::clone(&bf)));
+    Ok(bf)
+}
+
 /// The manifest's `array_rotation` (room_from_array), identity when absent.
 fn room_from_array(audio: &AudioSpec) -> Result<Rotation3<f64>, PipelineError> {
     match &audio.array_rotation {
@@ -229,7 +268,7 @@ fn audio_half(
 
     ctx.stage("beamform")?;
     let c = audio.speed_of_sound_mps();
-    let bf = Beamformer::new(&mics, rir.sample_rate_hz, c, &params.beamformer)
+    let bf = designed_beamformer(&mics, rir.sample_rate_hz, c, &params.beamformer)
         .map_err(|e| PipelineError::failed("beamform", e.to_string()))?;
     let map = bf
         .energy_map(&rir.channels)

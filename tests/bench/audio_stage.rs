@@ -5,8 +5,9 @@
 //! SNR, diffuse tail) and taken through the job's audio stages in process, each timed on its
 //! own: zero-phase high-pass, beamformer design (weights of every bin, the per-direction
 //! normalisers), the super-directive energy map, peak picking with steered refinement,
-//! reflectors and the audio room. Prints per stage the best and median of the runs, and the
-//! arithmetic of the map: frames × bins × directions × mics complex multiply–adds.
+//! reflectors and the audio room. Prints per stage the best and median of the runs, the stage
+//! with and without the design (the service keeps one design per array), and the arithmetic of
+//! the map: frames × bins × directions × mics complex multiply–adds.
 
 use std::time::Instant;
 
@@ -92,6 +93,15 @@ fn main() {
         "audio stage",
         totals[0] * 1e3,
         totals[totals.len() / 2] * 1e3
+    );
+    // The service designs a beamformer once per array and keeps it (pipelines::room).
+    let mut warm: Vec<f64> = times.iter().map(|t| t.iter().sum::<f64>() - t[1]).collect();
+    warm.sort_by(f64::total_cmp);
+    println!(
+        "  {:<18} {:8.1} / {:8.1}",
+        "… design kept",
+        warm[0] * 1e3,
+        warm[warm.len() / 2] * 1e3
     );
 
     let (frames, bins) = (map.n_frames(), bf.band_hz().len());
