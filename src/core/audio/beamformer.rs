@@ -471,6 +471,25 @@ fn nearest_index_wrapped(azimuths: &[f64], x: f64) -> usize {
         .map_or(0, |(i, _)| i)
 }
 
+/// The smallest number of azimuth steps `p` dividing `n_az` such that the mics turned about z
+/// by `p · step_rad` land on mics again (within a micrometre); `n_az` when there is none.
+fn azimuth_period(mics_m: &[[f64; 3]], n_az: usize, step_rad: f64) -> usize {
+    let maps_onto_itself = |angle: f64| {
+        let (sn, cs) = angle.sin_cos();
+        mics_m.iter().all(|r| {
+            let turned = [cs * r[0] - sn * r[1], sn * r[0] + cs * r[1], r[2]];
+            mics_m.iter().any(|q| {
+                let d = sub3(turned, *q);
+                dot3(d, d) < 1e-12
+            })
+        })
+    };
+    (1..n_az)
+        .filter(|p| n_az % p == 0)
+        .find(|&p| maps_onto_itself(p as f64 * step_rad))
+        .unwrap_or(n_az)
+}
+
 /// A beamformed segment at the full sample rate.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SteeredSegment {
@@ -667,7 +686,21 @@ impl Beamformer {
     }
 
     /// The [`MapScale`] factor for every computed row, azimuth and map bin.
+    ///
+    /// An array that maps onto itself when turned about z by `p` azimuth steps (a circular
+    /// array: 15° for the dual circle) has the same normaliser at `az` and `az + p·step`: `A`
+    /// depends only on the distances between mics, and the turn permutes them. Only the first
+    /// `p` azimuths of a row are computed then.
     fn bin_scales(&self) -> Vec<f32> {
+        let n_az = self.azimuths_rad.len();
+        self.bin_scales_with_period(azimuth_period(
+            &self.mics_m,
+            n_az,
+            self.params.grid.azimuth_step_rad,
+        ))
+    }
+
+    fn bin_scales_with_period(&self, period: usize) -> Vec<f32> {
         let (n_az, n_b, m) = (self.azimuths_rad.len(), self.bins.len(), self.mics_m.len());
         let rows: Vec<Vec<f32>> = self
             .computed_rows
@@ -677,9 +710,9 @@ impl Beamformer {
                 let mut out = vec![0.0_f32; n_az * n_b];
                 for (b, bin) in self.bins.iter().enumerate() {
                     // Steering phases, rows = azimuth, columns = mic: cos then sin blocks.
-                    let mut c = DMatrix::<f64>::zeros(n_az, m);
-                    let mut s = DMatrix::<f64>::zeros(n_az, m);
-                    for (ai, &az) in self.azimuths_rad.iter().enumerate() {
+                    let mut c = DMatrix::<f64>::zeros(period, m);
+                    let mut s = DMatrix::<f64>::zeros(period, m);
+                    for (ai, &az) in self.azimuths_rad.iter().enumerate().take(period) {
                         let u = direction_vector(az, el);
                         for (mi, r) in self.mics_m.iter().enumerate() {
                             let (sn, cs) = (bin.k_rad_per_m * dot3(u, *r)).sin_cos();
@@ -690,7 +723,8 @@ impl Beamformer {
                     let ca = &c * &bin.a;
                     let sa = &s * &bin.a;
                     for ai in 0..n_az {
-                        let n = ca.row(ai).dot(&c.row(ai)) + sa.row(ai).dot(&s.row(ai));
+                        let k = ai % period;
+                        let n = ca.row(k).dot(&c.row(k)) + sa.row(k).dot(&s.row(k));
                         let n = n.max(f64::MIN_POSITIVE);
                         out[ai * n_b + b] = match self.params.scale {
                             MapScale::Matched => 1.0 / n,
@@ -1441,6 +1475,31 @@ mod tests {
 
     /// The fast path (pre-multiplied frames, phase recurrence, f32 products) against weights
     /// computed one by one with complex arithmetic.
+    #[test]
+    fn a_circular_arrays_normalisers_repeat_with_its_symmetry() {
+        let mics = dual_circle_48();
+        let params = BeamformerParams {
+            grid: DirectionGrid {
+                azimuth_step_rad: 5.0_f64.to_radians(),
+                elevation_step_rad: 10.0_f64.to_radians(),
+                ..DirectionGrid::default()
+            },
+            ..short_params()
+        };
+        let bf = Beamformer::new(&mics, FS, C, &params).expect("beamformer");
+        let n_az = bf.azimuths_rad.len();
+        assert_eq!(azimuth_period(&mics, n_az, params.grid.azimuth_step_rad), 3, "15° = 3 steps");
+        let every = bf.bin_scales_with_period(n_az);
+        assert_eq!(bf.bin_scale.len(), every.len());
+        for (a, b) in bf.bin_scale.iter().zip(&every) {
+            assert!((a - b).abs() <= 1e-5 * b.abs(), "{a} vs {b}");
+        }
+        // No symmetry: a mic moved.
+        let mut bent = mics.clone();
+        bent[3][0] += 0.004;
+        assert_eq!(azimuth_period(&bent, n_az, params.grid.azimuth_step_rad), n_az);
+    }
+
     #[test]
     fn fast_map_matches_explicit_weights() {
         let mics = dual_circle_48();
