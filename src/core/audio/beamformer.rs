@@ -485,7 +485,7 @@ fn azimuth_period(mics_m: &[[f64; 3]], n_az: usize, step_rad: f64) -> usize {
         })
     };
     (1..n_az)
-        .filter(|p| n_az % p == 0)
+        .filter(|p| n_az.is_multiple_of(*p))
         .find(|&p| maps_onto_itself(p as f64 * step_rad))
         .unwrap_or(n_az)
 }
