@@ -80,29 +80,21 @@ fn main() {
         println!("no runs");
         return;
     };
-    let names = ["high-pass", "beamformer design", "energy map", "peaks", "reflectors + room"];
-    let mut totals: Vec<f64> = times.iter().map(|t| t.iter().sum()).collect();
-    for (k, name) in names.iter().enumerate() {
-        let mut v: Vec<f64> = times.iter().map(|t| t[k]).collect();
+    // Best and median of one stage (or sum of stages) over the runs, milliseconds.
+    let report = |name: &str, mut v: Vec<f64>| {
         v.sort_by(f64::total_cmp);
         println!("  {name:<18} {:8.1} / {:8.1}", v[0] * 1e3, v[v.len() / 2] * 1e3);
-    }
-    totals.sort_by(f64::total_cmp);
-    println!(
-        "  {:<18} {:8.1} / {:8.1}",
-        "audio stage",
-        totals[0] * 1e3,
-        totals[totals.len() / 2] * 1e3
-    );
+        v[0]
+    };
+    let names = ["high-pass", "beamformer design", "energy map", "peaks", "reflectors + room"];
+    let best: Vec<f64> = names
+        .iter()
+        .enumerate()
+        .map(|(k, n)| report(n, times.iter().map(|t| t[k]).collect()))
+        .collect();
+    report("audio stage", times.iter().map(|t| t.iter().sum()).collect());
     // The service designs a beamformer once per array and keeps it (pipelines::room).
-    let mut warm: Vec<f64> = times.iter().map(|t| t.iter().sum::<f64>() - t[1]).collect();
-    warm.sort_by(f64::total_cmp);
-    println!(
-        "  {:<18} {:8.1} / {:8.1}",
-        "… design kept",
-        warm[0] * 1e3,
-        warm[warm.len() / 2] * 1e3
-    );
+    report("… design kept", times.iter().map(|t| t.iter().sum::<f64>() - t[1]).collect());
 
     let (frames, bins) = (map.n_frames(), bf.band_hz().len());
     let computed_rows = if map.elevation_mirrored {
@@ -112,15 +104,13 @@ fn main() {
     };
     let directions = computed_rows * map.n_azimuths();
     let macs = frames as f64 * bins as f64 * directions as f64 * mics.len() as f64;
-    let mut map_times: Vec<f64> = times.iter().map(|t| t[2]).collect();
-    map_times.sort_by(f64::total_cmp);
     println!(
         "energy map: {frames} frames × {bins} bins × {directions} directions ({} × {computed_rows} rows{}) × {} mics = {:.2} G complex multiply–adds; {:.2} G/s at the best time",
         map.n_azimuths(),
         if map.elevation_mirrored { ", mirrored" } else { "" },
         mics.len(),
         macs * 1e-9,
-        macs * 1e-9 / map_times[0]
+        macs * 1e-9 / best[2]
     );
     println!("found {n_reflectors} reflectors, {n_boundaries} boundaries");
 }
