@@ -814,6 +814,7 @@ components:
               label: { type: [string, 'null'] }
               materials: { type: array, items: { type: string } }
               sources: { type: array, items: { type: string, enum: [audio, vision] } }
+              placed_from: { type: string, enum: [array_height_m], description: 'Audio: a floor no reflector measured, placed from the manifest (sources is then empty).' }
               confidence: { type: number, minimum: 0, maximum: 1 }
               inliers: { type: integer, minimum: 0, description: 'Vision: points the plane was fitted to.' }
               rms_m: { type: number, minimum: 0, description: 'Vision: RMS distance of those points from the plane.' }
@@ -942,6 +943,7 @@ components:
           properties:
             offset_m: { type: number, description: Coordinate of the plane on its axis. }
             sources: { type: array, items: { type: string, enum: [audio, vision] } }
+            placed_from: { type: string, enum: [array_height_m], description: 'Audio: a floor no reflector measured, placed from the manifest (sources is then empty).' }
             materials: { type: array, items: { type: string } }
             confidence: { type: number, minimum: 0, maximum: 1 }
     PartialVec3:

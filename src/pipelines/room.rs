@@ -577,9 +577,19 @@ fn result_json(
     let size_m: Vec<Option<f64>> =
         min_m.iter().zip(&max_m).map(|(lo, hi)| Some((*hi)? - (*lo)?)).collect();
     let mut boundaries = serde_json::Map::new();
+    // A boundary no reflector measured (the floor from `array_height_m`) names no source.
+    let measured = |side: Side| {
+        layout.planes.iter().any(|p| p.boundary == Some(side) && p.reflector.is_some())
+    };
     for side in Side::ALL {
         let b = layout.sides[side as usize].map(|(offset_m, confidence)| {
-            json!({"offset_m": offset_m, "sources": ["audio"], "materials": [], "confidence": confidence})
+            let mut b = json!({"offset_m": offset_m, "sources": ["audio"], "materials": [],
+                               "confidence": confidence});
+            if !measured(side) {
+                b["sources"] = json!([]);
+                b["placed_from"] = json!("array_height_m");
+            }
+            b
         });
         boundaries.insert(side.as_str().to_owned(), b.unwrap_or(Value::Null));
     }
@@ -588,7 +598,8 @@ fn result_json(
         .iter()
         .enumerate()
         .map(|(id, p)| {
-            json!({
+            let placed = p.reflector.is_none() && p.boundary.is_some();
+            let mut plane = json!({
                 "id": id,
                 "axis": AXES[p.axis],
                 "offset_m": p.offset_m,
@@ -600,9 +611,13 @@ fn result_json(
                 "reflector": p.reflector,
                 "label": null,
                 "materials": [],
-                "sources": ["audio"],
+                "sources": if placed { json!([]) } else { json!(["audio"]) },
                 "confidence": p.confidence,
-            })
+            });
+            if placed {
+                plane["placed_from"] = json!("array_height_m");
+            }
+            plane
         })
         .collect();
     let elements: Vec<Value> = layout

@@ -54,7 +54,14 @@ async fn the_papers_ur2_room_is_measured_from_its_impulse_responses() {
         .expect("truth");
         assert_eq!(b["truth_m"].as_f64(), Some(want), "{b}");
         assert!(b["error_m"].as_f64().is_some_and(|e| e <= 0.01), "{side}: {b}");
-        assert_eq!(result["room"]["boundaries"][side]["sources"], json!(["audio"]));
+        let boundary = &result["room"]["boundaries"][side];
+        if side == "-z" {
+            // Placed from array_height_m: no sensor measured it, and the result says so.
+            assert_eq!(boundary["sources"], json!([]), "{boundary}");
+            assert_eq!(boundary["placed_from"], "array_height_m", "{boundary}");
+        } else {
+            assert_eq!(boundary["sources"], json!(["audio"]), "{boundary}");
+        }
     }
     // No phantom boundary: every plane of the result is one of the six walls.
     let planes = result["planes"].as_array().expect("planes");
