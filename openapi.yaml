@@ -755,8 +755,10 @@ components:
         frame is the array frame (origin `array_centre`, identity rotation). With vision the
         origin is the top camera (`top_camera`, z up, +y the wall axis nearest the top camera's
         forward direction) and `room_from_camera_rotation` is the top camera's alignment; a
-        combined job reports the vision room, planes and cuboids and the audio reflectors moved
-        into that frame (no fusion yet). Vision `elements` rows list the planes (type 1) then the
+        combined job fuses the two halves' boundaries (see `fusion`; audio offsets where both
+        agree, glass and mirrors from their disagreement, vision geometry seen behind a boundary
+        dropped) and reports the vision planes and cuboids with the audio reflectors moved into
+        that frame. Vision `elements` rows list the planes (type 1) then the
         cuboids (type 2); label index table 0 unknown, 1 wall, 2 floor, 3 ceiling, 4 object,
         5 table, 6 cabinet, 7 shelf, 8 sofa. Vision confidences are the valid-disparity fraction
         of the pixels that see the face (featureless, glass and mirror faces score low). A boundary no
@@ -844,6 +846,28 @@ components:
             shared_rotation: { type: boolean, description: 'The bottom image was resampled with the top''s rotation (the alignments agreed within 2°).' }
             align_inliers: { type: array, items: { type: integer, minimum: 0 } }
             align_rms_deg: { type: array, items: { type: number, minimum: 0 } }
+        fusion:
+          description: 'Combined jobs: per room side how the audio and vision boundaries related (agree, mirror, glass, audio_object, disagree, vision_nearer, audio_only, vision_only, neither), each offset, the fused one, and the vision geometry dropped as seen behind a boundary. null otherwise.'
+          oneOf:
+            - type: 'null'
+            - type: object
+              additionalProperties: false
+              required: [sides, dropped_behind_boundaries]
+              properties:
+                dropped_behind_boundaries: { type: integer, minimum: 0 }
+                sides:
+                  type: object
+                  additionalProperties:
+                    type: object
+                    additionalProperties: false
+                    required: [outcome, audio_m, vision_m, fused_m, sources, materials]
+                    properties:
+                      outcome: { type: string, enum: [agree, mirror, glass, audio_object, disagree, vision_nearer, audio_only, vision_only, neither] }
+                      audio_m: { type: [number, 'null'] }
+                      vision_m: { type: [number, 'null'], description: 'null when no plane bounded the side.' }
+                      fused_m: { type: number }
+                      sources: { type: array, items: { type: string, enum: [audio, vision] } }
+                      materials: { type: array, items: { type: string }, description: Materials the disagreement adds. }
         reflectors:
           type: array
           description: Every picked reflection in order of arrival; rejected ones build no geometry.
@@ -903,6 +927,21 @@ components:
                 max_error_m: { type: [number, 'null'] }
                 size_error_m: { $ref: '#/components/schemas/PartialVec3' }
                 size_relative_error: { $ref: '#/components/schemas/PartialVec3' }
+                table:
+                  description: 'Combined jobs: the boundaries laid out like Table 3 of the audio-visual paper, one row per boundary and source (A, V, A+V).'
+                  oneOf:
+                    - type: 'null'
+                    - type: array
+                      items:
+                        type: object
+                        additionalProperties: false
+                        required: [object, source, truth_m, estimate_m, error_m]
+                        properties:
+                          object: { type: string }
+                          source: { type: string, enum: [A, V, A+V] }
+                          truth_m: { type: number }
+                          estimate_m: { type: number }
+                          error_m: { type: number, minimum: 0 }
                 reflectors:
                   type: array
                   description: 'Audio: each accepted reflector matched to the true surface (room side, or box:K:side) whose first-order image of the loudspeaker lies nearest its image source.'

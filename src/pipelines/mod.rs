@@ -3,5 +3,6 @@
 //! This is where the pure core meets the job context; nothing here does HTTP or SQL.
 
 pub mod room;
+pub mod room_fusion;
 pub mod room_vision;
 pub mod sonar;

@@ -19,13 +19,15 @@
 //! A boundary no reflector was found for is `null` in `room.boundaries`, and `null` in the
 //! matching coordinates of `room.min_m`, `max_m` and `size_m`.
 //!
-//! A combined job (vision and audio) runs both halves and, until fusion (a later issue), reports
-//! the vision room, planes and cuboids with the audio reflectors beside them: the room frame is
-//! the vision one (origin at the top camera), `array_position_m`/`array_pixel`,
-//! `array_rotation` (room_from_array) and `source_position_m`/`source_pixel` are read in that
-//! frame, and every reflector (direction, image source, point, plane) is turned and moved into
-//! it. The audio room box
-//! itself is not fused into `room`.
+//! A combined job (vision and audio) runs both halves in the vision room frame (origin at the
+//! top camera): `array_position_m`/`array_pixel`, `array_rotation` (room_from_array) and
+//! `source_position_m`/`source_pixel` are read in it, a planar array's up/down comes from the
+//! manifest's `array_height_m` or else from the floor vision found, and every reflector is
+//! turned and moved into the room frame. The two halves' boundaries are then fused per side
+//! ([`super::room_fusion`]): audio offsets where both agree, glass and mirrors from their
+//! disagreement, vision geometry seen behind a boundary dropped; the result's `fusion` block
+//! says what happened on each side and `evaluation.table` lays the errors out like the paper's
+//! Table 3.
 //!
 //! `elements` (eq. 7 of the layout paper) of an audio-only job: `[1, x_min, x_max, y_min, y_max,
 //! z_min, z_max, label, materials]` per plane, in the order of `planes`. Label index table: 0 =
@@ -54,6 +56,7 @@ use crate::jobs::manifest::room::AudioSpec;
 use crate::jobs::manifest::room::{self as manifest, RoomManifest, TimeZero as ManifestTimeZero};
 use crate::jobs::manifest::{Truth, parse_typed};
 use crate::jobs::pipeline::{InputFile, JobContext, JobInputs, Pipeline, PipelineError, Upload};
+use crate::pipelines::room_fusion::{AudioSide, FusionParams, Probe, fuse_sides};
 use crate::pipelines::room_vision::{self, VisionModel, VisionParams};
 use crate::problem::Problem;
 
@@ -77,6 +80,11 @@ pub struct RoomParams {
     pub unknown_extent_m: f64,
     /// Size of the reflector and sensor markers in the model, metres (default 0.05).
     pub marker_m: f64,
+    /// Fusion of the two halves' boundaries in a combined job.
+    pub fusion: FusionParams,
+    /// Vision geometry lying wholly outside the fused room by more than this is dropped as a
+    /// phantom (seen through glass or in a mirror), metres (default 0.05).
+    pub fusion_margin_m: f64,
 }
 
 impl Default for RoomParams {
@@ -91,6 +99,8 @@ impl Default for RoomParams {
             object_patch_half_m: 0.25,
             unknown_extent_m: 1.0,
             marker_m: 0.05,
+            fusion: FusionParams::default(),
+            fusion_margin_m: 0.05,
         }
     }
 }
@@ -149,16 +159,23 @@ impl Pipeline for RoomPipeline {
                     room_vision::STAGES.iter().copied().filter(|(s, _)| *s != "export").collect();
                 plan.extend(audio_stages(first));
                 ctx.plan(&plan);
-                let model = room_vision::run(vision, inputs, ctx, &vision_params)?;
-                combined(&m, audio, &model, inputs, ctx, &params, &vision_params)
+                let mut model = room_vision::run(vision, inputs, ctx, &vision_params)?;
+                combined(&m, audio, &mut model, inputs, ctx, &params, &vision_params)
             }
             (None, Some(audio)) => {
                 let first = audio_first_stage(inputs);
                 ctx.plan(&audio_stages(first));
                 let source_m = audio.source_position_m.unwrap_or([0.0; 3]);
                 let room_from_array = room_from_array(audio)?;
-                let (room, reflectors) =
-                    audio_half(audio, source_m, &room_from_array, inputs, ctx, &params)?;
+                let (room, reflectors) = audio_half(
+                    audio,
+                    source_m,
+                    audio.array_height_m,
+                    &room_from_array,
+                    inputs,
+                    ctx,
+                    &params,
+                )?;
                 ctx.stage("export")?;
                 let layout = Layout::new(&room, &reflectors, &params);
                 let model = model(&layout, &reflectors, source_m, &params)
@@ -245,6 +262,7 @@ fn room_from_array(audio: &AudioSpec) -> Result<Rotation3<f64>, PipelineError> {
 fn audio_half(
     audio: &AudioSpec,
     source_m: [f64; 3],
+    array_height_m: Option<f64>,
     room_from_array: &Rotation3<f64>,
     inputs: &JobInputs,
     ctx: &JobContext<'_>,
@@ -294,7 +312,7 @@ fn audio_half(
     ctx.artifact("elevation_profiles.json", "application/json", to_json_bytes(&profiles)?)?;
 
     ctx.stage("reflectors")?;
-    let setup = Setup { source_m, speed_of_sound_mps: c, array_height_m: audio.array_height_m };
+    let setup = Setup { source_m, speed_of_sound_mps: c, array_height_m };
     let reflections: Vec<Peak> =
         peaks.reflections.iter().map(|p| rotate_peak(p, room_from_array)).collect();
     let reflectors = locate_reflectors(&reflections, &setup, &params.reflectors)
@@ -317,7 +335,7 @@ fn rotate_peak(peak: &Peak, room_from_array: &Rotation3<f64>) -> Peak {
 fn combined(
     m: &RoomManifest,
     audio: &AudioSpec,
-    vision: &VisionModel,
+    vision: &mut VisionModel,
     inputs: &JobInputs,
     ctx: &JobContext<'_>,
     params: &RoomParams,
@@ -334,9 +352,16 @@ fn combined(
     let source_in_room = position(audio.source_position_m, audio.source_pixel, "source")?;
     let room_from_array = room_from_array(audio)?;
     let source_from_array = source_in_room - array_m;
-    let (_, reflectors) = audio_half(
+    // A planar array's up/down: the manifest's height, else the floor vision found (SPEC §3).
+    let sides = vision.vision_sides();
+    let floor = &sides[Side::NegZ as usize];
+    let array_height_m = audio
+        .array_height_m
+        .or_else(|| floor.bounded.then_some(array_m.z - floor.offset_m).filter(|h| *h > 0.0));
+    let (audio_room, reflectors) = audio_half(
         audio,
         [source_from_array.x, source_from_array.y, source_from_array.z],
+        array_height_m,
         &room_from_array,
         inputs,
         ctx,
@@ -344,6 +369,22 @@ fn combined(
     )?;
 
     ctx.stage("export")?;
+    let audio_sides: [Option<AudioSide>; 6] = Side::ALL.map(|side| {
+        audio_room.boundary(side).map(|b| {
+            let reflector = b.reflector.and_then(|i| reflectors.get(i));
+            let probe = reflector.and_then(|r| r.point_m).map(|p| {
+                let p = Vector3::from(p) + array_m;
+                Probe { distance_m: p.norm(), range_m: vision.range_toward(&p) }
+            });
+            AudioSide {
+                offset_m: b.offset_m + array_m[side.axis()],
+                confidence: reflector.map_or(0.5, |r| r.amplitude.clamp(0.0, 1.0)),
+                measured: reflector.is_some(),
+                probe,
+            }
+        })
+    });
+    vision.fuse(fuse_sides(&sides, &audio_sides, &params.fusion), params.fusion_margin_m);
     let mut result = vision.result_json(m.truth.as_ref());
     let records: Vec<Value> = reflectors
         .iter()

@@ -43,6 +43,7 @@ use crate::core::vision::stereo::{DisparityMap, StereoParams, match_vertical};
 use crate::jobs::manifest::Truth;
 use crate::jobs::manifest::room::VisionSpec;
 use crate::jobs::pipeline::{JobContext, JobInputs, PipelineError};
+use crate::pipelines::room_fusion::{FusedSide, VisionSide};
 
 /// Tunables of the vision half, one struct per stage.
 #[derive(Debug, Clone, PartialEq)]
@@ -132,6 +133,8 @@ pub struct VisionModel {
     depth: DepthMap,
     /// Whether the bottom image was resampled with the top's rotation.
     shared_rotation: bool,
+    /// The fused sides and the phantom geometry dropped, once [`VisionModel::fuse`] ran.
+    fusion: Option<([FusedSide; 6], usize)>,
 }
 
 fn png(image: &RgbImage, stage: &str) -> Result<Vec<u8>, PipelineError> {
@@ -295,6 +298,7 @@ fn label(
         valid_fraction: disparity.valid_fraction(),
         depth,
         shared_rotation: false,
+        fusion: None,
     }
 }
 
@@ -409,6 +413,87 @@ impl VisionModel {
         self.depth.pixel_position(au, av, 2).map_err(|e| e.to_string())
     }
 
+    /// What vision says about each side (room frame, [`crate::core::geometry::Side::ALL`]
+    /// order).
+    pub fn vision_sides(&self) -> [VisionSide; 6] {
+        std::array::from_fn(|k| {
+            let side = &self.world.room.sides[k];
+            VisionSide {
+                offset_m: side.offset_m,
+                confidence: self.side_faces[k].confidence,
+                bounded: side.plane.is_some(),
+            }
+        })
+    }
+
+    /// Take the fused sides (module [`super::room_fusion`]) as the room: offsets, confidences,
+    /// sources and the materials the disagreement found. Planes that lie wholly outside the
+    /// fused room by more than `margin_m` — what a mirror or a glass wall showed behind it — are
+    /// dropped; cuboids are clipped to it and dropped when nothing thicker than `margin_m` is
+    /// left.
+    pub fn fuse(&mut self, fused: [FusedSide; 6], margin_m: f64) {
+        let room = &mut self.world.room;
+        for (k, f) in fused.iter().enumerate() {
+            room.sides[k].offset_m = f.offset_m;
+            let a = room.sides[k].axis.index();
+            if k % 2 == 0 {
+                room.min_m[a] = f.offset_m
+            } else {
+                room.max_m[a] = f.offset_m
+            }
+            let face = &mut self.side_faces[k];
+            face.confidence = f.confidence;
+            for m in &f.materials {
+                if !face.materials.contains(m) {
+                    face.materials.push(m);
+                }
+            }
+        }
+        let (lo, hi) = (room.min_m.add_scalar(-margin_m), room.max_m.add_scalar(margin_m));
+        let outside = |min_m: &Vector3<f64>, max_m: &Vector3<f64>| {
+            (0..3).any(|a| max_m[a] < lo[a] || min_m[a] > hi[a])
+        };
+        let before = self.world.planes.len() + self.world.cuboids.len();
+        let keep: Vec<bool> =
+            self.world.planes.iter().map(|p| !outside(&p.bounds_min_m, &p.bounds_max_m)).collect();
+        retain_flagged(&mut self.world.planes, &keep);
+        retain_flagged(&mut self.plane_faces, &keep);
+        // The rest is clipped to the fused room (a plane keeps its own offset); a cuboid left
+        // thinner than the margin was a slab between vision's boundary and the fused one.
+        let (room_min, room_max) = (room.min_m, room.max_m);
+        for p in &mut self.world.planes {
+            let a = p.axis.index();
+            let at = (p.bounds_min_m[a], p.bounds_max_m[a]);
+            p.bounds_min_m = p.bounds_min_m.sup(&room_min);
+            p.bounds_max_m = p.bounds_max_m.inf(&room_max);
+            (p.bounds_min_m[a], p.bounds_max_m[a]) = at;
+        }
+        for c in &mut self.world.cuboids {
+            c.min_m = c.min_m.sup(&room_min);
+            c.max_m = c.max_m.inf(&room_max);
+        }
+        let keep: Vec<bool> = self
+            .world
+            .cuboids
+            .iter()
+            .map(|c| !outside(&c.min_m, &c.max_m) && (c.max_m - c.min_m).min() >= margin_m)
+            .collect();
+        retain_flagged(&mut self.world.cuboids, &keep);
+        retain_flagged(&mut self.cuboid_faces, &keep);
+        let dropped = before - self.world.planes.len() - self.world.cuboids.len();
+        self.fusion = Some((fused, dropped));
+    }
+
+    /// The range the depth map has toward a room-frame point (the top camera is the origin):
+    /// the median of the valid ranges within 2 pixels of where the point projects.
+    pub fn range_toward(&self, p: &Vector3<f64>) -> Option<f64> {
+        let image = Equirect::new(self.depth.width, self.depth.height);
+        let (u, v) = image.pixel(p)?;
+        let u = u.rem_euclid(image.width as f64);
+        let v = v.clamp(0.0, image.height as f64 - 1.0);
+        self.depth.pixel_position(u, v, 2).ok().map(|q| q.norm())
+    }
+
     /// Fraction of all pixels with a valid disparity.
     pub fn valid_fraction(&self) -> f64 {
         self.valid_fraction
@@ -419,10 +504,14 @@ impl VisionModel {
         let world = &self.world;
         let room = &world.room;
         let mut boundaries = serde_json::Map::new();
-        for (side, face) in room.sides.iter().zip(&self.side_faces) {
+        for (k, (side, face)) in room.sides.iter().zip(&self.side_faces).enumerate() {
+            let sources = match &self.fusion {
+                Some((fused, _)) => json!(fused[k].sources),
+                None => json!(["vision"]),
+            };
             boundaries.insert(
                 side.name.to_owned(),
-                json!({"offset_m": side.offset_m, "sources": ["vision"], "materials": face.materials,
+                json!({"offset_m": side.offset_m, "sources": sources, "materials": face.materials,
                        "confidence": face.confidence}),
             );
         }
@@ -492,6 +581,7 @@ impl VisionModel {
                        "shared_rotation": self.shared_rotation,
                        "align_inliers": [self.pair.top.inliers(), self.pair.bottom.inliers()],
                        "align_rms_deg": [self.pair.top.rms_rad.to_degrees(), self.pair.bottom.rms_rad.to_degrees()]},
+            "fusion": self.fusion.as_ref().map(|(fused, dropped)| fusion_json(fused, *dropped)),
             "evaluation": truth.and_then(|t| self.evaluate(t)),
         })
     }
@@ -538,9 +628,15 @@ impl VisionModel {
                        "iou": best.map_or(0.0, |b| b.1), "max_face_error_m": best.map(|b| b.2)})
             })
             .collect();
+        let table = self.fusion.as_ref().map(|(fused, _)| sources_table(fused, t));
+        let found = match &self.fusion {
+            Some((fused, _)) => fused.iter().filter(|f| !f.sources.is_empty()).count(),
+            None => room.sides.iter().filter(|s| s.plane.is_some()).count(),
+        };
         Some(json!({
             "boundaries": boundaries,
-            "found": room.sides.iter().filter(|s| s.plane.is_some()).count(),
+            "table": table,
+            "found": found,
             "max_error_m": worst,
             "size_error_m": size_error,
             "size_relative_error": size_relative,
@@ -619,6 +715,49 @@ impl VisionModel {
         }
         Ok(scene)
     }
+}
+
+/// Keep the items whose flag is true.
+fn retain_flagged<T>(items: &mut Vec<T>, keep: &[bool]) {
+    let mut flags = keep.iter();
+    items.retain(|_| *flags.next().unwrap_or(&true));
+}
+
+/// The result's `fusion` block: per side how audio and vision related.
+fn fusion_json(fused: &[FusedSide; 6], dropped: usize) -> Value {
+    let sides: serde_json::Map<String, Value> = fused
+        .iter()
+        .map(|f| {
+            (
+                f.side.as_str().to_owned(),
+                json!({"outcome": f.outcome, "audio_m": f.audio_m, "vision_m": f.vision_m,
+                       "fused_m": f.offset_m, "sources": f.sources, "materials": f.materials}),
+            )
+        })
+        .collect();
+    json!({"sides": sides, "dropped_behind_boundaries": dropped})
+}
+
+/// The evaluation laid out like Table 3 of the audio-visual paper: per boundary and source
+/// (`A`, `V`, `A+V`), the truth, the estimate and the error.
+fn sources_table(fused: &[FusedSide; 6], t: &crate::jobs::manifest::TruthBox) -> Vec<Value> {
+    let name = |f: &FusedSide| match f.side.as_str() {
+        "-z" => "floor".to_owned(),
+        "+z" => "ceiling".to_owned(),
+        s => format!("wall {s}"),
+    };
+    let mut rows = Vec::new();
+    for f in fused {
+        let a = f.side.axis();
+        let truth_m = if f.side.sign() < 0.0 { t.min_m[a] } else { t.max_m[a] };
+        for (source, estimate) in [("A", f.audio_m), ("V", f.vision_m), ("A+V", Some(f.offset_m))] {
+            if let Some(e) = estimate {
+                rows.push(json!({"object": name(f), "source": source, "truth_m": truth_m,
+                                 "estimate_m": e, "error_m": (e - truth_m).abs()}));
+            }
+        }
+    }
+    rows
 }
 
 /// The rectangle `p[axis] = offset` over `min_m … max_m`, corners counter-clockwise about +axis.

@@ -122,3 +122,97 @@ const SIZE_TOLERANCE: f64 = 0.08;
 /// Least overlap of the table's best cuboid with the true table; measured IoU 0.73, worst face
 /// 9 cm (the issue's 10 cm). The cabinet against the −x wall is not recovered (IoU 0.05).
 const TABLE_MIN_IOU: f64 = 0.5;
+
+/// Render `scene`, submit it with both halves (top, bottom, rir), and return the result of the
+/// succeeded job and the truth.
+async fn combined_result(app: &TestApp, scene: &RoomAudioScene) -> (Value, Value) {
+    let files = room_files(scene).expect("renders");
+    let manifest = String::from_utf8_lossy(file(&files, "manifest.json")).into_owned();
+    let truth: Value = serde_json::from_slice(file(&files, "truth.json")).expect("truth");
+    let parts = [
+        ("top", file(&files, "top.png").to_vec()),
+        ("bottom", file(&files, "bottom.png").to_vec()),
+        ("rir", file(&files, "rir.wav").to_vec()),
+    ];
+    let job = app.submit(form(&manifest, &parts)).await;
+    let id = job["id"].as_str().expect("id").to_owned();
+    app.drain().await;
+    let job = app.get_json(&format!("/v1/jobs/{id}")).await;
+    assert_eq!(job["status"], "succeeded", "{job}");
+    let result = app.get_json(&format!("/v1/jobs/{id}/result")).await;
+    assert_schema(&result, "RoomResult");
+    let glb = app.get(&format!("/v1/jobs/{id}/model.glb")).await.bytes().await.expect("glb");
+    if let Some(report) = validate_glb(&glb) {
+        assert_eq!(report["numErrors"], 0, "{report}");
+    }
+    (result, truth)
+}
+
+/// Issue 6 (fusion, first part): both halves of the small room together. Every boundary is
+/// within 5 cm of the truth (audio places them to millimetres; vision alone misses the floor and
+/// ceiling by 6–10 cm here), each names the sensors that found it, and the evaluation carries
+/// the paper's Table 3 layout. With the +x wall a mirror, the camera sees a virtual room behind
+/// it: the fused side is marked glossy and shiny, stays where sound found it, and no plane or
+/// cuboid is left behind it.
+#[tokio::test]
+async fn sound_and_vision_fuse_into_one_room_and_a_mirror_is_found() {
+    use avrecon::synth::room_vision::Material;
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("examples/room-vision-small/scene.json");
+    let text = std::fs::read_to_string(&path).expect("example scene");
+    let scene: RoomAudioScene = serde_json::from_str(&text).expect("scene parses");
+    let app = TestApp::spawn(0).await;
+
+    let mut mirrored = scene.clone();
+    let materials = mirrored.room.materials.as_mut().expect("the example names its materials");
+    materials.pos_x = Material::Mirror;
+    for (what, scene) in [("textured", &scene), ("mirror on +x", &mirrored)] {
+        let (result, truth) = combined_result(&app, scene).await;
+        let e = &result["evaluation"];
+        eprintln!("{what}: fusion {}\ntable {}", result["fusion"], e["table"]);
+        for side in ["-x", "+x", "-y", "+y", "-z", "+z"] {
+            let b = &e["boundaries"][side];
+            assert!(b["error_m"].as_f64().is_some_and(|m| m <= 0.05), "{what} {side}: {b}");
+            let sources =
+                result["room"]["boundaries"][side]["sources"].as_array().expect("sources");
+            assert!(!sources.is_empty(), "{what} {side}: measured by neither");
+            let mats = &result["room"]["boundaries"][side]["materials"];
+            let glass = mats.as_array().is_some_and(|m| m.iter().any(|v| v == "glass"));
+            assert!(!glass, "{what}: no glass in this room, {side}: {mats}");
+        }
+        // The cabinet stands against the −x wall and shadows its echo: sound's farthest −x
+        // plane is the cabinet's front, which vision sees there too, so vision's wall stands.
+        let fusion = &result["fusion"]["sides"];
+        assert_eq!(fusion["-x"]["outcome"], "audio_object", "{fusion}");
+        for side in ["+y", "-y", "-z"] {
+            assert_eq!(fusion[side]["outcome"], "agree", "{side}: {fusion}");
+        }
+        let table = e["table"].as_array().expect("Table 3 rows");
+        assert!(table.iter().any(|r| r["source"] == "A+V" && r["object"] == "floor"), "{table:?}");
+        let (min, max) = (&truth["room"]["min_m"], &truth["room"]["max_m"]);
+        let inside = |p: &Value| {
+            (0..3).all(|a| {
+                let v = p[a].as_f64().expect("coordinate");
+                v >= min[a].as_f64().expect("min") - 0.1 && v <= max[a].as_f64().expect("max") + 0.1
+            })
+        };
+        for c in result["cuboids"].as_array().expect("cuboids") {
+            assert!(inside(&c["min_m"]) && inside(&c["max_m"]), "{what}: phantom cuboid {c}");
+        }
+        for p in result["planes"].as_array().expect("planes") {
+            assert!(inside(&p["bounds_min_m"]) && inside(&p["bounds_max_m"]), "{what}: {p}");
+        }
+        if scene.room.materials.as_ref().is_some_and(|m| m.pos_x == Material::Mirror) {
+            let mats = &result["room"]["boundaries"]["+x"]["materials"];
+            assert!(mats.as_array().is_some_and(|m| m.iter().any(|v| v == "glossy")), "{mats}");
+            assert_eq!(
+                result["fusion"]["sides"]["+x"]["outcome"], "mirror",
+                "{}",
+                result["fusion"]
+            );
+        } else {
+            assert_eq!(result["fusion"]["sides"]["+x"]["outcome"], "agree", "{}", result["fusion"]);
+        }
+    }
+    app.stop().await;
+}

@@ -1,0 +1,311 @@
+//! Fusion of the two halves of a room job's boundaries (the audio-visual paper §3.5 and §4,
+//! with materials from their disagreement, which no paper does): per room side, the vision
+//! boundary and the audio one, both in the room frame, become one boundary that records which
+//! sensors found it, how far each was from the result, and what the disagreement says about the
+//! surface.
+//!
+//! Per side, with `tol = max(tolerance_m, tolerance_fraction · |vision offset|)`:
+//! - **both agree** (within `tol`): the audio offset (sound places a wall to millimetres, the
+//!   disparity of a vertical stereo pair to centimetres), sources `audio` + `vision`,
+//!   confidence `1 − (1 − c_a)(1 − c_v)`;
+//! - **vision beyond audio**: the vision depth toward the audio reflection point (the probe)
+//!   decides. Vision sees a surface *at* that point: the echo came from an object in front of
+//!   the wall (a cabinet), which sound took for the farthest plane — the vision boundary is the
+//!   wall (`audio_object`). Vision sees *through* that point: a mirror if the vision side lies
+//!   where the opposite side's mirror image would (`2a − opposite`, within `tol`: `glossy`,
+//!   `shiny`), glass otherwise; the audio offset is kept, and vision geometry wholly behind it
+//!   is dropped by the caller ("through" means by more than `see_through_m` or
+//!   `see_through_fraction` of the distance). No depth there (a pole, a featureless patch), or
+//!   a gap in between: the measured audio offset is kept without a material (`disagree`);
+//! - **vision nearer than audio**: vision bounded the side by something in front of the wall
+//!   (furniture, a featureless wall's fallback); the farther audio wall is the room's boundary;
+//! - **audio only** / **vision only**: the one that found it. A side vision bounded and sound
+//!   found no echo from is marked acoustically **absorbent**.
+//!
+//! A vision side counts only when a plane bounds it ([`VisionSide::bounded`]); a side vision
+//! placed from the point cloud's extent alone is no evidence, and neither is a floor placed from
+//! `array_height_m` (that is the manifest, not a measurement: it is used only when nothing else
+//! found the floor).
+
+use crate::core::geometry::Side;
+
+/// Tunables of the fusion.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FusionParams {
+    /// Least distance at which the two halves disagree, metres (default 0.10).
+    pub tolerance_m: f64,
+    /// Disagreement threshold as a fraction of the vision boundary's distance from the top
+    /// camera (default 0.03: our vertical-stereo depth is good to about 2 % of range).
+    pub tolerance_fraction: f64,
+    /// How far beyond sound's wall vision must see toward the echo's point to have seen
+    /// through it (glass, mirror), metres (default 0.30) or as a fraction of the point's
+    /// distance (default 0.15), whichever is larger: a window or mirror shows what lies a room
+    /// away, while vision's own error near the poles (floor, ceiling) reaches a tenth of range.
+    pub see_through_m: f64,
+    pub see_through_fraction: f64,
+}
+
+impl Default for FusionParams {
+    fn default() -> Self {
+        Self {
+            tolerance_m: 0.10,
+            tolerance_fraction: 0.03,
+            see_through_m: 0.30,
+            see_through_fraction: 0.15,
+        }
+    }
+}
+
+/// What vision says about one side (room frame).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VisionSide {
+    pub offset_m: f64,
+    pub confidence: f64,
+    /// A plane bounds the side (not only the point cloud's extent).
+    pub bounded: bool,
+}
+
+/// What audio says about one side (room frame).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AudioSide {
+    pub offset_m: f64,
+    pub confidence: f64,
+    /// A reflector measured it (false: placed from `array_height_m`).
+    pub measured: bool,
+    /// Vision's look toward the reflector's reflection point, when there is one.
+    pub probe: Option<Probe>,
+}
+
+/// The vision depth toward a point: the point's distance from the top camera and the range the
+/// depth map has along that ray (`None` where it has none).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Probe {
+    pub distance_m: f64,
+    pub range_m: Option<f64>,
+}
+
+/// How the two halves related on a side.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Outcome {
+    Agree,
+    Mirror,
+    Glass,
+    /// Sound's farthest plane was an object vision also sees; vision's wall is kept.
+    AudioObject,
+    /// Vision lies beyond sound's wall but has no depth toward it to say why.
+    Disagree,
+    VisionNearer,
+    AudioOnly,
+    VisionOnly,
+    /// Neither measured it: the vision fallback (or the manifest's floor) is kept.
+    Neither,
+}
+
+/// One fused side.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FusedSide {
+    pub side: Side,
+    pub offset_m: f64,
+    pub confidence: f64,
+    pub sources: Vec<&'static str>,
+    /// Materials the disagreement adds (`glass`; `glossy`, `shiny`; `absorbent`).
+    pub materials: Vec<&'static str>,
+    pub outcome: Outcome,
+    pub audio_m: Option<f64>,
+    pub vision_m: Option<f64>,
+}
+
+/// Fuse the six sides (in [`Side::ALL`] order).
+pub fn fuse_sides(
+    vision: &[VisionSide; 6],
+    audio: &[Option<AudioSide>; 6],
+    params: &FusionParams,
+) -> [FusedSide; 6] {
+    Side::ALL.map(|side| {
+        let k = side as usize;
+        let v = vision[k];
+        let a = audio[k].filter(|a| a.measured);
+        let opposite = k ^ 1;
+        let tol = params.tolerance_m.max(params.tolerance_fraction * v.offset_m.abs());
+        let fused =
+            |offset_m, confidence, sources: Vec<&'static str>, materials, outcome| FusedSide {
+                side,
+                offset_m,
+                confidence,
+                sources,
+                materials,
+                outcome,
+                audio_m: audio[k].map(|a| a.offset_m),
+                vision_m: v.bounded.then_some(v.offset_m),
+            };
+        match (a, v.bounded) {
+            (Some(a), true) => {
+                // Positive: vision lies beyond the audio wall, seen from inside the room.
+                let beyond = side.sign() * (v.offset_m - a.offset_m);
+                if beyond.abs() <= tol {
+                    let c = 1.0 - (1.0 - a.confidence) * (1.0 - v.confidence);
+                    fused(a.offset_m, c, vec!["audio", "vision"], vec![], Outcome::Agree)
+                } else if beyond > 0.0 {
+                    let at = |d: f64| params.tolerance_m.max(params.tolerance_fraction * d);
+                    let through =
+                        |d: f64| params.see_through_m.max(params.see_through_fraction * d);
+                    let seen = a.probe.and_then(|p| p.range_m.map(|r| (r - p.distance_m, p)));
+                    match seen {
+                        // Vision sees a surface at the echo's point: an object in front.
+                        Some((gap, p)) if gap.abs() <= at(p.distance_m) => fused(
+                            v.offset_m,
+                            v.confidence,
+                            vec!["vision"],
+                            vec![],
+                            Outcome::AudioObject,
+                        ),
+                        // Vision sees through it: a mirror or glass.
+                        Some((gap, p)) if gap > through(p.distance_m) => {
+                            // The opposite side as the mirror shows it: the farthest surface
+                            // vision found there, else sound's.
+                            let other = match (vision[opposite], audio[opposite]) {
+                                (o, _) if o.bounded => o.offset_m,
+                                (_, Some(a)) if a.measured => a.offset_m,
+                                (o, _) => o.offset_m,
+                            };
+                            let image = 2.0 * a.offset_m - other;
+                            let mirror_tol = tol.max(params.tolerance_fraction * image.abs());
+                            if (v.offset_m - image).abs() <= mirror_tol {
+                                fused(
+                                    a.offset_m,
+                                    a.confidence,
+                                    vec!["audio"],
+                                    vec!["glossy", "shiny"],
+                                    Outcome::Mirror,
+                                )
+                            } else {
+                                fused(
+                                    a.offset_m,
+                                    a.confidence,
+                                    vec!["audio"],
+                                    vec!["glass"],
+                                    Outcome::Glass,
+                                )
+                            }
+                        }
+                        _ => fused(
+                            a.offset_m,
+                            a.confidence,
+                            vec!["audio"],
+                            vec![],
+                            Outcome::Disagree,
+                        ),
+                    }
+                } else {
+                    fused(a.offset_m, a.confidence, vec!["audio"], vec![], Outcome::VisionNearer)
+                }
+            }
+            (Some(a), false) => {
+                fused(a.offset_m, a.confidence, vec!["audio"], vec![], Outcome::AudioOnly)
+            }
+            (None, true) => fused(
+                v.offset_m,
+                v.confidence,
+                vec!["vision"],
+                vec!["absorbent"],
+                Outcome::VisionOnly,
+            ),
+            (None, false) => match audio[k] {
+                // The manifest's floor beats the point cloud's extent.
+                Some(placed) => {
+                    fused(placed.offset_m, placed.confidence, vec![], vec![], Outcome::Neither)
+                }
+                None => fused(v.offset_m, v.confidence.min(0.2), vec![], vec![], Outcome::Neither),
+            },
+        }
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const ROOM: [f64; 6] = [-2.0, 2.2, -2.4, 2.6, -1.4, 1.4];
+
+    fn vision_room() -> [VisionSide; 6] {
+        ROOM.map(|offset_m| VisionSide { offset_m, confidence: 0.8, bounded: true })
+    }
+
+    fn audio_room() -> [Option<AudioSide>; 6] {
+        ROOM.map(|offset_m| {
+            let probe = Some(Probe { distance_m: offset_m.abs(), range_m: Some(offset_m.abs()) });
+            Some(AudioSide { offset_m, confidence: 0.9, measured: true, probe })
+        })
+    }
+
+    #[test]
+    fn agreeing_sides_take_the_audio_offset_and_both_sources() {
+        let mut v = vision_room();
+        v[0].offset_m -= 0.04; // vision 4 cm out
+        let out = fuse_sides(&v, &audio_room(), &FusionParams::default());
+        for f in &out {
+            assert_eq!(f.outcome, Outcome::Agree, "{f:?}");
+            assert_eq!(f.sources, vec!["audio", "vision"]);
+            assert!((f.confidence - 0.98).abs() < 1e-9);
+        }
+        assert_eq!(out[0].offset_m, -2.0);
+        assert_eq!(out[0].vision_m, Some(-2.04));
+    }
+
+    #[test]
+    fn a_mirror_glass_absorbent_and_furniture_are_told_apart() {
+        let mut v = vision_room();
+        let mut a = audio_room();
+        // +x is a mirror: vision sees the virtual −x wall at 2·2.2 − (−2.0) = 6.4, also toward
+        // the echo's point.
+        v[1].offset_m = 6.35;
+        set_range(&mut a[1], 6.3);
+        // +y is glass: vision sees the garden 4 m beyond it.
+        v[3].offset_m = 6.6;
+        set_range(&mut a[3], 6.5);
+        // −x: sound's farthest echo was a cabinet 0.5 m in front of the wall, which vision sees
+        // there too; vision's wall stands.
+        a[0].as_mut().expect("audio").offset_m = -1.5;
+        if let Some(Some(p)) = a[0].as_mut().map(|s| s.probe.as_mut()) {
+            *p = Probe { distance_m: 1.5, range_m: Some(1.52) };
+        }
+        // +z: vision's ceiling 12 cm high, no depth toward the echo (near the pole).
+        v[5].offset_m = 1.52;
+        set_range(&mut a[5], f64::NAN);
+        // −y: a cabinet in front of the wall bounded vision's side.
+        v[2].offset_m = -1.9;
+
+        // −z: neither measured; the manifest's floor is kept.
+        v[4].bounded = false;
+        a[4] = Some(AudioSide { offset_m: -1.4, confidence: 0.5, measured: false, probe: None });
+        let out = fuse_sides(&v, &a, &FusionParams::default());
+        assert_eq!(out[1].outcome, Outcome::Mirror);
+        assert_eq!(out[1].materials, vec!["glossy", "shiny"]);
+        assert_eq!(out[1].offset_m, 2.2);
+        assert_eq!(out[3].outcome, Outcome::Glass);
+        assert_eq!(out[3].materials, vec!["glass"]);
+        assert_eq!(out[2].outcome, Outcome::VisionNearer);
+        assert_eq!(out[2].offset_m, -2.4);
+        assert_eq!(out[0].outcome, Outcome::AudioObject);
+        assert_eq!((out[0].offset_m, out[0].sources.clone()), (-2.0, vec!["vision"]));
+        assert_eq!(out[5].outcome, Outcome::Disagree);
+        assert_eq!(out[5].offset_m, 1.4);
+        assert_eq!(out[4].outcome, Outcome::Neither);
+        assert_eq!(out[4].offset_m, -1.4);
+        assert!(out[4].sources.is_empty());
+        // A ceiling that absorbs sound: vision alone, marked absorbent.
+        let mut quiet = audio_room();
+        quiet[5] = None;
+        let out = fuse_sides(&vision_room(), &quiet, &FusionParams::default());
+        assert_eq!(out[5].outcome, Outcome::VisionOnly);
+        assert_eq!(out[5].materials, vec!["absorbent"]);
+        assert_eq!(out[5].sources, vec!["vision"]);
+    }
+
+    fn set_range(side: &mut Option<AudioSide>, range_m: f64) {
+        if let Some(Some(p)) = side.as_mut().map(|s| s.probe.as_mut()) {
+            p.range_m = range_m.is_finite().then_some(range_m);
+        }
+    }
+}
