@@ -10,8 +10,9 @@
 //! the fan (first/last beams and rows) dropped; segments by our probabilistic Hough transform
 //! ([`super::hough`]); segment endpoints merged into features, a corner where two segments meet
 //! (or where one ends on another) placed at the intersection of their lines refitted away from
-//! the blurred corner, corner angles measured in metres rather than pixels; features near the
-//! fan border dropped.
+//! the blurred corner — fitted and crossed in the fan plane (metres), where the image of a
+//! straight 3D edge is straight, not in range × azimuth pixels, where it bows toward the sonar —
+//! corner angles measured in metres rather than pixels; features near the fan border dropped.
 //!
 //! Pixel coordinates are `(row, col)` with integers at pixel centres, as [`SonarGeometry`]
 //! expects. Association and 3D measurement live in [`super::associate`] and
@@ -137,6 +138,12 @@ pub struct FeatureParams {
     /// At most this many features per view (and never more than [`MAX_FEATURES`]), those supported
     /// by the longest segments kept.
     pub max_features: usize,
+    /// Fit and cross the lines of a corner in the fan plane (metres, `r cos θ` × `r sin θ`)
+    /// rather than in pixels: a straight 3D edge is curved in range × azimuth (nearer in its
+    /// middle than the chord through its ends, by half a range bin for a 110 mm edge at 1.35 m),
+    /// so lines fitted in pixels cross early; in the fan plane it is straight to within its
+    /// elevation's `1 / cos φ` stretch.
+    pub fan_plane_corners: bool,
 }
 
 impl Default for FeatureParams {
@@ -161,6 +168,7 @@ impl Default for FeatureParams {
             corner_reach_px: 4.0,
             min_corner_angle_deg: 20.0,
             corner_clearance_sigmas: 2.5,
+            fan_plane_corners: true,
             max_features: 64,
         }
     }
@@ -288,6 +296,7 @@ pub fn extract_features(
         support: &support,
         blur_px: f64::from(blur_px),
         aspect: metric_aspect(geometry, &found.roi_mask, cols),
+        geometry: params.fan_plane_corners.then_some(geometry),
     };
     let (points, edges) = merge_endpoints(rows, cols, &lines, params);
     found.features =
@@ -643,6 +652,26 @@ struct Lines<'a> {
     /// Metres across a beam per metre along a range bin (see [`metric_aspect`]): corner angles
     /// are measured after stretching columns by it.
     aspect: f64,
+    /// The image's geometry, to fit corner lines in the fan plane (see [`fan_point`]); `None`
+    /// fits them in pixels.
+    geometry: Option<&'a SonarGeometry>,
+}
+
+/// The point of the fan plane (metres, `row` = `r cos θ` along the boresight, `col` = `r sin θ`
+/// across it) where pixel `p` lies. A straight 3D edge images as a curve in range × azimuth: its
+/// range along it is convex (nearer in the middle than the chord through its ends), by up to
+/// `L² / (8 r)` — half a range bin for the paper's 110 mm edges at 1.35 m — so lines fitted in
+/// pixels cross early. In the fan plane the same edge is straight up to the `1 / cos φ` stretch of
+/// its elevation φ (within 0.8 % at ±7°, and nearly constant along an edge).
+fn fan_point(geometry: &SonarGeometry, p: &PixelPoint) -> PixelPoint {
+    let (r, theta) = (geometry.range_of_row(p.row), geometry.azimuth_of_col(p.col));
+    PixelPoint::new(r * theta.cos(), r * theta.sin())
+}
+
+/// The pixel at fan-plane point `q` (inverse of [`fan_point`]).
+fn fan_pixel(geometry: &SonarGeometry, q: &PixelPoint) -> PixelPoint {
+    let (r, theta) = (q.row.hypot(q.col), q.col.atan2(q.row));
+    PixelPoint::new(geometry.row_of_range(r), geometry.col_of_azimuth(theta))
 }
 
 /// Sine of the angle between pixel directions `a` and `b` `(d_row, d_col)` once columns are
@@ -783,12 +812,27 @@ fn refine_corner(
     let base: Vec<Line> =
         segs.iter().map(|&s| (lines.segments[s].start, lines.segments[s].direction())).collect();
     let mut corner = intersection(&base, min_sin, lines.aspect)?;
+    // Lines are fitted and crossed in the fan plane when the geometry is known (see
+    // [`fan_point`]), else in pixels; which points are fitted is decided in pixels, where the
+    // blur acts.
+    let to_plane = |p: &PixelPoint| lines.geometry.map_or(*p, |g| fan_point(g, p));
+    let from_plane = |q: &PixelPoint| lines.geometry.map_or(*q, |g| fan_pixel(g, q));
+    let plane_aspect = if lines.geometry.is_some() { 1.0 } else { lines.aspect };
+    let base_plane: Vec<Line> = segs
+        .iter()
+        .map(|&s| {
+            let (a, b) = (to_plane(&lines.segments[s].start), to_plane(&lines.segments[s].end));
+            let (dr, dc) = (b.row - a.row, b.col - a.col);
+            let n = dr.hypot(dc);
+            (a, if n > 0.0 { (dr / n, dc / n) } else { (0.0, 0.0) })
+        })
+        .collect();
     for _ in 0..3 {
         let refitted: Vec<Line> = segs
             .iter()
             .zip(&base)
-            .map(|(&s, line)| {
-                // The sharpest angle this line makes with the others sets how far the blur reaches.
+            .zip(&base_plane)
+            .map(|((&s, line), plane_line)| {
                 // The sharpest angle (in pixels, where the blur acts) this line makes with the
                 // others it forms a corner with sets how far the blur reaches.
                 let sin = base
@@ -805,14 +849,15 @@ fn refine_corner(
                 } else {
                     seg.end
                 };
-                let pts: Vec<&PixelPoint> = lines.support[s]
+                let pts: Vec<PixelPoint> = lines.support[s]
                     .iter()
                     .filter(|p| p.distance(&corner) > clear && p.distance(&far) > clear.min(3.0))
+                    .map(to_plane)
                     .collect();
-                fit_points(&pts).unwrap_or(*line)
+                fit_points(&pts.iter().collect::<Vec<_>>()).unwrap_or(*plane_line)
             })
             .collect();
-        corner = intersection(&refitted, min_sin, lines.aspect)?;
+        corner = from_plane(&intersection(&refitted, min_sin, plane_aspect)?);
     }
     Some(corner)
 }
@@ -981,6 +1026,48 @@ pub(crate) mod tests {
         img
     }
 
+    /// A filled polygon whose sides are straight in the fan plane of `geometry` (as the image of a
+    /// flat face near elevation 0 is), vertices `(row, col)` in pixels, anti-aliased by 8×8
+    /// supersampling, intensity `value` on black.
+    pub(crate) fn fan_polygon_image(
+        geometry: &SonarGeometry,
+        vertices: &[(f64, f64)],
+        value: f32,
+    ) -> PolarImage {
+        let v: Vec<PixelPoint> =
+            vertices.iter().map(|&(r, c)| fan_point(geometry, &PixelPoint::new(r, c))).collect();
+        let mut img = PolarImage::zeros(geometry.rows, geometry.beams());
+        for r in 0..geometry.rows {
+            for c in 0..geometry.beams() {
+                let mut hits = 0;
+                for i in 0..8 {
+                    for j in 0..8 {
+                        let px = PixelPoint::new(
+                            r as f64 - 0.5 + (f64::from(i) + 0.5) / 8.0,
+                            c as f64 - 0.5 + (f64::from(j) + 0.5) / 8.0,
+                        );
+                        let q = fan_point(geometry, &px);
+                        let side = |k: usize| {
+                            let (a, b) = (&v[k], &v[(k + 1) % v.len()]);
+                            ((b.row - a.row) * (q.col - a.col) - (b.col - a.col) * (q.row - a.row))
+                                .signum()
+                        };
+                        let first = side(0);
+                        hits += usize::from((1..v.len()).all(|k| side(k) == first));
+                    }
+                }
+                img.set(r, c, value * hits as f32 / 64.0);
+            }
+        }
+        img
+    }
+
+    /// Parameters for polygons drawn straight in pixels ([`polygon_image`]): their corners are
+    /// fitted in pixels, not in the fan plane where such sides would be curved.
+    fn pixel_params() -> FeatureParams {
+        FeatureParams { fan_plane_corners: false, ..FeatureParams::default() }
+    }
+
     fn nearest(features: &[Feature], p: (f64, f64)) -> f64 {
         features.iter().map(|f| (f.row - p.0).hypot(f.col - p.1)).fold(f64::INFINITY, f64::min)
     }
@@ -990,7 +1077,7 @@ pub(crate) mod tests {
         let v = [(30.3, 20.6), (82.7, 34.2), (45.1, 70.4)];
         let g = geometry(120, 96);
         let img = polygon_image(120, 96, &v, 0.9);
-        let found = extract_features(&img, &g, &FeatureParams::default()).expect("valid image");
+        let found = extract_features(&img, &g, &pixel_params()).expect("valid image");
         assert_eq!(found.features.len(), 3, "{:?}", found.features);
         for p in v {
             let d = nearest(&found.features, p);
@@ -1029,7 +1116,7 @@ pub(crate) mod tests {
         for seed in 1..=5 {
             let mut img = polygon_image(120, 96, &v, 0.6);
             speckle(&mut img, 0.05, seed);
-            let params = FeatureParams::default();
+            let params = pixel_params();
             let found = extract_features(&img, &g, &params).expect("valid image");
             for p in v {
                 let d = nearest(&found.features, p);
@@ -1128,13 +1215,13 @@ pub(crate) mod tests {
         for (d, t) in img.data.iter_mut().zip(&top.data) {
             *d += *t;
         }
-        let found = extract_features(&img, &g, &FeatureParams::default()).expect("valid image");
+        let found = extract_features(&img, &g, &pixel_params()).expect("valid image");
         let d = nearest(&found.features, (60.4, 20.3));
         eprintln!("inner corner missed by {d:.2} px: {:?}", found.features);
         assert!(d < 1.0, "inner corner missed by {d:.2} px: {:?}", found.features);
         // With the edge region shrunk to the ROI (the old behaviour) the dim face is lost: its
         // far corner is not found.
-        let old = FeatureParams { edge_region_fraction: 1.0, ..FeatureParams::default() };
+        let old = FeatureParams { edge_region_fraction: 1.0, ..pixel_params() };
         let found = extract_features(&img, &g, &old).expect("valid image");
         assert!(nearest(&found.features, (90.0, 20.3)) > 3.0, "{:?}", found.features);
     }
@@ -1146,13 +1233,13 @@ pub(crate) mod tests {
         let g = SonarGeometry::uniform(1.0, 2.0, 512, 128, 32f64.to_radians(), 14f64.to_radians());
         let v = [(100.0, 40.0), (200.0, 40.0), (300.0, 67.0), (300.0, 90.0), (100.0, 90.0)];
         let img = polygon_image(512, 128, &v, 0.8);
-        let found = extract_features(&img, &g, &FeatureParams::default()).expect("valid image");
+        let found = extract_features(&img, &g, &pixel_params()).expect("valid image");
         let d = nearest(&found.features, (200.0, 40.0));
         assert!(d < 1.5, "blunt-in-pixels corner missed by {d:.2} px: {:?}", found.features);
         // Measured in pixels (aspect 1: a geometry whose range bins are as wide as its beams),
         // the same 15° turn is no corner.
         let square = SonarGeometry::uniform(1.0, 2.0, 512, 128, 0.166, 0.24);
-        let found = extract_features(&img, &square, &FeatureParams::default()).expect("valid");
+        let found = extract_features(&img, &square, &pixel_params()).expect("valid");
         assert!(nearest(&found.features, (200.0, 40.0)) > 3.0, "{:?}", found.features);
     }
 
@@ -1163,13 +1250,40 @@ pub(crate) mod tests {
         let g = geometry(120, 110);
         let sharp = polygon_image(120, 110, &v, 0.8);
         let img = PolarImage { data: gaussian(120, 110, sharp.data, 1.5), ..sharp };
-        let found = extract_features(&img, &g, &FeatureParams::default()).expect("valid image");
+        let found = extract_features(&img, &g, &pixel_params()).expect("valid image");
         assert_eq!(found.features.len(), 4, "{:?}", found.features);
         for p in v {
             let d = nearest(&found.features, p);
             eprintln!("blurred polygon: vertex {p:?} off by {d:.3} px");
             assert!(d < 0.3, "vertex {p:?} off by {d:.3} px: {:?}", found.features);
         }
+    }
+
+    #[test]
+    fn corners_of_straight_edges_curved_by_the_polar_image_are_unbiased() {
+        // A triangle with straight 110–120 mm sides in the fan plane at 1.24–1.36 m (what a flat
+        // 3D face at elevation 0 images as), drawn in range × azimuth pixels of an ARIS-like
+        // geometry (2 mm bins, 0.25° beams): its sides bow toward the sonar by up to 0.6 bin.
+        let g = SonarGeometry::uniform(1.1, 1.5, 205, 64, 16f64.to_radians(), 14f64.to_radians());
+        let in_plane = [(1.24, -0.03), (1.31, 0.06), (1.36, -0.04)];
+        let corners: Vec<PixelPoint> =
+            in_plane.iter().map(|&(y, x)| fan_pixel(&g, &PixelPoint::new(y, x))).collect();
+        let px: Vec<(f64, f64)> = corners.iter().map(|p| (p.row, p.col)).collect();
+        let img = fan_polygon_image(&g, &px, 0.8);
+        let worst = |params: &FeatureParams| {
+            let found = extract_features(&img, &g, params).expect("valid image");
+            assert_eq!(found.features.len(), 3, "{:?}", found.features);
+            corners.iter().map(|p| nearest(&found.features, (p.row, p.col))).fold(0.0, f64::max)
+        };
+        let in_fan_plane = worst(&FeatureParams::default());
+        let in_pixels = worst(&FeatureParams { fan_plane_corners: false, ..Default::default() });
+        eprintln!(
+            "curved sides: worst corner {in_fan_plane:.3} px (lines in pixels: {in_pixels:.3})"
+        );
+        // Tolerance: 0.4 px (0.8 mm in range) for lines fitted in the fan plane; lines fitted in
+        // pixels miss by more (1.3 px).
+        assert!(in_fan_plane < 0.4, "worst corner off by {in_fan_plane:.3} px");
+        assert!(in_pixels > in_fan_plane, "{in_pixels:.3} vs {in_fan_plane:.3}");
     }
 
     #[test]

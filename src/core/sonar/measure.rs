@@ -110,12 +110,13 @@ pub fn measure(views: &[SonarView], params: &MeasureParams) -> Result<Measuremen
 mod tests {
     use super::*;
     use crate::core::sonar::Spherical;
-    use crate::core::sonar::features::tests::{polygon_image, speckle};
+    use crate::core::sonar::features::tests::{fan_polygon_image, speckle};
     use crate::core::sonar::triangulate::look_at;
     use nalgebra::Point3;
 
     /// A crude stand-in for the simulator: the top triangle of the paper's prism (side 110 mm)
-    /// drawn as a filled, anti-aliased polygon between the projections of its vertices, seen
+    /// drawn as a filled, anti-aliased polygon between the projections of its vertices, its sides
+    /// straight in the fan plane as those of a flat face near elevation 0 are, seen
     /// from three poses around it at about 1.35 m by an ARIS Explorer 3000-like fan. Enough to
     /// exercise the chain end to end; the real renderer lives in `synth`.
     fn scene(n: usize, noise_seed: Option<u64>) -> (Vec<SonarView>, Vec<Point3<f64>>) {
@@ -144,7 +145,7 @@ mod tests {
                         (g.row_of_range(s.range_m), g.col_of_azimuth(s.azimuth_rad))
                     })
                     .collect();
-                let mut image = polygon_image(g.rows, g.beams(), &px, 0.7);
+                let mut image = fan_polygon_image(&g, &px, 0.7);
                 if let Some(seed) = noise_seed {
                     speckle(&mut image, 0.04, seed * 10 + v as u64);
                 }
@@ -170,7 +171,7 @@ mod tests {
 
     #[test]
     fn prism_top_is_measured_end_to_end_from_two_and_three_views() {
-        for (n, limit_mm) in [(2usize, 2.5), (3, 1.5)] {
+        for (n, limit_mm) in [(2usize, 1.5), (3, 1.0)] {
             let (views, truth) = scene(n, None);
             let m = measure(&views, &MeasureParams::default()).expect("valid views");
             for (v, f) in m.features.iter().enumerate() {
@@ -187,13 +188,13 @@ mod tests {
     fn speckled_prism_top_is_still_measured() {
         for (n, limit_mm) in [(2usize, 10.0), (3, 5.0)] {
             let mut sum = 0.0;
-            for seed in 1..=3 {
+            for seed in 1..=6 {
                 let (views, truth) = scene(n, Some(seed));
                 let m = measure(&views, &MeasureParams::default()).expect("valid views");
                 sum += rmse(&m, n, &truth, views[0].geometry.elevation_fov_rad).powi(2);
             }
-            let e = (sum / 3.0).sqrt() * 1e3;
-            eprintln!("{n} views, speckled triangle: vertex RMSE {e:.2} mm over 3 seeds");
+            let e = (sum / 6.0).sqrt() * 1e3;
+            eprintln!("{n} views, speckled triangle: vertex RMSE {e:.2} mm over 6 seeds");
             assert!(e < limit_mm, "{n} views: RMSE {e:.2} mm");
         }
     }
