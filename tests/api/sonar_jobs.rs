@@ -55,7 +55,8 @@ async fn the_papers_prism_is_measured_from_two_views() {
     }
     assert_eq!(job["progress"], 1.0);
     // Two views: the measurement runs and is evaluated; its accuracy is not at the issue's
-    // target yet (BENCHMARKS.md), so only one vertex is held to 10 mm here.
+    // target yet (BENCHMARKS.md: two of the three top corners are mismatched on this seed), so
+    // only one vertex is held, to 5 mm (it comes out at 3.3 mm).
     let evaluation = &result["evaluation"];
     eprintln!("prism, 2 views: {evaluation:#}");
     assert_eq!(evaluation["missed"], 0, "{evaluation}");
@@ -63,9 +64,9 @@ async fn the_papers_prism_is_measured_from_two_views() {
         .as_array()
         .expect("points")
         .iter()
-        .filter(|p| p["error_m"].as_f64().is_some_and(|e| e <= 0.010))
+        .filter(|p| p["error_m"].as_f64().is_some_and(|e| e <= 0.005))
         .count();
-    assert!(close >= 1, "vertices within 10 mm: {close}: {evaluation}");
+    assert!(close >= 1, "vertices within 5 mm: {close}: {evaluation}");
     // Every point reports its per-view elevations within the aperture and a residual.
     for p in result["points"].as_array().expect("points") {
         let elevations = p["elevations_deg"].as_array().expect("elevations");
