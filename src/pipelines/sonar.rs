@@ -14,7 +14,7 @@ use crate::core::formats::{ARIS_MEDIA_TYPE, image_header};
 use crate::core::sonar::aris::ArisRecording;
 use crate::core::sonar::associate::{Correspondence, associate};
 use crate::core::sonar::features::{Features, draw_features, extract_features};
-use crate::core::sonar::measure::{MeasureParams, SonarView, observations};
+use crate::core::sonar::measure::{MeasureParams, SonarView, drop_dark_pairs, observations};
 use crate::core::sonar::triangulate::{TriangulatedPoint, triangulate};
 use crate::core::sonar::{PolarImage, SonarGeometry, Spherical};
 use crate::jobs::manifest::sonar::{self as manifest, SonarManifest};
@@ -64,8 +64,9 @@ impl Pipeline for SonarPipeline {
 
         ctx.stage("associate")?;
         let observations = observations(&views, &features);
-        let correspondences = associate(&observations, &params.association)
+        let mut correspondences = associate(&observations, &params.association)
             .map_err(|e| PipelineError::failed("associate", e.to_string()))?;
+        drop_dark_pairs(&views, &features, &observations, &mut correspondences, &params);
 
         ctx.stage("triangulate")?;
         let mut points = Vec::with_capacity(correspondences.len());

@@ -107,6 +107,9 @@ async fn the_papers_prism_from_three_views_is_within_tolerance() {
         assert!(p["error_m"].as_f64().is_some_and(|e| e <= 0.015), "{p}");
     }
     assert!(evaluation["rmse_m"].as_f64().is_some_and(|r| r <= 0.010), "{evaluation}");
+    // Spurious points (wrong correspondences) are not gone yet, but fewer than four: pairs that a
+    // third view's dark frame contradicts are dropped.
+    assert!(evaluation["extra"].as_u64().is_some_and(|n| n <= 3), "{evaluation}");
     app.stop().await;
 }
 

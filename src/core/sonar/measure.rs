@@ -1,5 +1,6 @@
 //! The whole sonar measurement on decoded frames: features of every view, association across
-//! views, one triangulated 3D point per correspondence. Pure; the job pipeline calls it (or the
+//! views (two-view pairs that a third view's dark frame contradicts dropped), one triangulated
+//! 3D point per correspondence. Pure; the job pipeline calls it (or the
 //! three stages separately, to report progress between them) and turns the result into JSON, the
 //! `.glb` and the `features_view{k}.png` artifacts.
 
@@ -25,12 +26,29 @@ pub struct SonarView {
 }
 
 /// Tunables of every stage.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct MeasureParams {
     pub features: FeatureParams,
     pub association: AssociationParams,
     pub triangulation: TriangulationParams,
+    /// With three or more views, a two-view correspondence is dropped when its point projects
+    /// into another view's fan where that frame is dark: the mean of the 5 × 3 pixels (range ×
+    /// beams) around it below this fraction of the view's ROI threshold. That view would have
+    /// seen a surface there; a point hidden behind the object's own faces projects into its
+    /// image and is kept, and so is one on a face lit at grazing incidence. `None`: kept always.
+    pub dark_pair_fraction: Option<f32>,
+}
+
+impl Default for MeasureParams {
+    fn default() -> Self {
+        Self {
+            features: FeatureParams::default(),
+            association: AssociationParams::default(),
+            triangulation: TriangulationParams::default(),
+            dark_pair_fraction: Some(0.3),
+        }
+    }
 }
 
 /// What [`measure`] found.
@@ -90,7 +108,8 @@ pub fn measure(views: &[SonarView], params: &MeasureParams) -> Result<Measuremen
 
     let clock = Instant::now();
     let observations = observations(views, &features);
-    let correspondences = associate(&observations, &params.association)?;
+    let mut correspondences = associate(&observations, &params.association)?;
+    drop_dark_pairs(views, &features, &observations, &mut correspondences, params);
     timings_ms.push(("associate", clock.elapsed().as_secs_f64() * 1e3));
 
     let clock = Instant::now();
@@ -104,6 +123,58 @@ pub fn measure(views: &[SonarView], params: &MeasureParams) -> Result<Measuremen
         .collect::<Result<Vec<_>, _>>()?;
     timings_ms.push(("triangulate", clock.elapsed().as_secs_f64() * 1e3));
     Ok(Measurement { features, correspondences, points, timings_ms })
+}
+
+/// With three or more views and [`MeasureParams::dark_pair_fraction`] set, drops the two-view
+/// correspondences whose point projects into a dark part of another view's fan (see there).
+pub fn drop_dark_pairs(
+    views: &[SonarView],
+    features: &[Features],
+    observations: &[ViewObservation],
+    correspondences: &mut Vec<Correspondence>,
+    params: &MeasureParams,
+) {
+    let Some(fraction) = params.dark_pair_fraction else { return };
+    if views.len() < 3 {
+        return;
+    }
+    correspondences.retain(|c| {
+        c.views.len() >= 3
+            || triangulate(observations, c, &params.triangulation).is_ok_and(|p| {
+                !views.iter().zip(features).enumerate().any(|(k, (v, f))| {
+                    !c.views.iter().any(|&(cv, _)| cv == k)
+                        && is_dark_at(v, f, &p.position_m, fraction)
+                })
+            })
+    });
+}
+
+/// Whether `p_in_world` lies inside `view`'s fan where its frame is darker than `fraction` of
+/// the ROI threshold (mean over 5 range bins × 3 beams around it).
+fn is_dark_at(
+    view: &SonarView,
+    found: &Features,
+    p_in_world: &nalgebra::Point3<f64>,
+    fraction: f32,
+) -> bool {
+    let p = view.pose.to_sensor(p_in_world);
+    let image = &view.image;
+    if !view.geometry.contains(&p) || image.data.len() != image.rows * image.cols {
+        return false;
+    }
+    let s = super::geometry::Spherical::from_point(&p);
+    let (row, col) = (
+        view.geometry.row_of_range(s.range_m).round() as isize,
+        view.geometry.col_of_azimuth(s.azimuth_rad).round() as isize,
+    );
+    let (mut sum, mut n) = (0.0f32, 0.0f32);
+    for r in (row - 2..=row + 2).filter(|&r| r >= 0 && (r as usize) < image.rows) {
+        for c in (col - 1..=col + 1).filter(|&c| c >= 0 && (c as usize) < image.cols) {
+            sum += image.get(r as usize, c as usize);
+            n += 1.0;
+        }
+    }
+    n > 0.0 && sum / n < fraction * found.roi_threshold
 }
 
 #[cfg(test)]
@@ -197,6 +268,22 @@ mod tests {
             eprintln!("{n} views, speckled triangle: vertex RMSE {e:.2} mm over 6 seeds");
             assert!(e < limit_mm, "{n} views: RMSE {e:.2} mm");
         }
+    }
+
+    #[test]
+    fn a_point_is_dark_only_inside_the_fan_and_off_the_lit_image() {
+        let (views, truth) = scene(3, None);
+        let v = &views[2];
+        let found =
+            extract_features(&v.image, &v.geometry, &FeatureParams::default()).expect("valid");
+        // A vertex lies on the view's bright triangle; a point 0.2 rad to the side of it inside
+        // the fan lies in the dark; one behind the sonar is outside the fan.
+        assert!(!is_dark_at(v, &found, &truth[0], 0.3));
+        let range_m = Spherical::from_point(&v.pose.to_sensor(&truth[0])).range_m;
+        let beside = Spherical { range_m, azimuth_rad: 0.2, elevation_rad: 0.0 }.to_point();
+        assert!(is_dark_at(v, &found, &v.pose.to_world(&beside), 0.3));
+        let behind = v.pose.to_world(&Point3::new(0.0, -1.0, 0.0));
+        assert!(!is_dark_at(v, &found, &behind, 0.3));
     }
 
     #[test]
