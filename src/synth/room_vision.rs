@@ -839,6 +839,34 @@ pub fn render_stereo_pair(scene: &VisionScene) -> Result<StereoRender, RoomVisio
     Ok(StereoRender { top, bottom, truth })
 }
 
+/// Truth range of every pixel of a `camera.width × camera.height` equirectangular image seen
+/// from the top camera whose pixel ray `d` is the scene direction `scene_from_image · d`, e.g.
+/// the top image resampled into an estimated room frame (then `scene_from_image` is
+/// `camera.rotation() · room_from_camera_estimateᵀ`). The range is the apparent one of
+/// [`VisionTruth::apparent_range_m`] (what a perfect stereo matcher reports), NaN where none.
+/// With `scene_from_image = camera.rotation()` it is that field exactly.
+///
+/// # Errors
+/// As [`render_stereo_pair`].
+pub fn apparent_range_image(
+    scene: &VisionScene,
+    scene_from_image: &Rotation3<f64>,
+) -> Result<Vec<f32>, RoomVisionError> {
+    validate(scene)?;
+    let tracer = Tracer::new(scene);
+    let cam = &scene.camera;
+    let (w, h) = (cam.width, cam.height);
+    let image = Equirect::new(w, h);
+    let top_m = Vector3::from(cam.position_m);
+    Ok((0..w * h)
+        .into_par_iter()
+        .map(|i| {
+            let d = scene_from_image * image.ray((i % w) as f64, (i / w) as f64);
+            tracer.apparent_range(&top_m, &d) as f32
+        })
+        .collect())
+}
+
 type TruthPixel = (f32, f32, Material, HitSurface, bool);
 
 fn render_truth(tracer: &Tracer, top_m: &Vector3<f64>, bottom_m: &Vector3<f64>) -> VisionTruth {
@@ -1026,6 +1054,27 @@ mod tests {
             on_walls += usize::from(matches!(t.surface[i], HitSurface::Room(_)));
         }
         assert!(on_walls > 200);
+    }
+
+    #[test]
+    fn apparent_range_image_follows_the_given_rotation() {
+        let mut s = demo_scene(96, 0.2);
+        s.camera.ypr_deg = [30.0, 3.0, -2.0];
+        let t = render_stereo_pair(&s).expect("renders").truth;
+        let same = apparent_range_image(&s, &t.room_from_camera).expect("ray-casts");
+        let equal = |a: f32, b: f32| a == b || (a.is_nan() && b.is_nan());
+        assert!(same.iter().zip(&t.apparent_range_m).all(|(&a, &b)| equal(a, b)));
+        // The image of the unrotated frame: each pixel's range reaches the surface along the
+        // unrotated ray (room walls give the plane distance).
+        let level = apparent_range_image(&s, &Rotation3::identity()).expect("ray-casts");
+        assert!(!level.iter().zip(&same).all(|(&a, &b)| equal(a, b)));
+        let image = Equirect::new(96, 48);
+        let cam = Vector3::from(s.camera.position_m);
+        // Straight down (bottom row, any column) and straight up meet floor and ceiling.
+        let down = level[47 * 96 + 5] as f64 * image.ray(5.0, 47.0);
+        assert!((cam.z + down.z - s.room.min_m[2]).abs() < 1e-3, "{down}");
+        let up = level[5] as f64 * image.ray(5.0, 0.0);
+        assert!((cam.z + up.z - s.room.max_m[2]).abs() < 1e-3, "{up}");
     }
 
     #[test]

@@ -1,0 +1,378 @@
+//! Vision benchmark (issue 5 point 10), a bench binary: `cargo bench --bench vision`.
+//!
+//! For each width in `VISION_SIZES` (default `2048,3000`; height = width / 2):
+//! 1. renders `examples/room-vision-small` at that size (as `avrecon synth room` does) and runs
+//!    the whole vision stage of a vision-only room job in this process, printing its per-stage
+//!    times (`timings_ms` of the job context);
+//! 2. takes the aligned pair the job's matcher saw (its `aligned_top.png`, `aligned_bottom.png`
+//!    artifacts) and times our matcher on it alone (`stereo::match_vertical`, default
+//!    parameters, the best of `VISION_REPEATS` runs, default 2);
+//! 3. writes the pair transposed (so that its vertical disparity becomes horizontal) and runs
+//!    OpenCV's StereoSGBM on it through `tests/bench/sgbm.py` with the same disparity range
+//!    (rounded up to a multiple of 16); skipped, saying so, when `python3` or `cv2` is missing
+//!    (`pip install opencv-python-headless numpy`);
+//! 4. scores both disparity maps, turned into range by the same `depth::range_map`, against
+//!    the renderer's truth ray-cast along the aligned image's rays
+//!    (`synth::room_vision::apparent_range_image`): over the pixels outside the 5° polar caps,
+//!    the valid fraction, and over each matcher's valid pixels the median and 90th-percentile
+//!    absolute range error and the share within 2 % and 5 % of the true range (a valid pixel
+//!    whose disparity gives no range counts as wrong);
+//! 5. reports Mpixel·disparities per second, `width · height · disparities / seconds`.
+//!
+//! Files go to `VISION_BENCH_DIR` (default `$TMPDIR/avrecon-vision-bench`), one folder per size.
+//! The machine's load is printed (`/proc/loadavg`): this is a wall-clock benchmark.
+//! Not run by CI (which only compiles it).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::Mutex;
+use std::time::Instant;
+
+use avrecon::core::vision::depth::range_map;
+use avrecon::core::vision::equirect::Equirect;
+use avrecon::core::vision::stereo::{
+    DisparityMap, PixelStatus, StereoParams, match_vertical, max_disparity_rows_at,
+};
+use avrecon::jobs::pipeline::{
+    Artifact, InputFile, JobContext, JobInputs, JobSink, PipelineError, Registry,
+};
+use avrecon::synth::room_audio::RoomAudioScene;
+use avrecon::synth::room_vision::apparent_range_image;
+use image::RgbImage;
+use nalgebra::{Matrix3, Rotation3};
+use serde_json::Value;
+
+type BenchResult<T> = Result<T, Box<dyn std::error::Error>>;
+
+const SCENE: &str = "examples/room-vision-small/scene.json";
+
+/// Keeps artifacts in memory.
+#[derive(Default)]
+struct MemorySink {
+    artifacts: Mutex<Vec<Artifact>>,
+}
+
+impl JobSink for MemorySink {
+    fn report(&self, _: &str, _: f64, _: &BTreeMap<String, u64>) -> Result<(), PipelineError> {
+        Ok(())
+    }
+    fn cancelled(&self) -> bool {
+        false
+    }
+    fn store(&self, artifact: Artifact) -> Result<(), PipelineError> {
+        self.artifacts.lock().map_err(|_| PipelineError::Storage("lock".into()))?.push(artifact);
+        Ok(())
+    }
+}
+
+impl MemorySink {
+    fn take(&self, name: &str) -> BenchResult<Vec<u8>> {
+        let artifacts = self.artifacts.lock().map_err(|_| "lock")?;
+        let found = artifacts.iter().find(|a| a.name == name).ok_or(format!("no {name}"))?;
+        Ok(found.data.clone())
+    }
+}
+
+fn env_or(name: &str, default: &str) -> String {
+    std::env::var(name).unwrap_or_else(|_| default.to_owned())
+}
+
+fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+        .unwrap_or_else(|_| "unknown".into())
+}
+
+/// Accuracy of one matcher's range map against the truth.
+struct Score {
+    valid_fraction: f64,
+    valid: usize,
+    median_mm: f64,
+    p90_mm: f64,
+    within_2pct: f64,
+    within_5pct: f64,
+}
+
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+}
+
+/// Scores the pixels outside the polar caps with a known true range.
+fn score(map: &DisparityMap, baseline_m: f64, truth: &[f32]) -> Score {
+    let (w, h) = (map.width, map.height);
+    let range = range_map(map, baseline_m).range_m;
+    let image = Equirect::new(w, h);
+    let crop = StereoParams::default().pole_crop_deg.to_radians();
+    let (mut considered, mut abs, mut rel) = (0usize, Vec::new(), Vec::new());
+    for v in 0..h {
+        let polar = image.polar(v as f64);
+        if polar < crop || polar > std::f64::consts::PI - crop {
+            continue;
+        }
+        for u in 0..w {
+            let i = v * w + u;
+            let t = truth[i] as f64;
+            if !t.is_finite() {
+                continue;
+            }
+            considered += 1;
+            if !map.is_valid(i) {
+                continue;
+            }
+            let e = (range[i] as f64 - t).abs();
+            let e = if e.is_finite() { e } else { f64::INFINITY };
+            abs.push(e);
+            rel.push(e / t);
+        }
+    }
+    abs.sort_by(f64::total_cmp);
+    let share = |limit: f64| rel.iter().filter(|&&r| r <= limit).count() as f64 / rel.len() as f64;
+    Score {
+        valid_fraction: abs.len() as f64 / considered.max(1) as f64,
+        valid: abs.len(),
+        median_mm: 1e3 * quantile(&abs, 0.5),
+        p90_mm: 1e3 * quantile(&abs, 0.9),
+        within_2pct: share(0.02),
+        within_5pct: share(0.05),
+    }
+}
+
+fn transposed(image: &RgbImage) -> RgbImage {
+    RgbImage::from_fn(image.height(), image.width(), |x, y| *image.get_pixel(y, x))
+}
+
+/// The `frame.room_from_camera_rotation` rows of a room result.
+fn room_from_camera(result: &Value) -> BenchResult<Rotation3<f64>> {
+    let rows = &result["frame"]["room_from_camera_rotation"];
+    let at = |r: usize, c: usize| rows[r][c].as_f64().ok_or("no frame rotation in the result");
+    let mut m = Matrix3::zeros();
+    for r in 0..3 {
+        for c in 0..3 {
+            m[(r, c)] = at(r, c)?;
+        }
+    }
+    Ok(Rotation3::from_matrix(&m))
+}
+
+/// SGBM through the Python script: its time and disparity map in our layout, or why not.
+fn run_sgbm(
+    dir: &Path,
+    top: &RgbImage,
+    bottom: &RgbImage,
+    disparities: usize,
+    repeats: usize,
+) -> BenchResult<Result<(Value, DisparityMap), String>> {
+    let (w, h) = (top.width() as usize, top.height() as usize);
+    let (left, right, out) =
+        (dir.join("top_t.png"), dir.join("bottom_t.png"), dir.join("sgbm.i16"));
+    transposed(top).save(&left)?;
+    transposed(bottom).save(&right)?;
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/bench/sgbm.py");
+    let python = env_or("PYTHON", "python3");
+    let output = Command::new(&python)
+        .arg(&script)
+        .args(["--left", &left.to_string_lossy(), "--right", &right.to_string_lossy()])
+        .args(["--num-disparities", &disparities.to_string()])
+        .args(["--repeats", &repeats.to_string(), "--out", &out.to_string_lossy()])
+        .args(std::env::var("SGBM_ARGS").unwrap_or_default().split_whitespace())
+        .output();
+    let output = match output {
+        Ok(o) => o,
+        Err(e) => return Ok(Err(format!("cannot start {python}: {e}"))),
+    };
+    if !output.status.success() {
+        return Ok(Err(String::from_utf8_lossy(&output.stderr).trim().to_owned()));
+    }
+    let info: Value = serde_json::from_slice(&output.stdout)?;
+    let raw = std::fs::read(&out)?;
+    if raw.len() != 2 * w * h {
+        return Err(format!("sgbm.py wrote {} bytes, want {}", raw.len(), 2 * w * h).into());
+    }
+    // Transposed layout: row u (our column), column v (our row).
+    let (mut disparity_rows, mut status) =
+        (vec![f32::NAN; w * h], vec![PixelStatus::LowScore; w * h]);
+    for (j, pair) in raw.chunks_exact(2).enumerate() {
+        let d = i16::from_le_bytes([pair[0], pair[1]]);
+        let (u, v) = (j / h, j % h);
+        if d >= 0 {
+            disparity_rows[v * w + u] = -(d as f32) / 16.0;
+            status[v * w + u] = PixelStatus::Valid;
+        }
+    }
+    let max = info["num_disparities"].as_u64().unwrap_or(0) as usize;
+    let map = DisparityMap {
+        width: w,
+        height: h,
+        disparity_rows,
+        status,
+        confidence: vec![0.0; w * h],
+        score: vec![0.0; w * h],
+        max_disparity_rows: max,
+    };
+    Ok(Ok((info, map)))
+}
+
+/// Candidate disparities our matcher actually evaluates (its per-row range) over the image.
+fn searched_candidates(w: usize, h: usize, baseline_m: f64, p: &StereoParams) -> f64 {
+    let image = Equirect::new(w, h);
+    let crop = p.pole_crop_deg.to_radians();
+    (p.window_radius_v..h - p.window_radius_v)
+        .filter(|&v| {
+            let polar = image.polar(v as f64);
+            polar >= crop && polar <= std::f64::consts::PI - crop
+        })
+        .map(|v| {
+            let k = max_disparity_rows_at(h, v, baseline_m, p.min_range_m).ceil() as usize + 1;
+            let k = k.min(p.max_disparity_rows.unwrap_or(usize::MAX));
+            (k.min(v - p.window_radius_v) + 1) as f64 * w as f64
+        })
+        .sum()
+}
+
+fn print_score(name: &str, seconds: f64, pixels: f64, disparities: usize, s: &Score) {
+    println!(
+        "| {name} | {:.2} s | {disparities} | {:.0} | {:.3} ({}) | {:.1} mm | {:.1} mm | {:.3} | {:.3} |",
+        seconds,
+        pixels * disparities as f64 / seconds / 1e6,
+        s.valid_fraction,
+        s.valid,
+        s.median_mm,
+        s.p90_mm,
+        s.within_2pct,
+        s.within_5pct
+    );
+}
+
+fn bench_size(width: usize, repeats: usize, root: &Path) -> BenchResult<()> {
+    let height = width / 2;
+    let dir = root.join(format!("{width}x{height}"));
+    std::fs::create_dir_all(&dir)?;
+    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join(SCENE))?;
+    let mut scene: RoomAudioScene = serde_json::from_str(&text)?;
+    let vision = scene.vision.as_mut().ok_or("the scene has no vision block")?;
+    (vision.camera.width, vision.camera.height) = (width, height);
+    let baseline_m = vision.camera.baseline_m;
+    println!("\n## {width}×{height} (load average before: {})", load_average());
+
+    let started = Instant::now();
+    let files = avrecon::cli::synth::room_files(&scene)?;
+    println!("render (pair, truth, audio): {:.1} s", started.elapsed().as_secs_f64());
+    let file = |name: &str| -> BenchResult<Vec<u8>> {
+        Ok(files.iter().find(|(n, _)| n == name).ok_or(format!("no {name}"))?.1.clone())
+    };
+    let mut manifest: Value = serde_json::from_slice(&file("manifest.json")?)?;
+    manifest.as_object_mut().ok_or("manifest")?.remove("audio");
+    let input = |part: &str| -> BenchResult<InputFile> {
+        Ok(InputFile {
+            part: part.into(),
+            index: 0,
+            media_type: "image/png".into(),
+            data: file(&format!("{part}.png"))?,
+        })
+    };
+    let inputs = JobInputs { manifest, files: vec![input("top")?, input("bottom")?] };
+
+    // 1. The whole vision stage, as a job runs it.
+    let registry = Registry::shipped();
+    let pipeline = registry.get("room").ok_or("no room pipeline")?;
+    let sink = MemorySink::default();
+    let ctx = JobContext::new(&sink);
+    let started = Instant::now();
+    pipeline.run(&inputs, &ctx).map_err(|e| format!("the job failed: {e}"))?;
+    let wall = started.elapsed().as_secs_f64();
+    let timings = ctx.finish_timings();
+    let result: Value = serde_json::from_slice(&sink.take("result.json")?)?;
+    std::fs::write(dir.join("result.json"), serde_json::to_vec_pretty(&result)?)?;
+    println!("whole vision stage: {wall:.2} s wall; stage times (ms):");
+    println!("| {} | total |", timings.keys().cloned().collect::<Vec<_>>().join(" | "));
+    println!("|{}---|", "---|".repeat(timings.len()));
+    let values: Vec<String> = timings.values().map(|t| t.to_string()).collect();
+    println!("| {} | {} |", values.join(" | "), timings.values().sum::<u64>());
+
+    // 2. The pair the matcher saw, and the truth along its rays.
+    let decode = |name: &str| -> BenchResult<RgbImage> {
+        Ok(image::load_from_memory(&sink.take(name)?)?.to_rgb8())
+    };
+    let (top, bottom) = (decode("aligned_top.png")?, decode("aligned_bottom.png")?);
+    let vision_scene = scene.vision_scene().ok_or("no vision scene")?;
+    let scene_from_image = vision_scene.camera.rotation() * room_from_camera(&result)?.inverse();
+    let truth = apparent_range_image(&vision_scene, &scene_from_image)?;
+
+    let params = StereoParams::default();
+    let mut ours_s = f64::INFINITY;
+    let mut ours = None;
+    for _ in 0..repeats.max(1) {
+        let started = Instant::now();
+        let map = match_vertical(&top, &bottom, baseline_m, &params)?;
+        ours_s = ours_s.min(started.elapsed().as_secs_f64());
+        ours = Some(map);
+    }
+    let ours = ours.ok_or("no run")?;
+    let disparities = ours.max_disparity_rows + 1;
+    let pixels = (width * height) as f64;
+    let searched = searched_candidates(width, height, baseline_m, &params);
+
+    // 3. SGBM on the same pair, transposed.
+    let sgbm = run_sgbm(&dir, &top, &bottom, disparities, repeats)?;
+
+    // 4.–5. The table.
+    println!("\nmatchers on the aligned pair (load average after: {}):", load_average());
+    println!(
+        "| matcher | time | disparities | Mpx·disp/s | valid fraction (pixels) | median error | p90 error | within 2 % | within 5 % |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|");
+    print_score("ours (ZNCC WTA)", ours_s, pixels, disparities, &score(&ours, baseline_m, &truth));
+    match sgbm {
+        Ok((info, map)) => {
+            let seconds = info["seconds"].as_f64().unwrap_or(f64::NAN);
+            let name = format!(
+                "OpenCV {} StereoSGBM ({}, block {})",
+                info["opencv"].as_str().unwrap_or("?"),
+                info["mode"].as_str().unwrap_or("?"),
+                info["block_size"]
+            );
+            print_score(
+                &name,
+                seconds,
+                pixels,
+                map.max_disparity_rows,
+                &score(&map, baseline_m, &truth),
+            );
+            println!(
+                "\nours / SGBM time: {:.2}; ours searched {:.0} % of width·height·disparities \
+                 (per-row range, polar caps skipped)",
+                ours_s / seconds,
+                100.0 * searched / (pixels * disparities as f64)
+            );
+        }
+        Err(why) => println!("| OpenCV StereoSGBM | skipped: {why} |"),
+    }
+    Ok(())
+}
+
+fn main() -> BenchResult<()> {
+    let sizes: Vec<usize> = env_or("VISION_SIZES", "2048,3000")
+        .split(',')
+        .map(|s| s.trim().parse())
+        .collect::<Result<_, _>>()?;
+    let repeats: usize = env_or("VISION_REPEATS", "2").parse()?;
+    let root = std::env::var_os("VISION_BENCH_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| std::env::temp_dir().join("avrecon-vision-bench"));
+    println!(
+        "# vision benchmark: {SCENE}, {} threads, {} CPUs",
+        rayon::current_num_threads(),
+        std::thread::available_parallelism().map_or(0, |n| n.get())
+    );
+    for width in sizes {
+        if width % 2 != 0 {
+            return Err(format!("width {width} must be even").into());
+        }
+        bench_size(width, repeats, &root)?;
+    }
+    Ok(())
+}
