@@ -38,9 +38,9 @@ use avrecon::jobs::pipeline::{
     Artifact, InputFile, JobContext, JobInputs, JobSink, PipelineError, Registry,
 };
 use avrecon::synth::room_audio::RoomAudioScene;
-use avrecon::synth::room_vision::apparent_range_image;
+use avrecon::synth::room_vision::{Material, SideMaterials, apparent_range_image};
 use image::RgbImage;
-use nalgebra::{Matrix3, Rotation3};
+use nalgebra::{Matrix3, Rotation3, Vector3};
 use serde_json::Value;
 
 type BenchResult<T> = Result<T, Box<dyn std::error::Error>>;
@@ -247,16 +247,153 @@ fn print_score(name: &str, seconds: f64, pixels: f64, disparities: usize, s: &Sc
     );
 }
 
-fn bench_size(width: usize, repeats: usize, root: &Path) -> BenchResult<()> {
-    let height = width / 2;
-    let dir = root.join(format!("{width}x{height}"));
-    std::fs::create_dir_all(&dir)?;
+/// The example scene at `width`, as `variant`: `scene` as it is (rig yawed 20°, pitched 2°,
+/// rolled −1°), `level` with pitch and roll zeroed (the aligned pair is then truly rectified,
+/// so the matchers' errors are their own), `materials` level with the +y wall featureless and
+/// the cabinet glass (for the label and material rules).
+fn variant_scene(width: usize, variant: &str) -> BenchResult<RoomAudioScene> {
     let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join(SCENE))?;
     let mut scene: RoomAudioScene = serde_json::from_str(&text)?;
     let vision = scene.vision.as_mut().ok_or("the scene has no vision block")?;
-    (vision.camera.width, vision.camera.height) = (width, height);
-    let baseline_m = vision.camera.baseline_m;
-    println!("\n## {width}×{height} (load average before: {})", load_average());
+    (vision.camera.width, vision.camera.height) = (width, width / 2);
+    match variant {
+        "scene" => {}
+        "level" | "materials" => {
+            vision.camera.ypr_deg[1] = 0.0;
+            vision.camera.ypr_deg[2] = 0.0;
+        }
+        other => return Err(format!("unknown variant {other:?}").into()),
+    }
+    if variant == "materials" {
+        let mut materials =
+            scene.room.materials.unwrap_or(SideMaterials::uniform(Material::Textured));
+        materials.pos_y = Material::Featureless;
+        scene.room.materials = Some(materials);
+        for b in scene.boxes.iter_mut().filter(|b| b.label.as_deref() == Some("cabinet")) {
+            b.material = Some(Material::Glass);
+        }
+    }
+    Ok(scene)
+}
+
+/// The scene side `(axis, +1/−1)` a side of the job's room frame looks at.
+fn scene_side(scene_from_room: &Rotation3<f64>, name: &str) -> BenchResult<(usize, f64)> {
+    let sign = if name.starts_with('-') { -1.0 } else { 1.0 };
+    let axis = ["x", "y", "z"].iter().position(|a| name.ends_with(a)).ok_or("side name")?;
+    let mut e = Vector3::zeros();
+    e[axis] = sign;
+    let d = scene_from_room * e;
+    let a = d.iamax();
+    Ok((a, d[a].signum()))
+}
+
+fn side_material(m: &SideMaterials, (axis, sign): (usize, f64)) -> Material {
+    match (axis, sign > 0.0) {
+        (0, false) => m.neg_x,
+        (0, true) => m.pos_x,
+        (1, false) => m.neg_y,
+        (1, true) => m.pos_y,
+        (2, false) => m.neg_z,
+        _ => m.pos_z,
+    }
+}
+
+/// The material attribute the rules should give a truth material (`None`: not one they can
+/// tell, e.g. glass and mirror, reported but not counted).
+fn expected_attribute(m: Material) -> Option<&'static str> {
+    match m {
+        Material::Textured => Some("textured"),
+        Material::Featureless => Some("flat"),
+        _ => None,
+    }
+}
+
+/// Issue 5 point 6: how often the label and material rules are right on this render. Prints
+/// one line per judged face and the counts; returns (right, judged) for labels and materials.
+fn label_report(
+    result: &Value,
+    scene: &RoomAudioScene,
+    scene_from_room: &Rotation3<f64>,
+) -> BenchResult<[(usize, usize); 2]> {
+    let materials = scene.room.materials.unwrap_or(SideMaterials::uniform(Material::Textured));
+    let (mut labels, mut attributes) = ((0, 0), (0, 0));
+    let judge = |counts: &mut (usize, usize), right: bool| {
+        counts.0 += usize::from(right);
+        counts.1 += 1;
+    };
+    let names = |v: &Value| -> Vec<String> {
+        v.as_array()
+            .map(|a| a.iter().filter_map(|m| m.as_str().map(str::to_owned)).collect())
+            .unwrap_or_default()
+    };
+    println!("\nlabels and materials (truth → rules):");
+    let planes = result["planes"].as_array().cloned().unwrap_or_default();
+    for p in planes.iter().filter(|p| p["role"] == "boundary") {
+        let name = p["boundary"].as_str().ok_or("boundary name")?;
+        let side = scene_side(scene_from_room, name)?;
+        let want = match side {
+            (2, s) if s < 0.0 => "floor",
+            (2, _) => "ceiling",
+            _ => "wall",
+        };
+        let got = p["label"].as_str().unwrap_or("?");
+        judge(&mut labels, got == want);
+        let truth = side_material(&materials, side);
+        let got_m = names(&p["materials"]);
+        let verdict = match expected_attribute(truth) {
+            Some(a) => {
+                judge(&mut attributes, got_m.iter().any(|g| g == a));
+                if got_m.iter().any(|g| g == a) { "right" } else { "wrong" }
+            }
+            None => "not judged",
+        };
+        println!("- boundary plane {name}: {want} → {got}; {truth:?} → {got_m:?} ({verdict})");
+    }
+    let cuboids = result["cuboids"].as_array().cloned().unwrap_or_default();
+    let truth_boxes = result["evaluation"]["cuboids"].as_array().cloned().unwrap_or_default();
+    for (b, spec) in truth_boxes.iter().zip(&scene.boxes) {
+        let want = b["label"].as_str().unwrap_or("?");
+        let iou = b["iou"].as_f64().unwrap_or(0.0);
+        let found = b["cuboid"]
+            .as_u64()
+            .filter(|_| iou >= 0.3)
+            .and_then(|id| cuboids.iter().find(|c| c["id"].as_u64() == Some(id)));
+        let got = found.and_then(|c| c["label"].as_str()).unwrap_or("not found");
+        judge(&mut labels, got == want);
+        let truth = spec.material.unwrap_or(Material::Textured);
+        let got_m = found.map(|c| names(&c["materials"])).unwrap_or_default();
+        let verdict = match (expected_attribute(truth), found) {
+            (Some(a), Some(_)) => {
+                let right = got_m.iter().any(|g| g == a);
+                judge(&mut attributes, right);
+                if right { "right" } else { "wrong" }
+            }
+            (Some(_), None) => {
+                judge(&mut attributes, false);
+                "not found"
+            }
+            (None, _) => "not judged",
+        };
+        println!("- box {want} (IoU {iou:.2}): {want} → {got}; {truth:?} → {got_m:?} ({verdict})");
+    }
+    println!(
+        "labels right: {} of {}; material attributes right: {} of {}",
+        labels.0, labels.1, attributes.0, attributes.1
+    );
+    Ok([labels, attributes])
+}
+
+fn bench_size(width: usize, variant: &str, repeats: usize, root: &Path) -> BenchResult<()> {
+    let height = width / 2;
+    let dir = root.join(format!("{width}x{height}-{variant}"));
+    std::fs::create_dir_all(&dir)?;
+    let scene = variant_scene(width, variant)?;
+    let baseline_m = scene.vision.as_ref().ok_or("no vision")?.camera.baseline_m;
+    println!(
+        "\n## {width}×{height}, {variant} (ypr {:?}°; load average before: {})",
+        scene.vision.as_ref().ok_or("no vision")?.camera.ypr_deg,
+        load_average()
+    );
 
     let started = Instant::now();
     let files = avrecon::cli::synth::room_files(&scene)?;
@@ -351,6 +488,7 @@ fn bench_size(width: usize, repeats: usize, root: &Path) -> BenchResult<()> {
         }
         Err(why) => println!("| OpenCV StereoSGBM | skipped: {why} |"),
     }
+    label_report(&result, &scene, &scene_from_image)?;
     Ok(())
 }
 
@@ -372,7 +510,9 @@ fn main() -> BenchResult<()> {
         if width % 2 != 0 {
             return Err(format!("width {width} must be even").into());
         }
-        bench_size(width, repeats, &root)?;
+        for variant in env_or("VISION_VARIANTS", "scene,level,materials").split(',') {
+            bench_size(width, variant.trim(), repeats, &root)?;
+        }
     }
     Ok(())
 }
