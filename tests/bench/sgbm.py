@@ -9,7 +9,8 @@ transposed: a top pixel in row v matched in bottom row v - k becomes a left pixe
 matched in right column v - k, i.e. SGBM disparity k >= 0. Both are read as 8-bit grey.
 
 Writes the raw SGBM output (int16, 16 x disparity, row-major, the transposed layout) to --out
-and prints one JSON line: the best compute() time over --repeats runs and the parameters.
+and prints one JSON line: the best compute() time over --repeats runs (wall and CPU of all
+threads) and the parameters.
 """
 
 import argparse
@@ -64,15 +65,18 @@ def main() -> int:
         preFilterCap=63,
         mode=mode,
     )
-    best = float("inf")
+    best, best_cpu = float("inf"), float("nan")
     disparity = None
     for _ in range(max(1, a.repeats)):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         disparity = sgbm.compute(left, right)
-        best = min(best, time.perf_counter() - t0)
+        t, c = time.perf_counter() - t0, time.process_time() - c0
+        if t < best:
+            best, best_cpu = t, c
     np.ascontiguousarray(disparity, dtype="<i2").tofile(a.out)
     print(json.dumps({
         "seconds": best,
+        "cpu_seconds": best_cpu,
         "width": int(left.shape[1]),
         "height": int(left.shape[0]),
         "num_disparities": nd,

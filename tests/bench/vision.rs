@@ -158,26 +158,22 @@ fn room_from_camera(result: &Value) -> BenchResult<Rotation3<f64>> {
     Ok(Rotation3::from_matrix(&m))
 }
 
-/// SGBM through the Python script: its time and disparity map in our layout, or why not.
+/// SGBM through the Python script on `top_t.png`, `bottom_t.png` in `dir` (one timed
+/// compute): its info and disparity map in our layout, or why not.
 fn run_sgbm(
     dir: &Path,
-    top: &RgbImage,
-    bottom: &RgbImage,
+    (w, h): (usize, usize),
     disparities: usize,
-    repeats: usize,
 ) -> BenchResult<Result<(Value, DisparityMap), String>> {
-    let (w, h) = (top.width() as usize, top.height() as usize);
     let (left, right, out) =
         (dir.join("top_t.png"), dir.join("bottom_t.png"), dir.join("sgbm.i16"));
-    transposed(top).save(&left)?;
-    transposed(bottom).save(&right)?;
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/bench/sgbm.py");
     let python = env_or("PYTHON", "python3");
     let output = Command::new(&python)
         .arg(&script)
         .args(["--left", &left.to_string_lossy(), "--right", &right.to_string_lossy()])
         .args(["--num-disparities", &disparities.to_string()])
-        .args(["--repeats", &repeats.to_string(), "--out", &out.to_string_lossy()])
+        .args(["--repeats", "1", "--out", &out.to_string_lossy()])
         .args(std::env::var("SGBM_ARGS").unwrap_or_default().split_whitespace())
         .output();
     let output = match output {
@@ -216,6 +212,14 @@ fn run_sgbm(
     Ok(Ok((info, map)))
 }
 
+/// CPU seconds (user + system, all threads) this process has used so far (Linux, 10 ms steps).
+fn cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let fields: Vec<&str> = stat.rsplit(')').next().unwrap_or("").split_whitespace().collect();
+    let ticks = |i: usize| fields.get(i).and_then(|f| f.parse::<f64>().ok()).unwrap_or(f64::NAN);
+    (ticks(11) + ticks(12)) / 100.0
+}
+
 /// Candidate disparities our matcher actually evaluates (its per-row range) over the image.
 fn searched_candidates(w: usize, h: usize, baseline_m: f64, p: &StereoParams) -> f64 {
     let image = Equirect::new(w, h);
@@ -233,10 +237,11 @@ fn searched_candidates(w: usize, h: usize, baseline_m: f64, p: &StereoParams) ->
         .sum()
 }
 
-fn print_score(name: &str, seconds: f64, pixels: f64, disparities: usize, s: &Score) {
+fn print_score(name: &str, (seconds, cpu): (f64, f64), pixels: f64, disparities: usize, s: &Score) {
     println!(
-        "| {name} | {:.2} s | {disparities} | {:.0} | {:.3} ({}) | {:.1} mm | {:.1} mm | {:.3} | {:.3} |",
+        "| {name} | {:.2} s ({:.2} CPU-s) | {disparities} | {:.0} | {:.3} ({}) | {:.1} mm | {:.1} mm | {:.3} | {:.3} |",
         seconds,
+        cpu,
         pixels * disparities as f64 / seconds / 1e6,
         s.valid_fraction,
         s.valid,
@@ -383,20 +388,36 @@ fn label_report(
     Ok([labels, attributes])
 }
 
-fn bench_size(width: usize, variant: &str, repeats: usize, root: &Path) -> BenchResult<()> {
-    let height = width / 2;
-    let dir = root.join(format!("{width}x{height}-{variant}"));
-    std::fs::create_dir_all(&dir)?;
-    let scene = variant_scene(width, variant)?;
-    let baseline_m = scene.vision.as_ref().ok_or("no vision")?.camera.baseline_m;
-    println!(
-        "\n## {width}×{height}, {variant} (ypr {:?}°; load average before: {})",
-        scene.vision.as_ref().ok_or("no vision")?.camera.ypr_deg,
-        load_average()
-    );
+/// The aligned pair of one render, the truth along its rays and (when the job ran) the result.
+struct Pair {
+    top: RgbImage,
+    bottom: RgbImage,
+    truth: Vec<f32>,
+    result: Option<Value>,
+    scene_from_image: Rotation3<f64>,
+}
 
+/// Renders the variant, runs the whole vision stage and prints its stage times; with
+/// `VISION_REUSE=1` loads the pair and truth a previous run left in `dir` instead.
+fn prepare(scene: &RoomAudioScene, dir: &Path) -> BenchResult<Pair> {
+    let (top_png, bottom_png, truth_f32) =
+        (dir.join("aligned_top.png"), dir.join("aligned_bottom.png"), dir.join("truth.f32"));
+    if std::env::var("VISION_REUSE").is_ok_and(|v| v == "1") && truth_f32.exists() {
+        println!("(reusing the pair and truth in {})", dir.display());
+        let truth = std::fs::read(&truth_f32)?
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
+        return Ok(Pair {
+            top: image::open(&top_png)?.to_rgb8(),
+            bottom: image::open(&bottom_png)?.to_rgb8(),
+            truth,
+            result: None,
+            scene_from_image: Rotation3::identity(),
+        });
+    }
     let started = Instant::now();
-    let files = avrecon::cli::synth::room_files(&scene)?;
+    let files = avrecon::cli::synth::room_files(scene)?;
     println!("render (pair, truth, audio): {:.1} s", started.elapsed().as_secs_f64());
     let file = |name: &str| -> BenchResult<Vec<u8>> {
         Ok(files.iter().find(|(n, _)| n == name).ok_or(format!("no {name}"))?.1.clone())
@@ -413,82 +434,124 @@ fn bench_size(width: usize, variant: &str, repeats: usize, root: &Path) -> Bench
     };
     let inputs = JobInputs { manifest, files: vec![input("top")?, input("bottom")?] };
 
-    // 1. The whole vision stage, as a job runs it.
+    // The whole vision stage, as a job runs it.
     let registry = Registry::shipped();
     let pipeline = registry.get("room").ok_or("no room pipeline")?;
     let sink = MemorySink::default();
     let ctx = JobContext::new(&sink);
-    let started = Instant::now();
+    let (started, cpu) = (Instant::now(), cpu_seconds());
     pipeline.run(&inputs, &ctx).map_err(|e| format!("the job failed: {e}"))?;
-    let wall = started.elapsed().as_secs_f64();
+    let (wall, cpu) = (started.elapsed().as_secs_f64(), cpu_seconds() - cpu);
     let timings = ctx.finish_timings();
     let result: Value = serde_json::from_slice(&sink.take("result.json")?)?;
     std::fs::write(dir.join("result.json"), serde_json::to_vec_pretty(&result)?)?;
-    println!("whole vision stage: {wall:.2} s wall; stage times (ms):");
+    println!("whole vision stage: {wall:.2} s wall, {cpu:.2} CPU-s; stage times (ms):");
     println!("| {} | total |", timings.keys().cloned().collect::<Vec<_>>().join(" | "));
     println!("|{}---|", "---|".repeat(timings.len()));
     let values: Vec<String> = timings.values().map(|t| t.to_string()).collect();
     println!("| {} | {} |", values.join(" | "), timings.values().sum::<u64>());
 
-    // 2. The pair the matcher saw, and the truth along its rays.
-    let decode = |name: &str| -> BenchResult<RgbImage> {
-        Ok(image::load_from_memory(&sink.take(name)?)?.to_rgb8())
-    };
-    let (top, bottom) = (decode("aligned_top.png")?, decode("aligned_bottom.png")?);
+    // The pair the matcher saw, and the truth along its rays.
+    let (top, bottom) = (sink.take("aligned_top.png")?, sink.take("aligned_bottom.png")?);
+    std::fs::write(&top_png, &top)?;
+    std::fs::write(&bottom_png, &bottom)?;
     let vision_scene = scene.vision_scene().ok_or("no vision scene")?;
     let scene_from_image = vision_scene.camera.rotation() * room_from_camera(&result)?.inverse();
     let truth = apparent_range_image(&vision_scene, &scene_from_image)?;
+    let bytes: Vec<u8> = truth.iter().flat_map(|t| t.to_le_bytes()).collect();
+    std::fs::write(&truth_f32, bytes)?;
+    Ok(Pair {
+        top: image::load_from_memory(&top)?.to_rgb8(),
+        bottom: image::load_from_memory(&bottom)?.to_rgb8(),
+        truth,
+        result: Some(result),
+        scene_from_image,
+    })
+}
 
-    let params = StereoParams::default();
-    let mut ours_s = f64::INFINITY;
-    let mut ours = None;
+fn bench_size(width: usize, variant: &str, repeats: usize, root: &Path) -> BenchResult<()> {
+    let height = width / 2;
+    let dir = root.join(format!("{width}x{height}-{variant}"));
+    std::fs::create_dir_all(&dir)?;
+    let scene = variant_scene(width, variant)?;
+    let baseline_m = scene.vision.as_ref().ok_or("no vision")?.camera.baseline_m;
+    println!(
+        "\n## {width}×{height}, {variant} (ypr {:?}°; load average before: {})",
+        scene.vision.as_ref().ok_or("no vision")?.camera.ypr_deg,
+        load_average()
+    );
+    let pair = prepare(&scene, &dir)?;
+    let (top, bottom) = (&pair.top, &pair.bottom);
+    transposed(top).save(dir.join("top_t.png"))?;
+    transposed(bottom).save(dir.join("bottom_t.png"))?;
+
+    // Our matcher and SGBM alternately, so that both see the same load; the best wall time of
+    // each, with the CPU time of that run.
+    let params: StereoParams = match std::env::var("STEREO_PARAMS") {
+        Ok(json) => serde_json::from_str(&json)?,
+        Err(_) => StereoParams::default(),
+    };
+    let (mut ours, mut ours_time) = (None, (f64::INFINITY, f64::NAN));
+    let (mut sgbm, mut sgbm_time) = (None, (f64::INFINITY, f64::NAN));
+    let mut sgbm_skipped = None;
     for _ in 0..repeats.max(1) {
-        let started = Instant::now();
-        let map = match_vertical(&top, &bottom, baseline_m, &params)?;
-        ours_s = ours_s.min(started.elapsed().as_secs_f64());
+        let (started, cpu) = (Instant::now(), cpu_seconds());
+        let map = match_vertical(top, bottom, baseline_m, &params)?;
+        let t = (started.elapsed().as_secs_f64(), cpu_seconds() - cpu);
+        let disparities = map.max_disparity_rows + 1;
+        if t.0 < ours_time.0 {
+            ours_time = t;
+        }
         ours = Some(map);
+        if sgbm_skipped.is_some() {
+            continue;
+        }
+        match run_sgbm(&dir, (width, height), disparities)? {
+            Ok((info, map)) => {
+                let seconds = info["seconds"].as_f64().unwrap_or(f64::NAN);
+                if seconds < sgbm_time.0 {
+                    sgbm_time = (seconds, info["cpu_seconds"].as_f64().unwrap_or(f64::NAN));
+                }
+                sgbm = Some((info, map));
+            }
+            Err(why) => sgbm_skipped = Some(why),
+        }
     }
     let ours = ours.ok_or("no run")?;
     let disparities = ours.max_disparity_rows + 1;
     let pixels = (width * height) as f64;
     let searched = searched_candidates(width, height, baseline_m, &params);
 
-    // 3. SGBM on the same pair, transposed.
-    let sgbm = run_sgbm(&dir, &top, &bottom, disparities, repeats)?;
-
-    // 4.–5. The table.
     println!("\nmatchers on the aligned pair (load average after: {}):", load_average());
     println!(
         "| matcher | time | disparities | Mpx·disp/s | valid fraction (pixels) | median error | p90 error | within 2 % | within 5 % |"
     );
     println!("|---|---|---|---|---|---|---|---|---|");
-    print_score("ours (ZNCC WTA)", ours_s, pixels, disparities, &score(&ours, baseline_m, &truth));
-    match sgbm {
-        Ok((info, map)) => {
-            let seconds = info["seconds"].as_f64().unwrap_or(f64::NAN);
+    let ours_score = score(&ours, baseline_m, &pair.truth);
+    print_score("ours (ZNCC WTA)", ours_time, pixels, disparities, &ours_score);
+    match (sgbm, sgbm_skipped) {
+        (Some((info, map)), _) => {
             let name = format!(
                 "OpenCV {} StereoSGBM ({}, block {})",
                 info["opencv"].as_str().unwrap_or("?"),
                 info["mode"].as_str().unwrap_or("?"),
                 info["block_size"]
             );
-            print_score(
-                &name,
-                seconds,
-                pixels,
-                map.max_disparity_rows,
-                &score(&map, baseline_m, &truth),
-            );
+            let sgbm_score = score(&map, baseline_m, &pair.truth);
+            print_score(&name, sgbm_time, pixels, map.max_disparity_rows, &sgbm_score);
             println!(
-                "\nours / SGBM time: {:.2}; ours searched {:.0} % of width·height·disparities \
-                 (per-row range, polar caps skipped)",
-                ours_s / seconds,
+                "\nours / SGBM wall time: {:.2}, CPU time: {:.2}; ours searched {:.0} % of \
+                 width·height·disparities (per-row range, polar caps skipped)",
+                ours_time.0 / sgbm_time.0,
+                ours_time.1 / sgbm_time.1,
                 100.0 * searched / (pixels * disparities as f64)
             );
         }
-        Err(why) => println!("| OpenCV StereoSGBM | skipped: {why} |"),
+        (None, why) => println!("| OpenCV StereoSGBM | skipped: {} |", why.unwrap_or_default()),
     }
-    label_report(&result, &scene, &scene_from_image)?;
+    if let Some(result) = &pair.result {
+        label_report(result, &scene, &pair.scene_from_image)?;
+    }
     Ok(())
 }
 

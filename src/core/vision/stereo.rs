@@ -376,11 +376,105 @@ pub(crate) struct Raw {
 struct TileMatch {
     u0: usize,
     tw: usize,
-    tracks: Vec<Track>,
-    bottoms: Vec<(f32, i32)>,
+    tracks: Tracks,
+    bottoms: Bottoms,
 }
 
-/// Per-pixel streaming state of the winner-take-all search.
+/// The [`Track`]s of a tile as a structure of arrays, so that a row of them updates with
+/// per-lane selects instead of branches ([`Tracks::push_row`]).
+struct Tracks {
+    best: Vec<f32>,
+    best_k: Vec<i32>,
+    left: Vec<f32>,
+    right: Vec<f32>,
+    second: Vec<f32>,
+    prev: Vec<f32>,
+}
+
+/// The bottom pixels' best ZNCC and its disparity, as a structure of arrays.
+struct Bottoms {
+    best: Vec<f32>,
+    best_k: Vec<i32>,
+}
+
+/// `max` for numbers known not to be NaN (one instruction, no NaN handling).
+#[inline]
+fn max_no_nan(a: f32, b: f32) -> f32 {
+    if a > b { a } else { b }
+}
+
+impl Tracks {
+    fn new(n: usize) -> Self {
+        Self {
+            best: vec![NONE; n],
+            best_k: vec![-1; n],
+            left: vec![NONE; n],
+            right: vec![NONE; n],
+            second: vec![NONE; n],
+            prev: vec![NONE; n],
+        }
+    }
+
+    /// [`Track::push`] of disparity `k` for the tracks `start..start + z.len()`, the ZNCCs in
+    /// `z` (never NaN), without branches: each lane takes what the branch it would have taken
+    /// computes.
+    #[inline]
+    fn push_row(&mut self, start: usize, k: i32, z: &[f32]) {
+        let n = z.len();
+        let end = start + n;
+        let best = &mut self.best[start..end];
+        let best_k = &mut self.best_k[start..end];
+        let left = &mut self.left[start..end];
+        let right = &mut self.right[start..end];
+        let second = &mut self.second[start..end];
+        let prev = &mut self.prev[start..end];
+        for x in 0..n {
+            let (zx, b, bk, s) = (z[x], best[x], best_k[x], second[x]);
+            let better = zx > b;
+            let next = k == bk + 1;
+            // A new winner: the old one joins `second` unless adjacent to k, when its own left
+            // neighbour (k − 2) does (with no old winner, b = left = −∞ and nothing changes).
+            let joining = if bk + 1 < k { b } else { left[x] };
+            second[x] = if better {
+                max_no_nan(s, joining)
+            } else if next {
+                s
+            } else {
+                max_no_nan(s, zx)
+            };
+            right[x] = if better {
+                NONE
+            } else if next {
+                zx
+            } else {
+                right[x]
+            };
+            left[x] = if better { prev[x] } else { left[x] };
+            best[x] = if better { zx } else { b };
+            best_k[x] = if better { k } else { bk };
+            prev[x] = zx;
+        }
+    }
+}
+
+impl Bottoms {
+    /// The bottom pixels `start..start + z.len()` take disparity `k` where `z` beats their best.
+    #[inline]
+    fn push_row(&mut self, start: usize, k: i32, z: &[f32]) {
+        let n = z.len();
+        let best = &mut self.best[start..start + n];
+        let best_k = &mut self.best_k[start..start + n];
+        for x in 0..n {
+            let better = z[x] > best[x];
+            best[x] = if better { z[x] } else { best[x] };
+            best_k[x] = if better { k } else { best_k[x] };
+        }
+    }
+}
+
+/// Per-pixel streaming state of the winner-take-all search, one pixel at a time: the reference
+/// that [`Tracks::push_row`] (what the search runs) is tested against.
+#[cfg(test)]
 #[derive(Clone, Copy)]
 struct Track {
     best: f32,
@@ -393,6 +487,7 @@ struct Track {
 
 const NONE: f32 = f32::NEG_INFINITY;
 
+#[cfg(test)]
 impl Track {
     const EMPTY: Track =
         Track { best: NONE, best_k: -1, left: NONE, right: NONE, second: NONE, prev: NONE };
@@ -426,24 +521,39 @@ impl Track {
 /// A refinement step smaller than this (rows) ends the iterations early.
 const REFINE_CONVERGED_ROWS: f32 = 0.02;
 
-/// Add one window row to the refinement's sums of `b`, `g`, `t·g`, `b·g`, `g²`, where
+/// Per-column partial sums of the refinement: `b`, `g`, `t·g`, `b·g`, `g²` (see
+/// [`accumulate_row`]) for each of the up to 31 columns of a window.
+type Lanes = [[f32; 31]; 5];
+
+/// Add one window row to the refinement's per-column sums of `b`, `g`, `t·g`, `b·g`, `g²`, where
 /// `b = p0 + (p1 − p0) f` is the bottom row interpolated at fraction `f` and
-/// `g = (t' + g0 + (g1 − g0) f) / 2` the mean of both images' vertical gradients.
-fn accumulate_row(acc: &mut [f32; 5], f: f32, [t, tg, p0, p1, g0, g1]: [&[f32]; 6]) {
-    let rows = t.iter().zip(tg).zip(p0).zip(p1).zip(g0).zip(g1);
-    for (((((&t, &tg), &p0), &p1), &g0), &g1) in rows {
-        let bv = p0 + (p1 - p0) * f;
-        let g = 0.5 * (tg + g0 + (g1 - g0) * f);
-        acc[0] += bv;
-        acc[1] += g;
-        acc[2] += t * g;
-        acc[3] += bv * g;
-        acc[4] += g * g;
+/// `g = (t' + g0 + (g1 − g0) f) / 2` the mean of both images' vertical gradients. Columns are
+/// independent lanes (no loop-carried sum), so the loop vectorises; [`lane_sums`] totals them.
+fn accumulate_row(acc: &mut Lanes, f: f32, [t, tg, p0, p1, g0, g1]: [&[f32]; 6]) {
+    let n = t.len();
+    let (tg, p0, p1, g0, g1) = (&tg[..n], &p0[..n], &p1[..n], &g0[..n], &g1[..n]);
+    let [a0, a1, a2, a3, a4] = acc;
+    let (a0, a1, a2, a3, a4) =
+        (&mut a0[..n], &mut a1[..n], &mut a2[..n], &mut a3[..n], &mut a4[..n]);
+    for x in 0..n {
+        let bv = p0[x] + (p1[x] - p0[x]) * f;
+        let g = 0.5 * (tg[x] + g0[x] + (g1[x] - g0[x]) * f);
+        a0[x] += bv;
+        a1[x] += g;
+        a2[x] += t[x] * g;
+        a3[x] += bv * g;
+        a4[x] += g * g;
     }
+}
+
+/// The five totals of the first `n` lanes.
+fn lane_sums(acc: &Lanes, n: usize) -> [f32; 5] {
+    acc.map(|lane| lane[..n].iter().sum())
 }
 
 /// The `2·rw + 1` values of row `row` of a `width`-wide plane centred on column `u`: a slice of
 /// the plane, or — where the window wraps around azimuth — a copy in `buf`.
+#[inline]
 fn window_row<'p>(
     plane: &'p [f32],
     (row, u, width): (usize, usize, usize),
@@ -566,15 +676,13 @@ impl<'a> Prepared<'a> {
         };
         for TileMatch { u0, tw, tracks, bottoms } in tiles {
             for v in 0..h {
-                for x in 0..tw {
-                    let (i, t) = (v * w + u0 + x, tracks[v * tw + x]);
-                    raw.best_k[i] = t.best_k;
-                    raw.best[i] = t.best;
-                    raw.left[i] = t.left;
-                    raw.right[i] = t.right;
-                    raw.second[i] = t.second;
-                    raw.bottom_best_k[i] = bottoms[v * tw + x].1;
-                }
+                let (dst, src) = (v * w + u0..v * w + u0 + tw, v * tw..(v + 1) * tw);
+                raw.best_k[dst.clone()].copy_from_slice(&tracks.best_k[src.clone()]);
+                raw.best[dst.clone()].copy_from_slice(&tracks.best[src.clone()]);
+                raw.left[dst.clone()].copy_from_slice(&tracks.left[src.clone()]);
+                raw.right[dst.clone()].copy_from_slice(&tracks.right[src.clone()]);
+                raw.second[dst.clone()].copy_from_slice(&tracks.second[src.clone()]);
+                raw.bottom_best_k[dst].copy_from_slice(&bottoms.best_k[src]);
             }
         }
         raw
@@ -582,7 +690,7 @@ impl<'a> Prepared<'a> {
 
     /// One tile of `tw` columns starting at `u0`: the top pixels' tracks and the bottom pixels'
     /// best `(zncc, k)`, both `h × tw`.
-    fn match_tile(&self, u0: usize, tw: usize) -> (Vec<Track>, Vec<(f32, i32)>) {
+    fn match_tile(&self, u0: usize, tw: usize) -> (Tracks, Bottoms) {
         let (w, h) = (self.width, self.height);
         let (rw, rh) = (self.params.window_radius_u, self.params.window_radius_v);
         let span = tw + 2 * rw;
@@ -607,8 +715,8 @@ impl<'a> Prepared<'a> {
         };
         let (t_sum, b_sum) = (local(&self.top_sum), local(&self.bottom_sum));
         let (t_inv, b_inv) = (localf(&self.top_inv), localf(&self.bottom_inv));
-        let mut tracks = vec![Track::EMPTY; h * tw];
-        let mut bottoms = vec![(NONE, -1i32); h * tw];
+        let mut tracks = Tracks::new(h * tw);
+        let mut bottoms = Bottoms { best: vec![NONE; h * tw], best_k: vec![-1; h * tw] };
         let mut hsum = vec![0i32; h * tw];
         let mut products = vec![0i32; span];
         let mut col = vec![0i32; tw];
@@ -666,14 +774,8 @@ impl<'a> Prepared<'a> {
                     let num = n as f64 * c as f64 - ts as f64 * bs as f64;
                     *z = (num * (ti * bi) as f64) as f32;
                 }
-                for ((track, bottom), &z) in
-                    tracks[row].iter_mut().zip(&mut bottoms[row_b]).zip(&zncc)
-                {
-                    track.push(k as i32, z);
-                    if z > bottom.0 {
-                        *bottom = (z, k as i32);
-                    }
-                }
+                tracks.push_row(row.start, k as i32, &zncc);
+                bottoms.push_row(row_b.start, k as i32, &zncc);
             }
         }
         (tracks, bottoms)
@@ -797,7 +899,7 @@ impl<'a> Prepared<'a> {
                 return start;
             }
             // Sums of b, g, t·g, b·g, g² over the window (t's sum is fixed).
-            let mut acc = [0f32; 5];
+            let mut lanes: Lanes = [[0f32; 31]; 5];
             for vt in v - rh..=v + rh {
                 // y ≥ 1 (checked above), so truncation is the floor (no libm call).
                 let y = vt as f32 - s;
@@ -809,8 +911,9 @@ impl<'a> Prepared<'a> {
                 let p1 = window_row(bottom, (r0 + 1, u, w), rw, b_p1);
                 let g0 = window_row(bgrad, (r0, u, w), rw, b_g0);
                 let g1 = window_row(bgrad, (r0 + 1, u, w), rw, b_g1);
-                accumulate_row(&mut acc, f, [tv, tg, p0, p1, g0, g1]);
+                accumulate_row(&mut lanes, f, [tv, tg, p0, p1, g0, g1]);
             }
+            let acc = lane_sums(&lanes, 2 * rw + 1);
             let num = (acc[2] - sum_t * acc[1] / n) - (acc[3] - acc[0] * acc[1] / n);
             let den = acc[4] - acc[1] * acc[1] / n;
             if den <= 1e-3 {
@@ -969,6 +1072,31 @@ mod tests {
         assert!(agree as f64 > 0.99 * (w * h) as f64, "{agree}");
         let map = p.finish(&raw);
         assert!(map.valid_fraction() > 0.5, "{}", map.valid_fraction());
+    }
+
+    #[test]
+    fn branch_free_rows_match_the_scalar_track() {
+        let mut rng = Rng::stream(5, &[]);
+        let (lanes, disparities) = (7, 40);
+        let mut tracks = Tracks::new(lanes);
+        let mut scalar = vec![Track::EMPTY; lanes];
+        let mut bottoms = Bottoms { best: vec![NONE; lanes], best_k: vec![-1; lanes] };
+        for k in 0..disparities {
+            // Coarse values so that ties and adjacent winners occur.
+            let z: Vec<f32> =
+                (0..lanes).map(|_| (rng.uniform() * 8.0).floor() as f32 / 8.0).collect();
+            tracks.push_row(0, k, &z);
+            bottoms.push_row(0, k, &z);
+            for (t, &zx) in scalar.iter_mut().zip(&z) {
+                t.push(k, zx);
+            }
+        }
+        for (x, t) in scalar.iter().enumerate() {
+            let got = (tracks.best[x], tracks.best_k[x], tracks.left[x], tracks.right[x]);
+            assert_eq!(got, (t.best, t.best_k, t.left, t.right), "lane {x}");
+            assert_eq!((tracks.second[x], tracks.prev[x]), (t.second, t.prev), "lane {x}");
+            assert_eq!((bottoms.best[x], bottoms.best_k[x]), (t.best, t.best_k), "lane {x}");
+        }
     }
 
     #[test]
