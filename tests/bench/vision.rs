@@ -1,16 +1,20 @@
 //! Vision benchmark (issue 5 point 10), a bench binary: `cargo bench --bench vision`.
 //!
-//! For each width in `VISION_SIZES` (default `2048,3000`; height = width / 2):
+//! For each width in `VISION_SIZES` (default `2048,3000`; height = width / 2) and each variant
+//! in `VISION_VARIANTS` (default `scene,level,materials`, see [`variant_scene`]):
 //! 1. renders `examples/room-vision-small` at that size (as `avrecon synth room` does) and runs
 //!    the whole vision stage of a vision-only room job in this process, printing its per-stage
 //!    times (`timings_ms` of the job context);
 //! 2. takes the aligned pair the job's matcher saw (its `aligned_top.png`, `aligned_bottom.png`
 //!    artifacts) and times our matcher on it alone (`stereo::match_vertical`, default
-//!    parameters, the best of `VISION_REPEATS` runs, default 2);
+//!    parameters or the JSON in `STEREO_PARAMS`);
 //! 3. writes the pair transposed (so that its vertical disparity becomes horizontal) and runs
 //!    OpenCV's StereoSGBM on it through `tests/bench/sgbm.py` with the same disparity range
-//!    (rounded up to a multiple of 16); skipped, saying so, when `python3` or `cv2` is missing
-//!    (`pip install opencv-python-headless numpy`);
+//!    (rounded up to a multiple of 16; extra script options in `SGBM_ARGS`, e.g.
+//!    `--mode 3way`); skipped, saying so, when `python3` (or `PYTHON`) or `cv2` is missing
+//!    (`pip install opencv-python-headless numpy`). The two matchers run alternately
+//!    `VISION_REPEATS` times (default 3); each reports its best wall time and that run's CPU
+//!    time (all threads);
 //! 4. scores both disparity maps, turned into range by the same `depth::range_map`, against
 //!    the renderer's truth ray-cast along the aligned image's rays
 //!    (`synth::room_vision::apparent_range_image`): over the pixels outside the 5° polar caps,
@@ -19,7 +23,13 @@
 //!    whose disparity gives no range counts as wrong);
 //! 5. reports Mpixel·disparities per second, `width · height · disparities / seconds`.
 //!
-//! Files go to `VISION_BENCH_DIR` (default `$TMPDIR/avrecon-vision-bench`), one folder per size.
+//! 6. reports how often the label and material rules are right (issue 5 point 6): each boundary
+//!    plane's label and material attribute against the scene side it lies on, each truth box's
+//!    best cuboid (IoU ≥ 0.3) label and attribute.
+//!
+//! Files go to `VISION_BENCH_DIR` (default `$TMPDIR/avrecon-vision-bench`), one folder per size
+//! and variant; `VISION_REUSE=1` takes the aligned pair and truth from there instead of
+//! rendering and running the job again (matchers only).
 //! The machine's load is printed (`/proc/loadavg`): this is a wall-clock benchmark.
 //! Not run by CI (which only compiles it).
 
@@ -560,7 +570,7 @@ fn main() -> BenchResult<()> {
         .split(',')
         .map(|s| s.trim().parse())
         .collect::<Result<_, _>>()?;
-    let repeats: usize = env_or("VISION_REPEATS", "2").parse()?;
+    let repeats: usize = env_or("VISION_REPEATS", "3").parse()?;
     let root = std::env::var_os("VISION_BENCH_DIR")
         .map(PathBuf::from)
         .unwrap_or_else(|| std::env::temp_dir().join("avrecon-vision-bench"));
