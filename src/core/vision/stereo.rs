@@ -10,8 +10,6 @@
 //!   and a minimum window contrast — ambiguous and textureless pixels;
 //! - the **ordering constraint** along each column (the column is an epipolar half-plane, so
 //!   matched rows must keep their order) — isolated mismatches;
-//! - optionally, a **speckle** filter: small connected regions of consistent disparity cut off
-//!   from their surroundings are dropped (`speckle_max_pixels`, off by default);
 //! - the 5° around each pole cropped (depth diverges at the epipoles);
 //! - **sub-pixel** refinement: a parabola through the ZNCC at the best and its two neighbours,
 //!   then optionally a few Gauss–Newton (ESM) steps of the continuous row shift that minimises
@@ -61,12 +59,6 @@ pub struct StereoParams {
     pub ordering_radius_rows: usize,
     /// Polar caps left unmatched around the zenith and the nadir (degrees).
     pub pole_crop_deg: f64,
-    /// Valid pixels in a connected region (4-neighbours, wrapping in azimuth, linked where
-    /// their disparities differ by at most `speckle_range_rows`) of fewer pixels than this are
-    /// marked [`PixelStatus::Speckle`] (0 = no speckle filter).
-    pub speckle_max_pixels: usize,
-    /// Largest disparity step (rows) between neighbours of one speckle region.
-    pub speckle_range_rows: f32,
     /// Gauss–Newton steps of the continuous sub-pixel refinement after the parabola (0 = none).
     pub refine_iterations: usize,
     /// Columns per parallel tile (≥ 1); a performance knob only.
@@ -86,8 +78,6 @@ impl Default for StereoParams {
             lr_tolerance_rows: 1,
             ordering_radius_rows: 4,
             pole_crop_deg: 5.0,
-            speckle_max_pixels: 0,
-            speckle_range_rows: 1.0,
             refine_iterations: 2,
             tile_columns: 16,
         }
@@ -111,9 +101,6 @@ pub enum PixelStatus {
     Occluded,
     /// The match crosses most of its column neighbours' matches (ordering constraint).
     Unordered,
-    /// Part of a small region of consistent disparities cut off from its surroundings
-    /// (`speckle_max_pixels`): typically an island of mismatches.
-    Speckle,
 }
 
 /// Dense disparity of the top image with validity and confidence, row-major `width × height`.
@@ -267,9 +254,6 @@ fn check_params(p: &StereoParams) -> Result<(), StereoError> {
     }
     if p.tile_columns == 0 {
         return bad("tile_columns", "must be at least 1");
-    }
-    if !(p.speckle_range_rows >= 0.0 && p.speckle_range_rows.is_finite()) {
-        return bad("speckle_range_rows", "must be a non-negative number");
     }
     if p.refine_iterations > 20 {
         return bad("refine_iterations", "must be at most 20");
@@ -876,11 +860,6 @@ impl<'a> Prepared<'a> {
                 status[i] = PixelStatus::Unordered;
             }
         }
-        if p.speckle_max_pixels > 0 {
-            for i in self.speckles(&disparity, &status) {
-                status[i] = PixelStatus::Speckle;
-            }
-        }
         let max_disparity_rows =
             (self.row_lo..self.row_hi).map(|v| self.kmax[v]).max().unwrap_or(0);
         DisparityMap {
@@ -947,42 +926,6 @@ impl<'a> Prepared<'a> {
             }
         }
         s
-    }
-
-    /// Valid pixels in connected regions of fewer than `speckle_max_pixels` (see
-    /// [`StereoParams::speckle_max_pixels`]).
-    fn speckles(&self, disparity: &[f32], status: &[PixelStatus]) -> Vec<usize> {
-        let (w, h) = (self.width, self.height);
-        let (max, range) = (self.params.speckle_max_pixels, self.params.speckle_range_rows);
-        let valid = |i: usize| status[i] == PixelStatus::Valid;
-        let mut seen = vec![false; w * h];
-        let (mut stack, mut region, mut out) = (Vec::new(), Vec::new(), Vec::new());
-        for start in 0..w * h {
-            if seen[start] || !valid(start) {
-                continue;
-            }
-            seen[start] = true;
-            stack.push(start);
-            region.clear();
-            while let Some(i) = stack.pop() {
-                region.push(i);
-                let (u, v) = (i % w, i / w);
-                let row = v * w;
-                let sides = [row + (u + w - 1) % w, row + (u + 1) % w];
-                let above = (v > 0).then(|| i - w);
-                let below = (v + 1 < h).then_some(i + w);
-                for j in sides.into_iter().chain(above).chain(below) {
-                    if !seen[j] && valid(j) && (disparity[j] - disparity[i]).abs() <= range {
-                        seen[j] = true;
-                        stack.push(j);
-                    }
-                }
-            }
-            if region.len() < max {
-                out.extend_from_slice(&region);
-            }
-        }
-        out
     }
 
     /// Valid pixels whose matched bottom row crosses (by more than a row) those of at least a
@@ -1226,40 +1169,6 @@ mod tests {
         // A slanted surface (disparity changing by 0.2 rows per row) keeps its order.
         let slanted: Vec<f32> = (0..w * h).map(|i| -3.0 - 0.2 * (i / w) as f32).collect();
         assert!(p.ordering_violations(&slanted, &status).is_empty());
-    }
-
-    #[test]
-    fn speckle_filter_drops_small_islands_only() {
-        // A consistent disparity of −3 everywhere, a 3 × 3 island at −9 and a 10 × 10 block at
-        // −6; an island at the right edge continues across the azimuth seam.
-        let (w, h) = (80, 40);
-        let img = vec![0u16; w * h];
-        let mut disparity = vec![-3.0f32; w * h];
-        let status = vec![PixelStatus::Valid; w * h];
-        let set = |d: &mut Vec<f32>, u0: usize, v0: usize, n: usize, value: f32| {
-            for v in v0..v0 + n {
-                for u in u0..u0 + n {
-                    d[v * w + (u % w)] = value;
-                }
-            }
-        };
-        set(&mut disparity, 10, 10, 3, -9.0);
-        set(&mut disparity, 40, 20, 10, -6.0);
-        set(&mut disparity, 77, 5, 6, -12.0);
-        let params = StereoParams { speckle_max_pixels: 50, ..Default::default() };
-        let p = Prepared::new(w, h, &img, &img, 0.2, &params).expect("valid");
-        let mut flagged = p.speckles(&disparity, &status);
-        flagged.sort_unstable();
-        let mut want: Vec<usize> =
-            (10..13).flat_map(|v| (10..13).map(move |u| v * w + u)).collect();
-        // The seam island is 36 pixels (6 × 6 across u = 77..79 and 0..2): below 50.
-        want.extend((5..11).flat_map(|v| (77..83).map(move |u| v * w + u % w)));
-        want.sort_unstable();
-        assert_eq!(flagged, want);
-        // With a threshold of 30 the seam island (36) stays.
-        let params = StereoParams { speckle_max_pixels: 30, ..params };
-        let p = Prepared::new(w, h, &img, &img, 0.2, &params).expect("valid");
-        assert_eq!(p.speckles(&disparity, &status).len(), 9);
     }
 
     #[test]
