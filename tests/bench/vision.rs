@@ -324,14 +324,15 @@ fn expected_attribute(m: Material) -> Option<&'static str> {
 }
 
 /// Issue 5 point 6: how often the label and material rules are right on this render. Prints
-/// one line per judged face and the counts; returns (right, judged) for labels and materials.
+/// one line per judged face and the counts; returns (right, judged) for labels and materials
+/// and (found, truth) for the boxes.
 fn label_report(
     result: &Value,
     scene: &RoomAudioScene,
     scene_from_room: &Rotation3<f64>,
-) -> BenchResult<[(usize, usize); 2]> {
+) -> BenchResult<[(usize, usize); 3]> {
     let materials = scene.room.materials.unwrap_or(SideMaterials::uniform(Material::Textured));
-    let (mut labels, mut attributes) = ((0, 0), (0, 0));
+    let (mut labels, mut attributes, mut boxes) = ((0, 0), (0, 0), (0, 0));
     let judge = |counts: &mut (usize, usize), right: bool| {
         counts.0 += usize::from(right);
         counts.1 += 1;
@@ -374,7 +375,12 @@ fn label_report(
             .filter(|_| iou >= 0.3)
             .and_then(|id| cuboids.iter().find(|c| c["id"].as_u64() == Some(id)));
         let got = found.and_then(|c| c["label"].as_str()).unwrap_or("not found");
-        judge(&mut labels, got == want);
+        // A box with no cuboid is a failure of the geometry, not of the rules: counted apart.
+        boxes.1 += 1;
+        if found.is_some() {
+            boxes.0 += 1;
+            judge(&mut labels, got == want);
+        }
         let truth = spec.material.unwrap_or(Material::Textured);
         let got_m = found.map(|c| names(&c["materials"])).unwrap_or_default();
         let verdict = match (expected_attribute(truth), found) {
@@ -383,19 +389,17 @@ fn label_report(
                 judge(&mut attributes, right);
                 if right { "right" } else { "wrong" }
             }
-            (Some(_), None) => {
-                judge(&mut attributes, false);
-                "not found"
-            }
+            (Some(_), None) => "not found",
             (None, _) => "not judged",
         };
         println!("- box {want} (IoU {iou:.2}): {want} → {got}; {truth:?} → {got_m:?} ({verdict})");
     }
     println!(
-        "labels right: {} of {}; material attributes right: {} of {}",
-        labels.0, labels.1, attributes.0, attributes.1
+        "labels right: {} of {}; material attributes right: {} of {}; truth boxes found as a \
+         cuboid: {} of {}",
+        labels.0, labels.1, attributes.0, attributes.1, boxes.0, boxes.1
     );
-    Ok([labels, attributes])
+    Ok([labels, attributes, boxes])
 }
 
 /// The aligned pair of one render, the truth along its rays and (when the job ran) the result.
