@@ -10,8 +10,12 @@
 //!
 //! Frame (SPEC §1): the room frame has its origin at the top camera, z up, +y the wall axis
 //! nearest the top camera's forward direction; `frame.room_from_camera_rotation` is the top
-//! camera's alignment. Both images are resampled into that frame before matching, so their
-//! columns share an azimuth; the baseline is taken along the room's z.
+//! camera's alignment. The pair is matched in the **rig frame** — the room frame tilted so that
+//! its z is the baseline (the top camera's own z), where image columns are the epipolar lines
+//! even when the rig stands a few degrees off vertical — and the ranges are then read along the
+//! aligned top image's rays (nearest rig pixel); segmentation and planes work on the aligned
+//! image. (Matching the room-aligned pair with the baseline taken along the room's z, as before,
+//! put floor and ceiling 6–10 cm off with a rig tilted 2°.)
 //!
 //! Confidence of a plane, boundary or cuboid is the fraction of the pixels whose ray meets its
 //! rectangle that have a valid disparity, relative to [`VisionParams::full_confidence_fraction`]
@@ -187,18 +191,41 @@ pub fn run(
     ctx.artifact("aligned_bottom.png", "image/png", png(&aligned_bottom, "align")?)?;
     let cube = cube_faces_image(&top, &pair.top, params.cube_face_px);
     ctx.artifact("cube_faces_top.png", "image/png", png(&cube, "align")?)?;
-    drop((top, bottom));
+    let (original_top, original_bottom) = (top, bottom);
 
     ctx.stage("stereo")?;
-    let disparity =
-        match_vertical(&aligned_top, &aligned_bottom, vision.baseline_m, &params.stereo)
-            .map_err(|e| PipelineError::failed("stereo", e.to_string()))?;
+    // Matched in the rig frame: the room frame tilted so that its z is the baseline (the top
+    // camera's z), where image columns are the epipolar lines even when the rig stands a few
+    // degrees off vertical; then resampled onto the aligned top image's rays.
+    let baseline_in_room = pair.top.room_from_camera * Vector3::z();
+    let room_from_rig = Rotation3::rotation_between(&Vector3::z(), &baseline_in_room)
+        .unwrap_or_else(Rotation3::identity);
+    let rig_from_room = room_from_rig.inverse();
+    let (rig_top, rig_bottom) = if room_from_rig.angle() > 1e-9 {
+        let camera = |room_from_camera: &Rotation3<f64>| rig_from_room * room_from_camera;
+        let rig_top = aligned_image(&original_top, &camera(&pair.top.room_from_camera));
+        (rig_top, aligned_image(&original_bottom, &camera(&room_from_bottom)))
+    } else {
+        (aligned_top.clone(), aligned_bottom.clone())
+    };
+    drop((original_top, original_bottom));
+    let rig_disparity = match_vertical(&rig_top, &rig_bottom, vision.baseline_m, &params.stereo)
+        .map_err(|e| PipelineError::failed("stereo", e.to_string()))?;
+    drop((rig_top, rig_bottom));
+    // Ranges come from the rig rows; then both maps are read along the aligned rays.
+    let rig_range = range_map(&rig_disparity, vision.baseline_m);
+    let lookup = rig_lookup(image, &rig_from_room);
+    let disparity = in_room(rig_disparity, lookup.as_deref());
     let disparity_png = encode_disparity_png(&disparity)
         .map_err(|e| PipelineError::failed("stereo", e.to_string()))?;
     ctx.artifact("disparity.png", "image/png", disparity_png)?;
 
     ctx.stage("depth")?;
-    let depth = range_map(&disparity, vision.baseline_m);
+    let depth = DepthMap {
+        width: rig_range.width,
+        height: rig_range.height,
+        range_m: resample(&rig_range.range_m, lookup.as_deref()),
+    };
     let mm =
         depth.encode_range_png_mm().map_err(|e| PipelineError::failed("depth", e.to_string()))?;
     ctx.artifact("depth_mm.png", "image/png", mm)?;
@@ -229,6 +256,49 @@ pub fn run(
     let mut model = label(pair, world, &disparity, depth, vision.baseline_m, params);
     model.shared_rotation = shared;
     Ok(model)
+}
+
+/// For each pixel of the aligned top image, the rig-frame pixel its ray falls on (nearest);
+/// `None` when the two frames are the same.
+fn rig_lookup(image: Equirect, rig_from_room: &Rotation3<f64>) -> Option<Vec<usize>> {
+    if rig_from_room.angle() <= 1e-9 {
+        return None;
+    }
+    let (w, h) = (image.width, image.height);
+    Some(
+        (0..w * h)
+            .map(|i| {
+                let d = rig_from_room * image.ray((i % w) as f64, (i / w) as f64);
+                let (u, v) = image.pixel(&d).unwrap_or(((i % w) as f64, (i / w) as f64));
+                let u = (u.round() as i64).rem_euclid(w as i64) as usize;
+                let v = (v.round().max(0.0) as usize).min(h - 1);
+                v * w + u
+            })
+            .collect(),
+    )
+}
+
+/// `values` read through `lookup` (unchanged without one).
+fn resample<T: Copy>(values: &[T], lookup: Option<&[usize]>) -> Vec<T> {
+    match lookup {
+        Some(lookup) => lookup.iter().map(|&j| values[j]).collect(),
+        None => values.to_vec(),
+    }
+}
+
+/// A rig-frame disparity map read along the aligned top image's rays (its rows then no longer
+/// give ranges by themselves: ranges are taken from the rig frame first).
+fn in_room(rig: DisparityMap, lookup: Option<&[usize]>) -> DisparityMap {
+    if lookup.is_none() {
+        return rig;
+    }
+    DisparityMap {
+        disparity_rows: resample(&rig.disparity_rows, lookup),
+        status: resample(&rig.status, lookup),
+        confidence: resample(&rig.confidence, lookup),
+        score: resample(&rig.score, lookup),
+        ..rig
+    }
 }
 
 /// Labels, materials and confidences of every plane, room side and cuboid.

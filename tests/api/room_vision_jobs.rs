@@ -50,15 +50,13 @@ async fn a_rendered_stereo_pair_gives_the_room_and_its_boxes() {
 
     let evaluation = &result["evaluation"];
     eprintln!("room-vision-small: {evaluation:#}\nvision: {}", result["vision"]);
-    // Tolerances: issue 5 point 9 asks 5 cm up to 4 m (2 % beyond) per textured boundary, 3 %
-    // on the room size and 10 cm per textured box at full size. At this test size (768×384,
-    // 0.47°/pixel) we hold what we measured, with margin: see the report in BENCHMARKS.md.
+    // Tolerances: issue 5 point 9's — 5 cm up to 4 m (2 % beyond) per textured boundary, 3 %
+    // on the room size and 10 cm per textured box — held at this small test size (768×384,
+    // 0.47°/pixel); the measured values are beside the constants below.
     for side in ["-x", "+x", "-y", "+y", "-z", "+z"] {
         let b = &evaluation["boundaries"][side];
         let error = b["error_m"].as_f64().expect("error");
-        let tolerance =
-            if side.ends_with('z') { FLOOR_CEILING_TOLERANCE_M } else { WALL_TOLERANCE_M };
-        assert!(error <= tolerance, "{side}: {b}");
+        assert!(error <= BOUNDARY_TOLERANCE_M, "{side}: {b}");
         assert_eq!(result["room"]["boundaries"][side]["sources"][0], "vision");
     }
     for (a, e) in evaluation["size_relative_error"].as_array().expect("size").iter().enumerate() {
@@ -66,8 +64,12 @@ async fn a_rendered_stereo_pair_gives_the_room_and_its_boxes() {
     }
     let boxes = evaluation["cuboids"].as_array().expect("per box");
     assert_eq!(boxes.len(), truth["boxes"].as_array().map_or(0, Vec::len));
-    let table = boxes.iter().find(|b| b["label"] == "table").expect("table in the truth");
-    assert!(table["iou"].as_f64().is_some_and(|iou| iou >= TABLE_MIN_IOU), "{table}");
+    for label in ["table", "cabinet"] {
+        let b = boxes.iter().find(|b| b["label"] == label).expect("box in the truth");
+        assert!(b["iou"].as_f64().is_some_and(|iou| iou >= BOX_MIN_IOU), "{b}");
+        let face = b["max_face_error_m"].as_f64();
+        assert!(face.is_some_and(|e| e <= BOX_FACE_TOLERANCE_M), "{b}");
+    }
     let elements = result["elements"].as_array().expect("elements");
     let planes = result["planes"].as_array().map_or(0, Vec::len);
     let cuboids = result["cuboids"].as_array().map_or(0, Vec::len);
@@ -111,17 +113,18 @@ async fn a_rendered_stereo_pair_gives_the_room_and_its_boxes() {
     app.stop().await;
 }
 
-/// Worst wall (x, y) error allowed at 768×384; measured ≤ 7 mm at 2.1–2.9 m (the issue's 5 cm).
-const WALL_TOLERANCE_M: f64 = 0.05;
-/// Worst floor/ceiling error allowed at 768×384; measured 6 cm (floor, 1.5 m) and 10 cm
-/// (ceiling, 1.3 m): both are seen only at steep polar angles, near the cropped poles, with
-/// the camera tilted 2° — short of the issue's 5 cm, reported as such.
-const FLOOR_CEILING_TOLERANCE_M: f64 = 0.15;
-/// Worst relative room-size error allowed; measured 0.2 % (x), 0.03 % (y), 5.8 % (z).
-const SIZE_TOLERANCE: f64 = 0.08;
-/// Least overlap of the table's best cuboid with the true table; measured IoU 0.73, worst face
-/// 9 cm (the issue's 10 cm). The cabinet against the −x wall is not recovered (IoU 0.05).
-const TABLE_MIN_IOU: f64 = 0.5;
+/// Worst boundary error allowed at 768×384 (the issue's 5 cm up to 4 m); measured ≤ 1.1 mm for
+/// the walls at 2.0–2.9 m, 1.6 mm (floor, 1.5 m) and 1.0 mm (ceiling, 1.3 m) since matching moved
+/// into the rig frame. Matched in the room frame with the rig tilted 2°, floor and ceiling were
+/// 6 and 10 cm off: the columns of the room-aligned pair are not its epipolar lines then.
+const BOUNDARY_TOLERANCE_M: f64 = 0.05;
+/// Worst relative room-size error allowed (the issue's 3 %); measured ≤ 0.09 %.
+const SIZE_TOLERANCE: f64 = 0.03;
+/// Least overlap of each textured box's best cuboid with the true box, and its worst face
+/// error (the issue's 10 cm); measured IoU 0.83 / 0.85, worst faces 7.2 / 6.7 cm (table,
+/// cabinet).
+const BOX_MIN_IOU: f64 = 0.6;
+const BOX_FACE_TOLERANCE_M: f64 = 0.10;
 
 /// Render `scene`, submit it with both halves (top, bottom, rir), and return the result of the
 /// succeeded job and the truth.
