@@ -19,8 +19,8 @@
 //!   a function of the 3D surface position so both cameras see the same texture;
 //! - `featureless`: one uniform colour, only shading varies;
 //! - `glass`: transmits most light straight through (thin-pane model, no refraction), with a
-//!   faint tint and reflection — a matcher sees what lies behind it (a glass *room side* shows
-//!   black: nothing exists outside the room);
+//!   faint tint and reflection — a matcher sees what lies behind it (through a glass *room
+//!   side*, the outdoors: a textured shell [`OUTSIDE_M`] beyond the room on every side);
 //! - `mirror`: reflects (recursive ray, `render.max_bounces` deep) with a faint grey diffuse part;
 //! - `absorbent`: a dull, dark woven fabric with low-contrast mottling.
 //!
@@ -253,7 +253,12 @@ pub enum HitSurface {
     Room(Side),
     /// A face of `boxes[index]`.
     Box { index: usize, face: Side },
+    /// The outdoors' shell, seen only through a glass room side (never a camera's first hit).
+    Outside(Side),
 }
+
+/// How far beyond each side of the room the outdoors' textured shell stands, metres.
+pub const OUTSIDE_M: f64 = 3.0;
 
 /// Per-pixel truth of the top image (row-major, `width × height`), all at pixel centres.
 #[derive(Debug, Clone, PartialEq)]
@@ -524,7 +529,8 @@ impl<'a> Tracer<'a> {
             [0.78, 0.68, 0.50],
         ];
         let seed = scene.render.texture_seed;
-        let looks = (0..6 + scene.boxes.len())
+        // Six sides, the boxes, and the outdoors.
+        let looks = (0..7 + scene.boxes.len())
             .map(|k| {
                 let mut rng = Rng::stream(seed, &[0x7E47, k as u64]);
                 let base = palette[(rng.next_u64() % 8) as usize];
@@ -536,11 +542,30 @@ impl<'a> Tracer<'a> {
         Self { scene, lights, looks }
     }
 
-    /// Nearest surface along `o + t d` (`d` unit) with `t > EPS_M`; `None` only when the ray
-    /// leaves the room (an origin outside it).
+    /// Nearest surface along `o + t d` (`d` unit) with `t > EPS_M`: the room, a box, or — for a
+    /// ray that left the room through glass — the outdoors' shell; `None` only beyond that.
     fn intersect(&self, o: &Vector3<f64>, d: &Vector3<f64>) -> Option<Hit> {
         let room = &self.scene.room;
         let mut best: Option<Hit> = None;
+        let inside = (0..3).all(|a| o[a] >= room.min_m[a] && o[a] <= room.max_m[a]);
+        if !inside {
+            let lo = room.min_m.map(|v| v - OUTSIDE_M);
+            let hi = room.max_m.map(|v| v + OUTSIDE_M);
+            if let Some([_, _, t1, a1]) = slab(o, d, lo, hi)
+                && t1 > EPS_M
+            {
+                let axis = a1 as usize;
+                let side = Side::of(axis, d[axis] > 0.0);
+                best = Some(Hit {
+                    t: t1,
+                    normal: facing_normal(axis, d),
+                    axis,
+                    surface: HitSurface::Outside(side),
+                    material: Material::Textured,
+                    texture: 6 + self.scene.boxes.len(),
+                });
+            }
+        }
         // The room seen from inside: the exit of its slab.
         if let Some([_, _, t1, a1]) = slab(o, d, room.min_m, room.max_m)
             && t1 > EPS_M
@@ -1049,6 +1074,7 @@ mod tests {
                     let (b, a) = (&s.boxes[index], face.axis());
                     (if face.is_max() { b.max_m[a] } else { b.min_m[a] }, a)
                 }
+                HitSurface::Outside(side) => panic!("a first hit outside the room: {side:?}"),
             };
             assert!((p[a] - plane).abs() < 1e-4, "pixel {i}: {p} vs plane {plane} on axis {a}");
             on_walls += usize::from(matches!(t.surface[i], HitSurface::Room(_)));

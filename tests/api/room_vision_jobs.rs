@@ -156,7 +156,8 @@ async fn combined_result(app: &TestApp, scene: &RoomAudioScene) -> (Value, Value
 /// ceiling by 6–10 cm here), each names the sensors that found it, and the evaluation carries
 /// the paper's Table 3 layout. With the +x wall a mirror, the camera sees a virtual room behind
 /// it: the fused side is marked glossy and shiny, stays where sound found it, and no plane or
-/// cuboid is left behind it.
+/// cuboid is left behind it. With the +y wall glass, the camera sees the outdoors through it
+/// while sound bounces off: the side is marked glass, and nothing seen outside is kept.
 #[tokio::test]
 async fn sound_and_vision_fuse_into_one_room_and_a_mirror_is_found() {
     use avrecon::synth::room_vision::Material;
@@ -169,7 +170,11 @@ async fn sound_and_vision_fuse_into_one_room_and_a_mirror_is_found() {
     let mut mirrored = scene.clone();
     let materials = mirrored.room.materials.as_mut().expect("the example names its materials");
     materials.pos_x = Material::Mirror;
-    for (what, scene) in [("textured", &scene), ("mirror on +x", &mirrored)] {
+    let mut glazed = scene.clone();
+    let materials = glazed.room.materials.as_mut().expect("the example names its materials");
+    materials.pos_y = Material::Glass;
+    for (what, scene) in [("textured", &scene), ("mirror on +x", &mirrored), ("glass +y", &glazed)]
+    {
         let (result, truth) = combined_result(&app, scene).await;
         let e = &result["evaluation"];
         eprintln!("{what}: fusion {}\ntable {}", result["fusion"], e["table"]);
@@ -179,15 +184,17 @@ async fn sound_and_vision_fuse_into_one_room_and_a_mirror_is_found() {
             let sources =
                 result["room"]["boundaries"][side]["sources"].as_array().expect("sources");
             assert!(!sources.is_empty(), "{what} {side}: measured by neither");
-            let mats = &result["room"]["boundaries"][side]["materials"];
-            let glass = mats.as_array().is_some_and(|m| m.iter().any(|v| v == "glass"));
-            assert!(!glass, "{what}: no glass in this room, {side}: {mats}");
+            if side != "+y" {
+                let mats = &result["room"]["boundaries"][side]["materials"];
+                let glass = mats.as_array().is_some_and(|m| m.iter().any(|v| v == "glass"));
+                assert!(!glass, "{what}: no glass on {side}: {mats}");
+            }
         }
         // The cabinet stands against the −x wall and shadows its echo: sound's farthest −x
         // plane is the cabinet's front, which vision sees there too, so vision's wall stands.
         let fusion = &result["fusion"]["sides"];
         assert_eq!(fusion["-x"]["outcome"], "audio_object", "{fusion}");
-        for side in ["+y", "-y", "-z"] {
+        for side in ["-y", "-z"] {
             assert_eq!(fusion[side]["outcome"], "agree", "{side}: {fusion}");
         }
         let table = e["table"].as_array().expect("Table 3 rows");
@@ -205,6 +212,12 @@ async fn sound_and_vision_fuse_into_one_room_and_a_mirror_is_found() {
         for p in result["planes"].as_array().expect("planes") {
             assert!(inside(&p["bounds_min_m"]) && inside(&p["bounds_max_m"]), "{what}: {p}");
         }
+        let glass_y = scene.room.materials.as_ref().is_some_and(|m| m.pos_y == Material::Glass);
+        let mats = &result["room"]["boundaries"]["+y"]["materials"];
+        let is_glass = mats.as_array().is_some_and(|m| m.iter().any(|v| v == "glass"));
+        assert_eq!(is_glass, glass_y, "{what}: +y {mats}, {}", result["fusion"]);
+        let want = if glass_y { "glass" } else { "agree" };
+        assert_eq!(result["fusion"]["sides"]["+y"]["outcome"], want, "{}", result["fusion"]);
         if scene.room.materials.as_ref().is_some_and(|m| m.pos_x == Material::Mirror) {
             let mats = &result["room"]["boundaries"]["+x"]["materials"];
             assert!(mats.as_array().is_some_and(|m| m.iter().any(|v| v == "glossy")), "{mats}");
