@@ -423,6 +423,18 @@ struct Tracer<'a> {
 }
 
 /// Slab intersection of a ray with a box: `(t_near, axis_near, t_far, axis_far)`.
+/// Where `o + t d` leaves the box `min…max` seen from inside: `(t, axis, side)`, `t > EPS_M`.
+fn exit(
+    o: &Vector3<f64>,
+    d: &Vector3<f64>,
+    min: [f64; 3],
+    max: [f64; 3],
+) -> Option<(f64, usize, Side)> {
+    let [_, _, t1, a1] = slab(o, d, min, max)?;
+    let axis = a1 as usize;
+    (t1 > EPS_M).then(|| (t1, axis, Side::of(axis, d[axis] > 0.0)))
+}
+
 fn slab(o: &Vector3<f64>, d: &Vector3<f64>, min: [f64; 3], max: [f64; 3]) -> Option<[f64; 4]> {
     let (mut t0, mut a0, mut t1, mut a1) = (f64::NEG_INFINITY, 0usize, f64::INFINITY, 0usize);
     for a in 0..3 {
@@ -546,41 +558,28 @@ impl<'a> Tracer<'a> {
     /// ray that left the room through glass — the outdoors' shell; `None` only beyond that.
     fn intersect(&self, o: &Vector3<f64>, d: &Vector3<f64>) -> Option<Hit> {
         let room = &self.scene.room;
-        let mut best: Option<Hit> = None;
+        let hit = |t, axis, surface, material, texture| Hit {
+            t,
+            normal: facing_normal(axis, d),
+            axis,
+            surface,
+            material,
+            texture,
+        };
         let inside = (0..3).all(|a| o[a] >= room.min_m[a] && o[a] <= room.max_m[a]);
-        if !inside {
+        let mut best: Option<Hit> = if inside {
+            // The room seen from inside: the exit of its slab.
+            exit(o, d, room.min_m, room.max_m).map(|(t, axis, side)| {
+                hit(t, axis, HitSurface::Room(side), room.materials.get(side), side as usize)
+            })
+        } else {
             let lo = room.min_m.map(|v| v - OUTSIDE_M);
             let hi = room.max_m.map(|v| v + OUTSIDE_M);
-            if let Some([_, _, t1, a1]) = slab(o, d, lo, hi)
-                && t1 > EPS_M
-            {
-                let axis = a1 as usize;
-                let side = Side::of(axis, d[axis] > 0.0);
-                best = Some(Hit {
-                    t: t1,
-                    normal: facing_normal(axis, d),
-                    axis,
-                    surface: HitSurface::Outside(side),
-                    material: Material::Textured,
-                    texture: 6 + self.scene.boxes.len(),
-                });
-            }
-        }
-        // The room seen from inside: the exit of its slab.
-        if let Some([_, _, t1, a1]) = slab(o, d, room.min_m, room.max_m)
-            && t1 > EPS_M
-        {
-            let axis = a1 as usize;
-            let side = Side::of(axis, d[axis] > 0.0);
-            best = Some(Hit {
-                t: t1,
-                normal: facing_normal(axis, d),
-                axis,
-                surface: HitSurface::Room(side),
-                material: room.materials.get(side),
-                texture: side as usize,
-            });
-        }
+            let outdoors = 6 + self.scene.boxes.len();
+            exit(o, d, lo, hi).map(|(t, axis, side)| {
+                hit(t, axis, HitSurface::Outside(side), Material::Textured, outdoors)
+            })
+        };
         for (index, b) in self.scene.boxes.iter().enumerate() {
             let Some([t0, a0, t1, a1]) = slab(o, d, b.min_m, b.max_m) else { continue };
             let (t, axis, entering) = if t0 > EPS_M {

@@ -14,12 +14,17 @@ fn file<'f>(files: &'f [(String, Vec<u8>)], name: &str) -> &'f [u8] {
     files.iter().find(|(n, _)| n == name).map(|(_, b)| b.as_slice()).expect(name)
 }
 
-#[tokio::test]
-async fn a_rendered_stereo_pair_gives_the_room_and_its_boxes() {
+/// The scene of `examples/room-vision-small`.
+fn small_room() -> RoomAudioScene {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("examples/room-vision-small/scene.json");
     let text = std::fs::read_to_string(&path).expect("example scene");
-    let scene: RoomAudioScene = serde_json::from_str(&text).expect("scene parses");
+    serde_json::from_str(&text).expect("scene parses")
+}
+
+#[tokio::test]
+async fn a_rendered_stereo_pair_gives_the_room_and_its_boxes() {
+    let scene = small_room();
     let files = room_files(&scene).expect("renders");
     let mut manifest: Value = serde_json::from_slice(file(&files, "manifest.json")).expect("json");
     assert!(manifest["audio"].is_object() && manifest["vision"]["baseline_m"] == 0.2);
@@ -152,8 +157,8 @@ async fn combined_result(app: &TestApp, scene: &RoomAudioScene) -> (Value, Value
 }
 
 /// Issue 6 (fusion, first part): both halves of the small room together. Every boundary is
-/// within 5 cm of the truth (audio places them to millimetres; vision alone misses the floor and
-/// ceiling by 6–10 cm here), each names the sensors that found it, and the evaluation carries
+/// within 5 cm of the truth (both halves place them to millimetres here; where they disagree the
+/// fusion says why), each names the sensors that found it, and the evaluation carries
 /// the paper's Table 3 layout. With the +x wall a mirror, the camera sees a virtual room behind
 /// it: the fused side is marked glossy and shiny, stays where sound found it, and no plane or
 /// cuboid is left behind it. With the +y wall glass, the camera sees the outdoors through it
@@ -161,10 +166,7 @@ async fn combined_result(app: &TestApp, scene: &RoomAudioScene) -> (Value, Value
 #[tokio::test]
 async fn sound_and_vision_fuse_into_one_room_and_a_mirror_is_found() {
     use avrecon::synth::room_vision::Material;
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("examples/room-vision-small/scene.json");
-    let text = std::fs::read_to_string(&path).expect("example scene");
-    let scene: RoomAudioScene = serde_json::from_str(&text).expect("scene parses");
+    let scene = small_room();
     let app = TestApp::spawn(0).await;
 
     let mut mirrored = scene.clone();
