@@ -201,17 +201,20 @@ pub fn run(
     let room_from_rig = Rotation3::rotation_between(&Vector3::z(), &baseline_in_room)
         .unwrap_or_else(Rotation3::identity);
     let rig_from_room = room_from_rig.inverse();
-    let (rig_top, rig_bottom) = if room_from_rig.angle() > 1e-9 {
+    // Untilted, the rig frame is the room frame and the aligned pair is matched as it is.
+    let tilted = (room_from_rig.angle() > 1e-9).then(|| {
         let camera = |room_from_camera: &Rotation3<f64>| rig_from_room * room_from_camera;
         let rig_top = aligned_image(&original_top, &camera(&pair.top.room_from_camera));
         (rig_top, aligned_image(&original_bottom, &camera(&room_from_bottom)))
-    } else {
-        (aligned_top.clone(), aligned_bottom.clone())
-    };
+    });
     drop((original_top, original_bottom));
-    let rig_disparity = match_vertical(&rig_top, &rig_bottom, vision.baseline_m, &params.stereo)
+    let (rig_top, rig_bottom) = match &tilted {
+        Some((top, bottom)) => (top, bottom),
+        None => (&aligned_top, &aligned_bottom),
+    };
+    let rig_disparity = match_vertical(rig_top, rig_bottom, vision.baseline_m, &params.stereo)
         .map_err(|e| PipelineError::failed("stereo", e.to_string()))?;
-    drop((rig_top, rig_bottom));
+    drop(tilted);
     // Ranges come from the rig rows; then both maps are read along the aligned rays.
     let rig_range = range_map(&rig_disparity, vision.baseline_m);
     let lookup = rig_lookup(image, &rig_from_room);

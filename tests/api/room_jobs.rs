@@ -7,7 +7,7 @@ use serde_json::{Value, json};
 use avrecon::cli::synth::room_files;
 use avrecon::synth::room_audio::RoomAudioScene;
 
-use super::support::{TestApp, assert_schema, form, validate_glb};
+use super::support::{TestApp, form, validate_glb};
 
 fn example(name: &str) -> Vec<(String, Vec<u8>)> {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -29,14 +29,10 @@ async fn the_papers_ur2_room_is_measured_from_its_impulse_responses() {
     let manifest = String::from_utf8_lossy(file(&files, "manifest.json")).into_owned();
     let truth: Value = serde_json::from_slice(file(&files, "truth.json")).expect("truth");
     let app = TestApp::spawn(0).await;
-    let job = app.submit(form(&manifest, &[("rir", file(&files, "rir.wav").to_vec())])).await;
-    let id = job["id"].as_str().expect("id").to_owned();
-    app.drain().await;
+    let parts = [("rir", file(&files, "rir.wav").to_vec())];
+    let (id, result) = app.succeeded_result(form(&manifest, &parts), "RoomResult").await;
     let job = app.get_json(&format!("/v1/jobs/{id}")).await;
-    assert_eq!(job["status"], "succeeded", "{job}");
     assert_eq!(job["progress"], 1.0);
-    let result = app.get_json(&format!("/v1/jobs/{id}/result")).await;
-    assert_schema(&result, "RoomResult");
     for stage in ["read_audio", "preprocess", "beamform", "peaks", "reflectors", "export"] {
         assert!(result["timings_ms"][stage].is_u64(), "stage {stage} timed: {result}");
     }
@@ -93,14 +89,7 @@ async fn the_papers_ur2_room_is_measured_from_its_impulse_responses() {
 
 /// Submit `parts` with `manifest`, drain, and return the result of the succeeded job.
 async fn result_of(app: &TestApp, manifest: &str, parts: &[(&str, Vec<u8>)]) -> Value {
-    let job = app.submit(form(manifest, parts)).await;
-    let id = job["id"].as_str().expect("id").to_owned();
-    app.drain().await;
-    let job = app.get_json(&format!("/v1/jobs/{id}")).await;
-    assert_eq!(job["status"], "succeeded", "{job}");
-    let result = app.get_json(&format!("/v1/jobs/{id}/result")).await;
-    assert_schema(&result, "RoomResult");
-    result
+    app.succeeded_result(form(manifest, parts), "RoomResult").await.1
 }
 
 #[tokio::test]

@@ -8,7 +8,7 @@ use serde_json::Value;
 use avrecon::cli::synth::room_files;
 use avrecon::synth::room_audio::RoomAudioScene;
 
-use super::support::{TestApp, assert_schema, form, validate_glb};
+use super::support::{TestApp, form, validate_glb};
 
 fn file<'f>(files: &'f [(String, Vec<u8>)], name: &str) -> &'f [u8] {
     files.iter().find(|(n, _)| n == name).map(|(_, b)| b.as_slice()).expect(name)
@@ -36,13 +36,8 @@ async fn a_rendered_stereo_pair_gives_the_room_and_its_boxes() {
         ("top", file(&files, "top.png").to_vec()),
         ("bottom", file(&files, "bottom.png").to_vec()),
     ];
-    let job = app.submit(form(&manifest.to_string(), &parts)).await;
-    let id = job["id"].as_str().expect("id").to_owned();
-    app.drain().await;
-    let job = app.get_json(&format!("/v1/jobs/{id}")).await;
-    assert_eq!(job["status"], "succeeded", "{job}");
-    let result = app.get_json(&format!("/v1/jobs/{id}/result")).await;
-    assert_schema(&result, "RoomResult");
+    let (id, result) =
+        app.succeeded_result(form(&manifest.to_string(), &parts), "RoomResult").await;
     for stage in
         ["decode", "align", "stereo", "depth", "segment", "planes", "cuboids", "labels", "export"]
     {
@@ -142,13 +137,7 @@ async fn combined_result(app: &TestApp, scene: &RoomAudioScene) -> (Value, Value
         ("bottom", file(&files, "bottom.png").to_vec()),
         ("rir", file(&files, "rir.wav").to_vec()),
     ];
-    let job = app.submit(form(&manifest, &parts)).await;
-    let id = job["id"].as_str().expect("id").to_owned();
-    app.drain().await;
-    let job = app.get_json(&format!("/v1/jobs/{id}")).await;
-    assert_eq!(job["status"], "succeeded", "{job}");
-    let result = app.get_json(&format!("/v1/jobs/{id}/result")).await;
-    assert_schema(&result, "RoomResult");
+    let (id, result) = app.succeeded_result(form(&manifest, &parts), "RoomResult").await;
     let glb = app.get(&format!("/v1/jobs/{id}/model.glb")).await.bytes().await.expect("glb");
     if let Some(report) = validate_glb(&glb) {
         assert_eq!(report["numErrors"], 0, "{report}");

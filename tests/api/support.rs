@@ -91,6 +91,23 @@ impl TestApp {
         body
     }
 
+    /// Submit, run the queue, expect the job to have succeeded; returns its id and its result
+    /// (checked against the `schema` component).
+    pub async fn succeeded_result(
+        &self,
+        form: reqwest::multipart::Form,
+        schema: &str,
+    ) -> (String, Value) {
+        let job = self.submit(form).await;
+        let id = job["id"].as_str().expect("id").to_owned();
+        self.drain().await;
+        let job = self.get_json(&format!("/v1/jobs/{id}")).await;
+        assert_eq!(job["status"], "succeeded", "{job}");
+        let result = self.get_json(&format!("/v1/jobs/{id}/result")).await;
+        assert_schema(&result, schema);
+        (id, result)
+    }
+
     /// Run queued jobs to their end (for apps with 0 workers).
     pub async fn drain(&self) -> usize {
         avrecon::app::drain_queue(self.service.clone()).await
