@@ -7,7 +7,7 @@ use serde_json::{Value, json};
 use avrecon::cli::synth::room_files;
 use avrecon::synth::room_audio::RoomAudioScene;
 
-use super::support::{TestApp, form, validate_glb};
+use super::support::{TestApp, form, glb_node_names, validate_glb};
 
 fn example(name: &str) -> Vec<(String, Vec<u8>)> {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -74,12 +74,9 @@ async fn the_papers_ur2_room_is_measured_from_its_impulse_responses() {
     }
     let glb =
         app.get(&format!("/v1/jobs/{id}/model.glb")).await.bytes().await.expect("glb").to_vec();
-    let json_len = u32::from_le_bytes([glb[12], glb[13], glb[14], glb[15]]) as usize;
-    let doc: Value = serde_json::from_slice(&glb[20..20 + json_len]).expect("glTF JSON");
-    let nodes: Vec<&str> =
-        doc["nodes"].as_array().expect("nodes").iter().filter_map(|n| n["name"].as_str()).collect();
+    let nodes = glb_node_names(&glb);
     for name in ["boundary:-x", "boundary:+z", "sensor:array", "sensor:source", "reflector:0"] {
-        assert!(nodes.contains(&name), "{name} in {nodes:?}");
+        assert!(nodes.iter().any(|n| n == name), "{name} in {nodes:?}");
     }
     if let Some(report) = validate_glb(&glb) {
         assert_eq!(report["numErrors"], 0, "{report}");

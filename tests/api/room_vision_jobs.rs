@@ -8,7 +8,7 @@ use serde_json::Value;
 use avrecon::cli::synth::room_files;
 use avrecon::synth::room_audio::RoomAudioScene;
 
-use super::support::{TestApp, form, validate_glb};
+use super::support::{TestApp, form, glb_node_names, validate_glb};
 
 fn file<'f>(files: &'f [(String, Vec<u8>)], name: &str) -> &'f [u8] {
     files.iter().find(|(n, _)| n == name).map(|(_, b)| b.as_slice()).expect(name)
@@ -93,10 +93,7 @@ async fn a_rendered_stereo_pair_gives_the_room_and_its_boxes() {
     }
     let glb =
         app.get(&format!("/v1/jobs/{id}/model.glb")).await.bytes().await.expect("glb").to_vec();
-    let json_len = u32::from_le_bytes([glb[12], glb[13], glb[14], glb[15]]) as usize;
-    let doc: Value = serde_json::from_slice(&glb[20..20 + json_len]).expect("glTF JSON");
-    let nodes: Vec<&str> =
-        doc["nodes"].as_array().expect("nodes").iter().filter_map(|n| n["name"].as_str()).collect();
+    let nodes = glb_node_names(&glb);
     for name in [
         "boundary:-x",
         "boundary:+z",
@@ -105,7 +102,7 @@ async fn a_rendered_stereo_pair_gives_the_room_and_its_boxes() {
         "sensor:top_camera",
         "sensor:bottom_camera",
     ] {
-        assert!(nodes.contains(&name), "{name} in {nodes:?}");
+        assert!(nodes.iter().any(|n| n == name), "{name} in {nodes:?}");
     }
     if let Some(report) = validate_glb(&glb) {
         assert_eq!(report["numErrors"], 0, "{report}");

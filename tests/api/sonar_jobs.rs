@@ -5,7 +5,7 @@ use serde_json::Value;
 
 use avrecon::synth::sonar::{SonarScene, files, render};
 
-use super::support::{TestApp, assert_schema, form, validate_glb};
+use super::support::{TestApp, assert_schema, form, glb_node_names, validate_glb};
 
 fn example(name: &str) -> Vec<(String, Vec<u8>)> {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -78,14 +78,11 @@ async fn the_papers_prism_is_measured_from_two_views() {
         assert!(p["residual_m"].as_f64().is_some_and(|r| r >= 0.0));
     }
     // The model: points, frustums, truth markers, valid glTF.
-    let json_len = u32::from_le_bytes([glb[12], glb[13], glb[14], glb[15]]) as usize;
-    let doc: Value = serde_json::from_slice(&glb[20..20 + json_len]).expect("glTF JSON");
-    let nodes: Vec<&str> =
-        doc["nodes"].as_array().expect("nodes").iter().filter_map(|n| n["name"].as_str()).collect();
+    let nodes = glb_node_names(&glb);
     assert!(
-        nodes.contains(&"sensor:view0")
-            && nodes.contains(&"sensor:view1")
-            && nodes.contains(&"point:0"),
+        nodes.iter().any(|n| n == "sensor:view0")
+            && nodes.iter().any(|n| n == "sensor:view1")
+            && nodes.iter().any(|n| n == "point:0"),
         "{nodes:?}"
     );
     if let Some(report) = validate_glb(&glb) {

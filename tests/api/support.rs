@@ -338,6 +338,18 @@ fn check(value: &Value, schema: &Value, at: &str, errors: &mut Vec<String>) {
     }
 }
 
+/// The node names of a binary glTF (its JSON chunk).
+pub fn glb_node_names(glb: &[u8]) -> Vec<String> {
+    let json_len = u32::from_le_bytes([glb[12], glb[13], glb[14], glb[15]]) as usize;
+    let doc: Value = serde_json::from_slice(&glb[20..20 + json_len]).expect("glTF JSON");
+    doc["nodes"]
+        .as_array()
+        .expect("nodes")
+        .iter()
+        .filter_map(|n| n["name"].as_str().map(str::to_owned))
+        .collect()
+}
+
 /// Run the Khronos glTF validator on `glb`: `Some(report)` (numErrors, messages…), or `None`
 /// with a message when node or `tests/js/node_modules` is missing — unless
 /// `AVRECON_REQUIRE_GLTF_VALIDATOR` is set, as in CI, when that fails the test.
