@@ -812,7 +812,8 @@ components:
               bounds_max_m: { $ref: '#/components/schemas/Vec3' }
               role: { type: string, enum: [boundary, object] }
               boundary: { type: [string, 'null'], enum: ['-x', '+x', '-y', '+y', '-z', '+z', null] }
-              reflector: { type: [integer, 'null'], description: 'Index into reflectors; null for a floor placed from array_height_m.' }
+              reflector: { type: [integer, 'null'], description: 'Index into reflectors (the first, in a combined job); null for a floor placed from array_height_m or a plane only vision found.' }
+              reflectors: { type: array, items: { type: integer, minimum: 0 }, description: 'Vision and combined jobs: every reflector whose reflection point became part of this plane.' }
               label: { type: [string, 'null'] }
               materials: { type: array, items: { type: string } }
               sources: { type: array, items: { type: string, enum: [audio, vision] } }
@@ -847,14 +848,26 @@ components:
             align_inliers: { type: array, items: { type: integer, minimum: 0 } }
             align_rms_deg: { type: array, items: { type: number, minimum: 0 } }
         fusion:
-          description: 'Combined jobs: per room side how the audio and vision boundaries related (agree, mirror, glass, audio_object, disagree, vision_nearer, audio_only, vision_only, neither), each offset, the fused one, and the vision geometry dropped as seen behind a boundary. null otherwise.'
+          description: 'Combined jobs: per room side how the audio and vision boundaries related (agree, mirror, glass, audio_object, disagree, audio_hidden, vision_nearer, audio_only, vision_only, neither), each offset, the fused one; the vision planes and cuboids dropped as seen behind a boundary; and what became of each accepted reflection point (projected onto the segmentation: a plane over its segment when the segment''s points fit a plane within 0.3 rad of the reflector''s axis, else a 50 cm square at the point; then merged with vision''s planes). null otherwise.'
           oneOf:
             - type: 'null'
             - type: object
               additionalProperties: false
-              required: [sides, dropped_behind_boundaries]
+              required: [sides, dropped_behind_boundaries, reflection_points]
               properties:
                 dropped_behind_boundaries: { type: integer, minimum: 0 }
+                reflection_points:
+                  type: array
+                  items:
+                    type: object
+                    additionalProperties: false
+                    required: [reflector, point_m, segment, extent, plane]
+                    properties:
+                      reflector: { type: integer, minimum: 0, description: Index into reflectors. }
+                      point_m: { $ref: '#/components/schemas/Vec3' }
+                      segment: { type: [integer, 'null'], minimum: 0, description: 'Label of the segment the point projects onto.' }
+                      extent: { type: string, enum: [segment, patch, none], description: 'segment: the plane spans the segment; patch: a 50 cm square; none: the reflector is more than 0.3 rad from every axis and builds no plane.' }
+                      plane: { type: [integer, 'null'], minimum: 0, description: 'Id of the plane it ended in (null when none, or dropped).' }
                 sides:
                   type: object
                   additionalProperties:
@@ -862,7 +875,7 @@ components:
                     additionalProperties: false
                     required: [outcome, audio_m, vision_m, fused_m, sources, materials]
                     properties:
-                      outcome: { type: string, enum: [agree, mirror, glass, audio_object, disagree, vision_nearer, audio_only, vision_only, neither] }
+                      outcome: { type: string, enum: [agree, mirror, glass, audio_object, disagree, audio_hidden, vision_nearer, audio_only, vision_only, neither] }
                       audio_m: { type: [number, 'null'] }
                       vision_m: { type: [number, 'null'], description: 'null when no plane bounded the side.' }
                       fused_m: { type: number }
@@ -928,7 +941,7 @@ components:
                 size_error_m: { $ref: '#/components/schemas/PartialVec3' }
                 size_relative_error: { $ref: '#/components/schemas/PartialVec3' }
                 table:
-                  description: 'Combined jobs: the boundaries laid out like Table 3 of the audio-visual paper, one row per boundary and source (A, V, A+V).'
+                  description: 'Combined jobs: laid out like Table 3 of the audio-visual paper. One row per boundary and source (A, V, A+V: what each half measured and the fused value), then one row per face of each truth box that does not lie on a room boundary (object `sofa 0 +x`: box 0''s +x face), with the best-overlapping cuboid''s face and that cuboid''s sources (`none` and null estimate when no cuboid overlaps the box).'
                   oneOf:
                     - type: 'null'
                     - type: array
@@ -938,10 +951,11 @@ components:
                         required: [object, source, truth_m, estimate_m, error_m]
                         properties:
                           object: { type: string }
-                          source: { type: string, enum: [A, V, A+V] }
+                          axis: { type: string, enum: [x, y, z] }
+                          source: { type: string, enum: [A, V, A+V, none] }
                           truth_m: { type: number }
-                          estimate_m: { type: number }
-                          error_m: { type: number, minimum: 0 }
+                          estimate_m: { type: [number, 'null'] }
+                          error_m: { type: [number, 'null'], minimum: 0 }
                 reflectors:
                   type: array
                   description: 'Audio: each accepted reflector matched to the true surface (room side, or box:K:side) whose first-order image of the loudspeaker lies nearest its image source.'

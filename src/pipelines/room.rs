@@ -56,7 +56,7 @@ use crate::jobs::manifest::room::AudioSpec;
 use crate::jobs::manifest::room::{self as manifest, RoomManifest, TimeZero as ManifestTimeZero};
 use crate::jobs::manifest::{Truth, parse_typed};
 use crate::jobs::pipeline::{InputFile, JobContext, JobInputs, Pipeline, PipelineError, Upload};
-use crate::pipelines::room_fusion::{AudioSide, FusionParams, Probe, fuse_sides};
+use crate::pipelines::room_fusion::{AudioPoint, AudioSide, FusionParams, Probe, fuse_sides};
 use crate::pipelines::room_vision::{self, VisionModel, VisionParams};
 use crate::problem::Problem;
 
@@ -384,7 +384,22 @@ fn combined(
             }
         })
     });
-    vision.fuse(fuse_sides(&sides, &audio_sides, &params.fusion), params.fusion_margin_m);
+    // Every accepted reflection point, in the room frame, for the planes of the fusion.
+    let points: Vec<AudioPoint> = reflectors
+        .iter()
+        .enumerate()
+        .filter(|(_, r)| r.accepted)
+        .filter_map(|(i, r)| {
+            Some(AudioPoint {
+                reflector: i,
+                point_m: Vector3::from(r.point_m?) + array_m,
+                normal: Vector3::from(r.plane.normal),
+                confidence: r.amplitude.clamp(0.0, 1.0),
+            })
+        })
+        .collect();
+    let fused = fuse_sides(&sides, &audio_sides, &params.fusion);
+    vision.fuse(fused, &points, &params.fusion, params.fusion_margin_m, vision_params);
     let mut result = vision.result_json(m.truth.as_ref());
     let records: Vec<Value> = reflectors
         .iter()

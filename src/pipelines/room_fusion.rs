@@ -18,7 +18,10 @@
 //!   `see_through_fraction` of the distance). No depth there (a pole, a featureless patch), or
 //!   a gap in between: the measured audio offset is kept without a material (`disagree`);
 //! - **vision nearer than audio**: vision bounded the side by something in front of the wall
-//!   (furniture, a featureless wall's fallback); the farther audio wall is the room's boundary;
+//!   (furniture, a featureless wall's fallback); the farther audio wall is the room's boundary
+//!   — unless vision sees a surface well in front of sound's reflection point (`audio_hidden`):
+//!   sound cannot have bounced off a wall behind an opaque surface, so its plane was a
+//!   higher-order echo or a phantom, and vision's side stands;
 //! - **audio only** / **vision only**: the one that found it. A side vision bounded and sound
 //!   found no echo from is marked acoustically **absorbent**.
 //!
@@ -26,6 +29,16 @@
 //! placed from the point cloud's extent alone is no evidence, and neither is a floor placed from
 //! `array_height_m` (that is the manifest, not a measurement: it is used only when nothing else
 //! found the floor).
+//!
+//! Planes (the paper's §3.5; [`AudioPoint`], done by `VisionModel::fuse`): each accepted
+//! reflection point is projected onto the segmentation; when its segment's points fit a plane
+//! within `segment_max_axis_angle_rad` of the reflector's axis, the plane at sound's offset over
+//! that segment's pixels is sound's, otherwise a `patch_m` square at the point. Sound's planes
+//! merge with vision's parallel ones within `tolerance` (keeping sound's offset, as the sides
+//! do), and the block world is built again from the merged planes in the fused room, so an
+//! object only sound found (a glass table) becomes a cuboid.
+
+use nalgebra::Vector3;
 
 use crate::core::geometry::Side;
 
@@ -43,6 +56,32 @@ pub struct FusionParams {
     /// away, while vision's own error near the poles (floor, ceiling) reaches a tenth of range.
     pub see_through_m: f64,
     pub see_through_fraction: f64,
+    /// A reflection point's segment becomes a plane when its points fit a plane within this
+    /// angle of the reflector's axis (audio-visual paper §3.5: the generous σ < 0.3 rad test),
+    /// radians (default 0.3).
+    pub segment_max_axis_angle_rad: f64,
+    /// Side of the square plane placed at a reflection point whose segment fails the test,
+    /// metres (default 0.5: the paper's 50 cm × 50 cm).
+    pub patch_m: f64,
+}
+
+impl FusionParams {
+    /// Largest offset difference at which two measurements of a plane at `distance_m` from the
+    /// camera agree.
+    pub fn tolerance(&self, distance_m: f64) -> f64 {
+        self.tolerance_m.max(self.tolerance_fraction * distance_m.abs())
+    }
+}
+
+/// An accepted reflection point of sound, in the room frame (top camera at the origin), with
+/// the reflector's plane normal and confidence.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AudioPoint {
+    /// Index of the reflector in the result's `reflectors`.
+    pub reflector: usize,
+    pub point_m: Vector3<f64>,
+    pub normal: Vector3<f64>,
+    pub confidence: f64,
 }
 
 impl Default for FusionParams {
@@ -52,6 +91,8 @@ impl Default for FusionParams {
             tolerance_fraction: 0.03,
             see_through_m: 0.30,
             see_through_fraction: 0.15,
+            segment_max_axis_angle_rad: 0.3,
+            patch_m: 0.5,
         }
     }
 }
@@ -95,6 +136,10 @@ pub enum Outcome {
     AudioObject,
     /// Vision lies beyond sound's wall but has no depth toward it to say why.
     Disagree,
+    /// Vision's side is nearer, and vision sees a surface in front of sound's reflection point:
+    /// sound's plane is a higher-order echo or a phantom; vision's side is kept.
+    AudioHidden,
+    /// Vision's side is nearer (furniture in front of the wall, a fallback): sound's wall.
     VisionNearer,
     AudioOnly,
     VisionOnly,
@@ -127,7 +172,7 @@ pub fn fuse_sides(
         let v = vision[k];
         let a = audio[k].filter(|a| a.measured);
         let opposite = k ^ 1;
-        let tol = params.tolerance_m.max(params.tolerance_fraction * v.offset_m.abs());
+        let tol = params.tolerance(v.offset_m);
         let fused =
             |offset_m, confidence, sources: Vec<&'static str>, materials, outcome| FusedSide {
                 side,
@@ -147,7 +192,7 @@ pub fn fuse_sides(
                     let c = 1.0 - (1.0 - a.confidence) * (1.0 - v.confidence);
                     fused(a.offset_m, c, vec!["audio", "vision"], vec![], Outcome::Agree)
                 } else if beyond > 0.0 {
-                    let at = |d: f64| params.tolerance_m.max(params.tolerance_fraction * d);
+                    let at = |d: f64| params.tolerance(d);
                     let through =
                         |d: f64| params.see_through_m.max(params.see_through_fraction * d);
                     let seen = a.probe.and_then(|p| p.range_m.map(|r| (r - p.distance_m, p)));
@@ -198,7 +243,29 @@ pub fn fuse_sides(
                         ),
                     }
                 } else {
-                    fused(a.offset_m, a.confidence, vec!["audio"], vec![], Outcome::VisionNearer)
+                    // Vision sees an opaque surface well in front of the echo's point: sound
+                    // cannot have reflected off a wall behind it (a higher-order echo or a
+                    // phantom); vision's side stands.
+                    let hidden = a.probe.is_some_and(|p| {
+                        p.range_m.is_some_and(|r| p.distance_m - r > params.tolerance(p.distance_m))
+                    });
+                    if hidden {
+                        fused(
+                            v.offset_m,
+                            v.confidence,
+                            vec!["vision"],
+                            vec![],
+                            Outcome::AudioHidden,
+                        )
+                    } else {
+                        fused(
+                            a.offset_m,
+                            a.confidence,
+                            vec!["audio"],
+                            vec![],
+                            Outcome::VisionNearer,
+                        )
+                    }
                 }
             }
             (Some(a), false) => {
@@ -301,6 +368,20 @@ mod tests {
         assert_eq!(out[5].outcome, Outcome::VisionOnly);
         assert_eq!(out[5].materials, vec!["absorbent"]);
         assert_eq!(out[5].sources, vec!["vision"]);
+    }
+
+    #[test]
+    fn an_echo_from_behind_a_surface_vision_sees_is_not_the_wall() {
+        // Sound took a higher-order echo for a ceiling 1.1 m above the real one; toward its
+        // reflection point vision sees the real ceiling 1.4 m away: vision's side stands.
+        let mut a = audio_room();
+        let phantom = a[5].as_mut().expect("audio ceiling");
+        phantom.offset_m = 2.5;
+        phantom.probe = Some(Probe { distance_m: 2.5, range_m: Some(1.41) });
+        let out = fuse_sides(&vision_room(), &a, &FusionParams::default());
+        assert_eq!(out[5].outcome, Outcome::AudioHidden);
+        assert_eq!((out[5].offset_m, out[5].sources.clone()), (1.4, vec!["vision"]));
+        assert_eq!(out[5].audio_m, Some(2.5));
     }
 
     fn set_range(side: &mut Option<AudioSide>, range_m: f64) {

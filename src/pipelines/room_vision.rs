@@ -37,17 +37,22 @@ use crate::core::export::glb::{Facing, GlbError, NodeId, Rgba, SceneBuilder, Sha
 use crate::core::vision::align::{
     PairAlignment, PairParams, align_pair, aligned_image, cube_faces_image, rgb_to_f32,
 };
-use crate::core::vision::cuboids::{BlockWorld, CuboidParams, SIDES, block_world};
+use crate::core::vision::cuboids::{BlockWorld, Cuboid, CuboidParams, SIDES, block_world, furnish};
 use crate::core::vision::depth::{DepthMap, encode_disparity_png, encode_ply, range_map};
 use crate::core::vision::equirect::Equirect;
 use crate::core::vision::labels::{self, LabelParams};
-use crate::core::vision::planes::{PlaneParams, PlaneRole, fit_planes};
-use crate::core::vision::segment::{SegmentParams, points_from_range, segment, segmentation_image};
+use crate::core::vision::planes::{
+    Plane, PlaneParams, PlaneRole, absorb, fit_planes, merge_until_stable, plane_from_points,
+    quantile,
+};
+use crate::core::vision::segment::{
+    SegmentParams, Segmentation, points_from_range, segment, segmentation_image,
+};
 use crate::core::vision::stereo::{DisparityMap, StereoParams, match_vertical};
 use crate::jobs::manifest::Truth;
 use crate::jobs::manifest::room::VisionSpec;
 use crate::jobs::pipeline::{JobContext, JobInputs, PipelineError};
-use crate::pipelines::room_fusion::{FusedSide, VisionSide};
+use crate::pipelines::room_fusion::{AudioPoint, FusedSide, FusionParams, VisionSide};
 
 /// Tunables of the vision half, one struct per stage.
 #[derive(Debug, Clone, PartialEq)]
@@ -116,12 +121,47 @@ pub const STAGES: [(&str, f64); 9] = [
     ("export", 1.0),
 ];
 
-/// A face of the block world with its evidence.
+/// What is known about a plane, room side or cuboid besides its geometry.
 #[derive(Debug, Clone)]
 struct Face {
     label: &'static str,
     materials: Vec<&'static str>,
     confidence: f64,
+    /// The sensors that found it: `audio`, `vision`.
+    sources: Vec<&'static str>,
+    /// Indices of the reflectors (result `reflectors`) that measured it.
+    reflectors: Vec<usize>,
+}
+
+impl Face {
+    fn has_audio(&self) -> bool {
+        self.sources.contains(&"audio")
+    }
+
+    /// Folds `other` (the same surface, measured again) into this face.
+    fn absorb(&mut self, other: Face) {
+        for s in other.sources {
+            if !self.sources.contains(&s) {
+                self.sources.push(s);
+            }
+        }
+        self.sources.sort_by_key(|s| *s != "audio");
+        for m in other.materials {
+            if !self.materials.contains(&m) {
+                self.materials.push(m);
+            }
+        }
+        self.reflectors.extend(other.reflectors);
+        self.confidence = 1.0 - (1.0 - self.confidence) * (1.0 - other.confidence);
+    }
+}
+
+/// What fusion did: the fused sides, how many vision planes and cuboids it dropped as phantom
+/// geometry behind a boundary, and what became of each reflection point.
+struct Fusion {
+    sides: [FusedSide; 6],
+    dropped: usize,
+    points: Vec<Value>,
 }
 
 /// What the vision half found, ready for export.
@@ -135,10 +175,14 @@ pub struct VisionModel {
     valid_fraction: f64,
     /// Range of the aligned top image (its rays are room-frame directions).
     depth: DepthMap,
+    /// The segmentation of the aligned top image (fusion projects reflection points onto it).
+    segmentation: Segmentation,
+    /// The occupancy cloud the cuboids were extruded through (room frame).
+    occupancy: Vec<Vector3<f64>>,
     /// Whether the bottom image was resampled with the top's rotation.
     shared_rotation: bool,
-    /// The fused sides and the phantom geometry dropped, once [`VisionModel::fuse`] ran.
-    fusion: Option<([FusedSide; 6], usize)>,
+    /// Set once [`VisionModel::fuse`] ran.
+    fusion: Option<Fusion>,
 }
 
 fn png(image: &RgbImage, stage: &str) -> Result<Vec<u8>, PipelineError> {
@@ -256,8 +300,22 @@ pub fn run(
         .map_err(|e| PipelineError::failed("cuboids", e.to_string()))?;
 
     ctx.stage("labels")?;
-    let mut model = label(pair, world, &disparity, depth, vision.baseline_m, params);
-    model.shared_rotation = shared;
+    let bottom_camera_m = pair.top.room_from_camera * Vector3::new(0.0, 0.0, -vision.baseline_m);
+    let mut model = VisionModel {
+        pair,
+        world,
+        plane_faces: Vec::new(),
+        side_faces: Vec::new(),
+        cuboid_faces: Vec::new(),
+        bottom_camera_m,
+        valid_fraction: disparity.valid_fraction(),
+        depth,
+        segmentation,
+        occupancy,
+        shared_rotation: shared,
+        fusion: None,
+    };
+    model.label(params);
     Ok(model)
 }
 
@@ -304,77 +362,6 @@ fn in_room(rig: DisparityMap, lookup: Option<&[usize]>) -> DisparityMap {
     }
 }
 
-/// Labels, materials and confidences of every plane, room side and cuboid.
-fn label(
-    pair: PairAlignment,
-    world: BlockWorld,
-    disparity: &DisparityMap,
-    depth: DepthMap,
-    baseline_m: f64,
-    params: &VisionParams,
-) -> VisionModel {
-    let mut world = world;
-    normalise_cuboids(&mut world);
-    let image = Equirect::new(depth.width, depth.height);
-    let evidence = Evidence { image, disparity, params };
-    let face = |fraction: f64, label: &'static str, factor: f64| Face {
-        label,
-        materials: labels::materials_from_evidence(fraction, &params.labels),
-        confidence: (factor * fraction / params.full_confidence_fraction).clamp(0.0, 1.0),
-    };
-    let plane_faces = world
-        .planes
-        .iter()
-        .map(|p| {
-            let fraction =
-                evidence.fraction(p.axis.index(), p.offset_m, &p.bounds_min_m, &p.bounds_max_m);
-            let boundary = p.role == PlaneRole::Boundary;
-            face(fraction, labels::label_plane(p.axis, p.side(), boundary), 1.0)
-        })
-        .collect();
-    let (room_min, room_max) = (world.room.min_m, world.room.max_m);
-    let side_faces = world
-        .room
-        .sides
-        .iter()
-        .map(|s| {
-            let fraction = evidence.fraction(s.axis.index(), s.offset_m, &room_min, &room_max);
-            let factor = if s.plane.is_some() { 1.0 } else { params.fallback_confidence };
-            face(fraction, labels::label_plane(s.axis, s.offset_m.signum(), true), factor)
-        })
-        .collect();
-    let cuboid_faces = world
-        .cuboids
-        .iter()
-        .map(|c| {
-            // The best-seen face: the one of the six with the most valid evidence.
-            let fraction = (0..6)
-                .map(|k| {
-                    let a = k / 2;
-                    let offset = if k % 2 == 0 { c.min_m[a] } else { c.max_m[a] };
-                    evidence.fraction(a, offset, &c.min_m, &c.max_m)
-                })
-                .fold(0.0, f64::max);
-            let name =
-                labels::label_cuboid(&c.min_m, &c.max_m, &room_min, &room_max, &params.labels);
-            face(fraction, name, 1.0)
-        })
-        .collect();
-    let bottom_camera_m = pair.top.room_from_camera * Vector3::new(0.0, 0.0, -baseline_m);
-    VisionModel {
-        pair,
-        world,
-        plane_faces,
-        side_faces,
-        cuboid_faces,
-        bottom_camera_m,
-        valid_fraction: disparity.valid_fraction(),
-        depth,
-        shared_rotation: false,
-        fusion: None,
-    }
-}
-
 /// Orders each cuboid's corners per axis and clips it to the room box; cuboids left empty are
 /// dropped and ids renumbered. (An extrusion from a plane beyond a room side can come out
 /// inverted.)
@@ -391,10 +378,10 @@ fn normalise_cuboids(world: &mut BlockWorld) {
     }
 }
 
-/// Which pixels of the aligned top image see a rectangle, and how many of them matched.
+/// Which pixels of the aligned top image see a rectangle, and how many of them have a range.
 struct Evidence<'a> {
     image: Equirect,
-    disparity: &'a DisparityMap,
+    depth: &'a DepthMap,
     params: &'a VisionParams,
 }
 
@@ -432,12 +419,42 @@ impl Evidence<'_> {
                     .all(|a| p[a] >= min_m[a] - margin && p[a] <= max_m[a] + margin);
                 if inside {
                     seen += 1;
-                    valid += usize::from(self.disparity.is_valid(v * self.image.width + u));
+                    valid += usize::from(self.depth.range_m[v * self.image.width + u].is_finite());
                 }
             }
         }
         if seen == 0 { 0.0 } else { valid as f64 / seen as f64 }
     }
+
+    fn plane(&self, p: &Plane) -> f64 {
+        self.fraction(p.axis.index(), p.offset_m, &p.bounds_min_m, &p.bounds_max_m)
+    }
+
+    /// The fraction of the cuboid's best-seen face (of the six, the one with most evidence).
+    fn cuboid(&self, c: &Cuboid) -> f64 {
+        (0..6)
+            .map(|k| {
+                let a = k / 2;
+                let offset = if k % 2 == 0 { c.min_m[a] } else { c.max_m[a] };
+                self.fraction(a, offset, &c.min_m, &c.max_m)
+            })
+            .fold(0.0, f64::max)
+    }
+}
+
+/// A face vision measured with `fraction` of its pixels matched.
+fn vision_face(fraction: f64, label: &'static str, factor: f64, params: &VisionParams) -> Face {
+    Face {
+        label,
+        materials: labels::materials_from_evidence(fraction, &params.labels),
+        confidence: (factor * fraction / params.full_confidence_fraction).clamp(0.0, 1.0),
+        sources: vec!["vision"],
+        reflectors: Vec::new(),
+    }
+}
+
+fn plane_label(p: &Plane) -> &'static str {
+    labels::label_plane(p.axis, p.side(), p.role == PlaneRole::Boundary)
 }
 
 const AXES: [&str; 3] = ["x", "y", "z"];
@@ -499,12 +516,90 @@ impl VisionModel {
         })
     }
 
-    /// Take the fused sides (module [`super::room_fusion`]) as the room: offsets, confidences,
-    /// sources and the materials the disagreement found. Planes that lie wholly outside the
-    /// fused room by more than `margin_m` — what a mirror or a glass wall showed behind it — are
-    /// dropped; cuboids are clipped to it and dropped when nothing thicker than `margin_m` is
-    /// left.
-    pub fn fuse(&mut self, fused: [FusedSide; 6], margin_m: f64) {
+    fn evidence<'a>(&'a self, params: &'a VisionParams) -> Evidence<'a> {
+        Evidence {
+            image: Equirect::new(self.depth.width, self.depth.height),
+            depth: &self.depth,
+            params,
+        }
+    }
+
+    /// Labels, materials and confidences of every plane, room side and cuboid from the vision
+    /// evidence.
+    fn label(&mut self, params: &VisionParams) {
+        normalise_cuboids(&mut self.world);
+        let evidence = self.evidence(params);
+        let plane_faces = self
+            .world
+            .planes
+            .iter()
+            .map(|p| vision_face(evidence.plane(p), plane_label(p), 1.0, params))
+            .collect();
+        let room = &self.world.room;
+        let side_faces = room
+            .sides
+            .iter()
+            .map(|s| {
+                let fraction =
+                    evidence.fraction(s.axis.index(), s.offset_m, &room.min_m, &room.max_m);
+                let factor = if s.plane.is_some() { 1.0 } else { params.fallback_confidence };
+                let label = labels::label_plane(s.axis, s.offset_m.signum(), true);
+                vision_face(fraction, label, factor, params)
+            })
+            .collect();
+        self.plane_faces = plane_faces;
+        self.side_faces = side_faces;
+        self.cuboid_faces = self.cuboid_faces(params);
+    }
+
+    /// Per cuboid: its label from its extent, materials from the best-seen face's evidence,
+    /// the sources of the planes it was extruded from, and the larger of that face's confidence
+    /// and its planes'.
+    fn cuboid_faces(&self, params: &VisionParams) -> Vec<Face> {
+        let evidence = self.evidence(params);
+        let room = &self.world.room;
+        self.world
+            .cuboids
+            .iter()
+            .map(|c| {
+                let label = labels::label_cuboid(
+                    &c.min_m,
+                    &c.max_m,
+                    &room.min_m,
+                    &room.max_m,
+                    &params.labels,
+                );
+                let mut face = vision_face(evidence.cuboid(c), label, 1.0, params);
+                face.sources.clear();
+                for f in c.planes.iter().filter_map(|&id| self.plane_faces.get(id)) {
+                    face.confidence = face.confidence.max(f.confidence);
+                    face.reflectors.extend(&f.reflectors);
+                    for s in &f.sources {
+                        if !face.sources.contains(s) {
+                            face.sources.push(s);
+                        }
+                    }
+                }
+                face.sources.sort_by_key(|s| *s != "audio");
+                face
+            })
+            .collect()
+    }
+
+    /// Fuses sound into the model (module [`super::room_fusion`]): the fused sides become the
+    /// room (offsets, confidences, sources, the materials the disagreement found); each
+    /// reflection point becomes a plane over its segment or a patch, merged with vision's
+    /// planes; planes lying wholly outside the fused room by more than `margin_m` — what a
+    /// mirror or a glass wall showed behind it — are dropped and the rest clipped to it; the
+    /// boundaries and object cuboids are built again from the merged planes.
+    pub fn fuse(
+        &mut self,
+        fused: [FusedSide; 6],
+        points: &[AudioPoint],
+        fusion: &FusionParams,
+        margin_m: f64,
+        params: &VisionParams,
+    ) {
         let room = &mut self.world.room;
         for (k, f) in fused.iter().enumerate() {
             room.sides[k].offset_m = f.offset_m;
@@ -516,45 +611,201 @@ impl VisionModel {
             }
             let face = &mut self.side_faces[k];
             face.confidence = f.confidence;
+            face.sources = f.sources.clone();
             for m in &f.materials {
                 if !face.materials.contains(m) {
                     face.materials.push(m);
                 }
             }
         }
-        let (lo, hi) = (room.min_m.add_scalar(-margin_m), room.max_m.add_scalar(margin_m));
+        let (room_min, room_max) = (room.min_m, room.max_m);
+        let (lo, hi) = (room_min.add_scalar(-margin_m), room_max.add_scalar(margin_m));
         let outside = |min_m: &Vector3<f64>, max_m: &Vector3<f64>| {
             (0..3).any(|a| max_m[a] < lo[a] || min_m[a] > hi[a])
         };
-        let before = self.world.planes.len() + self.world.cuboids.len();
-        let keep: Vec<bool> =
-            self.world.planes.iter().map(|p| !outside(&p.bounds_min_m, &p.bounds_max_m)).collect();
-        retain_flagged(&mut self.world.planes, &keep);
-        retain_flagged(&mut self.plane_faces, &keep);
-        // The rest is clipped to the fused room (a plane keeps its own offset); a cuboid left
-        // thinner than the margin was a slab between vision's boundary and the fused one.
-        let (room_min, room_max) = (room.min_m, room.max_m);
-        for p in &mut self.world.planes {
+        // Vision's cuboids are built again below; those the fused room leaves nothing of
+        // were phantoms (a slab between vision's boundary and the fused one counts too).
+        let phantom_cuboids = self
+            .world
+            .cuboids
+            .iter()
+            .filter(|c| {
+                let (min_m, max_m) = (c.min_m.sup(&room_min), c.max_m.inf(&room_max));
+                outside(&c.min_m, &c.max_m) || (max_m - min_m).min() < margin_m
+            })
+            .count();
+
+        let mut report = Vec::with_capacity(points.len());
+        let mut items: Vec<(Plane, Face)> =
+            self.world.planes.drain(..).zip(self.plane_faces.drain(..)).collect();
+        for point in points {
+            let (plane, mut record) = self.audio_plane(point, fusion, params);
+            record["reflector"] = json!(point.reflector);
+            report.push(record);
+            if let Some(plane) = plane {
+                items.push(plane);
+            }
+        }
+        let same_surface = |a: &(Plane, Face), b: &(Plane, Face)| {
+            let (pa, pb) = (&a.0, &b.0);
+            let (u, v) = pa.in_plane_axes();
+            (a.1.has_audio() || b.1.has_audio())
+                && pa.axis == pb.axis
+                && pa.side() == pb.side()
+                && (pa.offset_m - pb.offset_m).abs()
+                    <= fusion.tolerance(pa.offset_m.abs().max(pb.offset_m.abs()))
+                && [u, v].iter().all(|&k| {
+                    let gap = (pa.bounds_min_m[k] - pb.bounds_max_m[k])
+                        .max(pb.bounds_min_m[k] - pa.bounds_max_m[k]);
+                    gap <= params.planes.merge_gap_m
+                })
+        };
+        merge_until_stable(&mut items, same_surface, |into, other| {
+            // Sound's offset where one of the two is sound's (it ranges to millimetres).
+            let heard = match (into.1.has_audio(), other.1.has_audio()) {
+                (true, false) => Some(into.0.offset_m),
+                (false, true) => Some(other.0.offset_m),
+                _ => None,
+            };
+            absorb(&mut into.0, other.0);
+            if let Some(offset) = heard {
+                let a = into.0.axis.index();
+                into.0.offset_m = offset;
+                (into.0.bounds_min_m[a], into.0.bounds_max_m[a]) = (offset, offset);
+            }
+            into.1.absorb(other.1);
+        });
+        let before = items.len();
+        items.retain(|(p, _)| !outside(&p.bounds_min_m, &p.bounds_max_m));
+        let dropped = before - items.len() + phantom_cuboids;
+        for (id, (p, _)) in items.iter_mut().enumerate() {
+            // A plane keeps its own offset; its rectangle is clipped to the fused room.
+            p.id = id;
             let a = p.axis.index();
             let at = (p.bounds_min_m[a], p.bounds_max_m[a]);
             p.bounds_min_m = p.bounds_min_m.sup(&room_min);
             p.bounds_max_m = p.bounds_max_m.inf(&room_max);
             (p.bounds_min_m[a], p.bounds_max_m[a]) = at;
         }
-        for c in &mut self.world.cuboids {
-            c.min_m = c.min_m.sup(&room_min);
-            c.max_m = c.max_m.inf(&room_max);
+        let (mut planes, mut faces): (Vec<Plane>, Vec<Face>) = items.into_iter().unzip();
+        let world = &mut self.world;
+        world.cuboids = furnish(&mut planes, &mut world.room, &self.occupancy, &params.cuboids);
+        for side in world.room.sides.iter_mut() {
+            side.plane = side.planes.first().copied();
         }
-        let keep: Vec<bool> = self
-            .world
-            .cuboids
-            .iter()
-            .map(|c| !outside(&c.min_m, &c.max_m) && (c.max_m - c.min_m).min() >= margin_m)
-            .collect();
-        retain_flagged(&mut self.world.cuboids, &keep);
-        retain_flagged(&mut self.cuboid_faces, &keep);
-        let dropped = before - self.world.planes.len() - self.world.cuboids.len();
-        self.fusion = Some((fused, dropped));
+        for (p, f) in planes.iter().zip(faces.iter_mut()) {
+            f.label = plane_label(p);
+        }
+        for (record, point) in report.iter_mut().zip(points) {
+            let plane = faces.iter().position(|f| f.reflectors.contains(&point.reflector));
+            record["plane"] = json!(plane);
+        }
+        world.planes = planes;
+        self.plane_faces = faces;
+        normalise_cuboids(&mut self.world);
+        self.cuboid_faces = self.cuboid_faces(params);
+        self.fusion = Some(Fusion { sides: fused, dropped, points: report });
+    }
+
+    /// The plane sound's reflection point stands for (audio-visual paper §3.5): the point is
+    /// projected onto the segmentation; when the segment's points fit a plane within the
+    /// generous angle of the reflector's axis, the plane at the point's offset over the
+    /// segment's pixels (their rays cut by the plane), else a square patch at the point. `None`
+    /// for a reflector far from every axis or a plane through the camera. The record says
+    /// which.
+    fn audio_plane(
+        &self,
+        point: &AudioPoint,
+        fusion: &FusionParams,
+        params: &VisionParams,
+    ) -> (Option<(Plane, Face)>, Value) {
+        let n = point.normal;
+        let p = point.point_m;
+        let mut record = json!({"point_m": vec3(&p), "segment": null, "extent": null});
+        let a = (0..3).max_by(|&i, &j| n[i].abs().total_cmp(&n[j].abs())).unwrap_or(0);
+        let tilt = (n[a].abs() / n.norm().max(1e-12)).clamp(0.0, 1.0).acos();
+        let Some(axis) = crate::core::vision::align::Axis::from_index(a) else {
+            return (None, record);
+        };
+        if tilt > fusion.segment_max_axis_angle_rad || p[a].abs() < 1e-3 || !tilt.is_finite() {
+            record["extent"] = json!("none");
+            return (None, record);
+        }
+        let offset = p[a];
+        let image = Equirect::new(self.depth.width, self.depth.height);
+        let w = image.width;
+        let segment = image.pixel(&p).map(|(u, v)| {
+            let u = (u.round() as i64).rem_euclid(w as i64) as usize;
+            let v = (v.round().max(0.0) as usize).min(image.height - 1);
+            self.segmentation.labels[v * w + u]
+        });
+        let pixels: Vec<usize> = match segment {
+            Some(label) => (0..self.segmentation.labels.len())
+                .filter(|&i| self.segmentation.labels[i] == label)
+                .collect(),
+            None => Vec::new(),
+        };
+        let seen: Vec<Vector3<f64>> =
+            pixels.iter().filter_map(|&i| self.depth.point_in_top(i % w, i / w)).collect();
+        let generous = PlaneParams {
+            max_axis_angle_rad: fusion.segment_max_axis_angle_rad,
+            ..params.planes.clone()
+        };
+        let aligned = plane_from_points(&seen, &generous).is_some_and(|q| q.axis == axis);
+        record["segment"] = json!(segment);
+        // The segment's pixels' rays cut by sound's plane, on the camera's side of the plane.
+        let mut cut: [Vec<f64>; 3] = Default::default();
+        if aligned {
+            for &i in pixels.iter().step_by(params.evidence_stride.max(1)) {
+                let d = image.ray((i % w) as f64, (i / w) as f64);
+                let t = offset / d[a];
+                if d[a].abs() > 1e-9 && t > 0.0 {
+                    let q = d * t;
+                    for k in 0..3 {
+                        cut[k].push(q[k]);
+                    }
+                }
+            }
+        }
+        let normal = -axis.unit() * offset.signum();
+        let (mut min_m, mut max_m) = (p, p);
+        let extent = if aligned && cut[a].len() >= 3 {
+            for k in (0..3).filter(|&k| k != a) {
+                min_m[k] = quantile(&mut cut[k], params.planes.bounds_quantile);
+                max_m[k] = quantile(&mut cut[k], 1.0 - params.planes.bounds_quantile);
+            }
+            "segment"
+        } else {
+            let half = 0.5 * fusion.patch_m;
+            for k in (0..3).filter(|&k| k != a) {
+                (min_m[k], max_m[k]) = (p[k] - half, p[k] + half);
+            }
+            "patch"
+        };
+        (min_m[a], max_m[a]) = (offset, offset);
+        record["extent"] = json!(extent);
+        let plane = Plane {
+            id: 0,
+            axis,
+            offset_m: offset,
+            normal,
+            fitted_normal: normal,
+            bounds_min_m: min_m,
+            bounds_max_m: max_m,
+            inliers: seen.len().max(1),
+            rms_m: 0.0,
+            role: PlaneRole::Object,
+            segments: segment.into_iter().collect(),
+        };
+        let evidence = self.evidence(params);
+        let face = Face {
+            label: plane_label(&plane),
+            materials: labels::materials_from_evidence(evidence.plane(&plane), &params.labels),
+            confidence: point.confidence,
+            sources: vec!["audio"],
+            reflectors: vec![point.reflector],
+        };
+        (Some((plane, face)), record)
     }
 
     /// The range the depth map has toward a room-frame point (the top camera is the origin):
@@ -577,14 +828,10 @@ impl VisionModel {
         let world = &self.world;
         let room = &world.room;
         let mut boundaries = serde_json::Map::new();
-        for (k, (side, face)) in room.sides.iter().zip(&self.side_faces).enumerate() {
-            let sources = match &self.fusion {
-                Some((fused, _)) => json!(fused[k].sources),
-                None => json!(["vision"]),
-            };
+        for (side, face) in room.sides.iter().zip(&self.side_faces) {
             boundaries.insert(
                 side.name.to_owned(),
-                json!({"offset_m": side.offset_m, "sources": sources, "materials": face.materials,
+                json!({"offset_m": side.offset_m, "sources": face.sources, "materials": face.materials,
                        "confidence": face.confidence}),
             );
         }
@@ -605,10 +852,11 @@ impl VisionModel {
                     "bounds_max_m": vec3(&p.bounds_max_m),
                     "role": if p.role == PlaneRole::Boundary { "boundary" } else { "object" },
                     "boundary": boundary,
-                    "reflector": null,
+                    "reflector": face.reflectors.first(),
+                    "reflectors": face.reflectors,
                     "label": face.label,
                     "materials": face.materials,
-                    "sources": ["vision"],
+                    "sources": face.sources,
                     "confidence": face.confidence,
                     "inliers": p.inliers,
                     "rms_m": p.rms_m,
@@ -621,7 +869,7 @@ impl VisionModel {
             .zip(&self.cuboid_faces)
             .map(|(c, face)| {
                 json!({"id": c.id, "min_m": vec3(&c.min_m), "max_m": vec3(&c.max_m),
-                       "label": face.label, "materials": face.materials, "sources": ["vision"],
+                       "label": face.label, "materials": face.materials, "sources": face.sources,
                        "confidence": face.confidence, "planes": c.planes})
             })
             .collect();
@@ -654,7 +902,7 @@ impl VisionModel {
                        "shared_rotation": self.shared_rotation,
                        "align_inliers": [self.pair.top.inliers(), self.pair.bottom.inliers()],
                        "align_rms_deg": [self.pair.top.rms_rad.to_degrees(), self.pair.bottom.rms_rad.to_degrees()]},
-            "fusion": self.fusion.as_ref().map(|(fused, dropped)| fusion_json(fused, *dropped)),
+            "fusion": self.fusion.as_ref().map(fusion_json),
             "evaluation": truth.and_then(|t| self.evaluate(t)),
         })
     }
@@ -682,28 +930,41 @@ impl VisionModel {
             .collect();
         let size_relative: Vec<f64> =
             (0..3).map(|a| size_error[a] / (t.max_m[a] - t.min_m[a]).abs().max(1e-9)).collect();
-        let cuboids: Vec<Value> = truth
+        // Per truth box its best-overlapping cuboid: (index, IoU, worst face error).
+        let matches: Vec<Option<(usize, f64, f64)>> = truth
             .boxes
             .iter()
             .map(|b| {
                 let (tmin, tmax) = (Vector3::from(b.min_m), Vector3::from(b.max_m));
-                let best = self
-                    .world
+                self.world
                     .cuboids
                     .iter()
-                    .map(|c| {
-                        (c.id, iou(&c.min_m, &c.max_m, &tmin, &tmax), face_error(c, &tmin, &tmax))
+                    .enumerate()
+                    .map(|(k, c)| {
+                        (k, iou(&c.min_m, &c.max_m, &tmin, &tmax), face_error(c, &tmin, &tmax))
                     })
                     .filter(|(_, iou, _)| *iou > 0.0)
-                    .max_by(|a, b| a.1.total_cmp(&b.1));
+                    .max_by(|a, b| a.1.total_cmp(&b.1))
+            })
+            .collect();
+        let cuboids: Vec<Value> = truth
+            .boxes
+            .iter()
+            .zip(&matches)
+            .map(|(b, best)| {
+                let best = best.map(|(k, iou, error)| (self.world.cuboids[k].id, iou, error));
                 json!({"truth_min_m": b.min_m, "truth_max_m": b.max_m, "label": b.label,
                        "material": b.material, "cuboid": best.map(|b| b.0),
                        "iou": best.map_or(0.0, |b| b.1), "max_face_error_m": best.map(|b| b.2)})
             })
             .collect();
-        let table = self.fusion.as_ref().map(|(fused, _)| sources_table(fused, t));
+        let table = self.fusion.as_ref().map(|f| {
+            let mut rows = sources_table(&f.sides, t);
+            rows.extend(self.object_rows(truth, t, &matches));
+            rows
+        });
         let found = match &self.fusion {
-            Some((fused, _)) => fused.iter().filter(|f| !f.sources.is_empty()).count(),
+            Some(f) => f.sides.iter().filter(|f| !f.sources.is_empty()).count(),
             None => room.sides.iter().filter(|s| s.plane.is_some()).count(),
         };
         Some(json!({
@@ -715,6 +976,54 @@ impl VisionModel {
             "size_relative_error": size_relative,
             "cuboids": cuboids,
         }))
+    }
+
+    /// Table 3 rows of the truth boxes: every face not on a room boundary, against the face of
+    /// the box's best cuboid (overlapping it by at least [`TABLE_MIN_IOU`]), with that cuboid's
+    /// sources. A box thinner than 5 cm against a wall (a mirror or a picture on it) is part of
+    /// the wall and gets no rows.
+    fn object_rows(
+        &self,
+        truth: &Truth,
+        room: &crate::jobs::manifest::TruthBox,
+        matches: &[Option<(usize, f64, f64)>],
+    ) -> Vec<Value> {
+        let on_boundary_m = 0.05;
+        let mut rows = Vec::new();
+        for (i, (b, best)) in truth.boxes.iter().zip(matches).enumerate() {
+            let on_wall = (0..3).any(|a| {
+                let near = |wall: f64| {
+                    (b.min_m[a] - wall).abs() < on_boundary_m
+                        && (b.max_m[a] - wall).abs() < on_boundary_m
+                };
+                near(room.min_m[a]) || near(room.max_m[a])
+            });
+            if on_wall {
+                continue;
+            }
+            let name = b.label.as_deref().unwrap_or("box");
+            let cuboid = best
+                .filter(|(_, iou, _)| *iou >= TABLE_MIN_IOU)
+                .map(|(k, _, _)| (&self.world.cuboids[k], &self.cuboid_faces[k]));
+            for a in 0..3 {
+                for (sign, truth_m, wall_m) in
+                    [("-", b.min_m[a], room.min_m[a]), ("+", b.max_m[a], room.max_m[a])]
+                {
+                    if (truth_m - wall_m).abs() < on_boundary_m {
+                        continue;
+                    }
+                    let estimate =
+                        cuboid.map(|(c, _)| if sign == "-" { c.min_m[a] } else { c.max_m[a] });
+                    let source = cuboid.map_or("none", |(_, f)| source_code(&f.sources));
+                    rows.push(
+                        json!({"object": format!("{name} {i} {sign}{}", AXES[a]), "axis": AXES[a],
+                                     "source": source, "truth_m": truth_m, "estimate_m": estimate,
+                                     "error_m": estimate.map(|e| (e - truth_m).abs())}),
+                    );
+                }
+            }
+        }
+        rows
     }
 
     /// The glTF scene: `boundary:±x…` (inward), `plane:k`, `cuboid:k` (outward) and the two
@@ -790,15 +1099,10 @@ impl VisionModel {
     }
 }
 
-/// Keep the items whose flag is true.
-fn retain_flagged<T>(items: &mut Vec<T>, keep: &[bool]) {
-    let mut flags = keep.iter();
-    items.retain(|_| *flags.next().unwrap_or(&true));
-}
-
 /// The result's `fusion` block: per side how audio and vision related.
-fn fusion_json(fused: &[FusedSide; 6], dropped: usize) -> Value {
-    let sides: serde_json::Map<String, Value> = fused
+fn fusion_json(fusion: &Fusion) -> Value {
+    let sides: serde_json::Map<String, Value> = fusion
+        .sides
         .iter()
         .map(|f| {
             (
@@ -808,7 +1112,8 @@ fn fusion_json(fused: &[FusedSide; 6], dropped: usize) -> Value {
             )
         })
         .collect();
-    json!({"sides": sides, "dropped_behind_boundaries": dropped})
+    json!({"sides": sides, "dropped_behind_boundaries": fusion.dropped,
+           "reflection_points": fusion.points})
 }
 
 /// The evaluation laid out like Table 3 of the audio-visual paper: per boundary and source
@@ -825,12 +1130,27 @@ fn sources_table(fused: &[FusedSide; 6], t: &crate::jobs::manifest::TruthBox) ->
         let truth_m = if f.side.sign() < 0.0 { t.min_m[a] } else { t.max_m[a] };
         for (source, estimate) in [("A", f.audio_m), ("V", f.vision_m), ("A+V", Some(f.offset_m))] {
             if let Some(e) = estimate {
-                rows.push(json!({"object": name(f), "source": source, "truth_m": truth_m,
-                                 "estimate_m": e, "error_m": (e - truth_m).abs()}));
+                rows.push(
+                    json!({"object": name(f), "axis": AXES[a], "source": source, "truth_m": truth_m,
+                                 "estimate_m": e, "error_m": (e - truth_m).abs()}),
+                );
             }
         }
     }
     rows
+}
+
+/// Least overlap of a cuboid with a truth box for the evaluation table to compare their faces.
+const TABLE_MIN_IOU: f64 = 0.1;
+
+/// The paper's source column: `A`, `V`, `A+V`, or `none`.
+fn source_code(sources: &[&str]) -> &'static str {
+    match (sources.contains(&"audio"), sources.contains(&"vision")) {
+        (true, true) => "A+V",
+        (true, false) => "A",
+        (false, true) => "V",
+        (false, false) => "none",
+    }
 }
 
 /// The rectangle `p[axis] = offset` over `min_m … max_m`, corners counter-clockwise about +axis.

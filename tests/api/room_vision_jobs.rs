@@ -14,12 +14,17 @@ fn file<'f>(files: &'f [(String, Vec<u8>)], name: &str) -> &'f [u8] {
     files.iter().find(|(n, _)| n == name).map(|(_, b)| b.as_slice()).expect(name)
 }
 
-/// The scene of `examples/room-vision-small`.
-fn small_room() -> RoomAudioScene {
+/// The scene of `examples/{name}`.
+fn example(name: &str) -> RoomAudioScene {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("examples/room-vision-small/scene.json");
+        .join(format!("examples/{name}/scene.json"));
     let text = std::fs::read_to_string(&path).expect("example scene");
     serde_json::from_str(&text).expect("scene parses")
+}
+
+/// The scene of `examples/room-vision-small`.
+fn small_room() -> RoomAudioScene {
+    example("room-vision-small")
 }
 
 #[tokio::test]
@@ -217,6 +222,81 @@ async fn sound_and_vision_fuse_into_one_room_and_a_mirror_is_found() {
         } else {
             assert_eq!(result["fusion"]["sides"]["+x"]["outcome"], "agree", "{}", result["fusion"]);
         }
+    }
+    app.stop().await;
+}
+
+/// Issue 6 point 6: the paper's UR2 room seen and heard (`examples/room-av-ur2`, rendered here
+/// at 1024×512 instead of 2048×1024), with a glass right wall (+x), a featureless rear wall (−y)
+/// behind a cabinet, a mirror panel on the front wall and a glass table. Vision alone puts +x
+/// at the outdoors 3 m beyond the glass and −y at the cabinet's front; fused, all six
+/// boundaries are within 5 cm (measured ≤ 1 cm: the mirror panel's face is 1 cm in front of
+/// the +y wall), +x is glass, −y comes from sound, nothing seen through the glass or in the
+/// mirror is left outside the room, every boundary, plane and cuboid names its sources and a
+/// confidence, and each reflection point became a plane over its segment or a 50 cm patch.
+#[tokio::test]
+async fn the_papers_ur2_room_fuses_through_its_glass_and_featureless_walls() {
+    let mut scene = example("room-av-ur2");
+    let camera = &mut scene.vision.as_mut().expect("a vision block").camera;
+    (camera.width, camera.height) = (1024, 512);
+    let app = TestApp::spawn(0).await;
+    let (result, truth) = combined_result(&app, &scene).await;
+    let e = &result["evaluation"];
+    let fusion = &result["fusion"];
+    eprintln!("UR2: fusion {fusion}\ntable {}", e["table"]);
+    for side in ["-x", "+x", "-y", "+y", "-z", "+z"] {
+        let b = &e["boundaries"][side];
+        assert!(b["error_m"].as_f64().is_some_and(|m| m <= 0.05), "{side}: {b}");
+        let boundary = &result["room"]["boundaries"][side];
+        assert!(!boundary["sources"].as_array().expect("sources").is_empty(), "{side}");
+        assert!(boundary["confidence"].as_f64().is_some_and(|c| (0.0..=1.0).contains(&c)));
+    }
+    assert_eq!(fusion["sides"]["+x"]["outcome"], "glass", "{fusion}");
+    let mats = &result["room"]["boundaries"]["+x"]["materials"];
+    assert!(mats.as_array().is_some_and(|m| m.iter().any(|v| v == "glass")), "{mats}");
+    // Vision's own −y is the cabinet's front (the wall behind it has no texture to match).
+    let minus_y = &fusion["sides"]["-y"];
+    assert!(minus_y["sources"].as_array().is_some_and(|s| s.iter().any(|v| v == "audio")));
+    let (min, max) = (&truth["room"]["min_m"], &truth["room"]["max_m"]);
+    let inside = |p: &Value| {
+        (0..3).all(|a| {
+            let v = p[a].as_f64().expect("coordinate");
+            v >= min[a].as_f64().expect("min") - 0.1 && v <= max[a].as_f64().expect("max") + 0.1
+        })
+    };
+    assert!(fusion["dropped_behind_boundaries"].as_u64().is_some_and(|n| n > 0), "{fusion}");
+    let sourced = |v: &Value| {
+        v["sources"].as_array().is_some_and(|s| !s.is_empty())
+            && v["confidence"].as_f64().is_some_and(|c| (0.0..=1.0).contains(&c))
+    };
+    for c in result["cuboids"].as_array().expect("cuboids") {
+        assert!(inside(&c["min_m"]) && inside(&c["max_m"]), "phantom cuboid {c}");
+        assert!(sourced(c), "{c}");
+    }
+    let planes = result["planes"].as_array().expect("planes");
+    for p in planes {
+        assert!(inside(&p["bounds_min_m"]) && inside(&p["bounds_max_m"]), "{p}");
+        assert!(sourced(p), "{p}");
+    }
+    // Every accepted reflection point became a plane, and the walls' merged with vision's.
+    let points = fusion["reflection_points"].as_array().expect("reflection points");
+    let accepted = result["reflectors"].as_array().expect("reflectors");
+    let accepted = accepted.iter().filter(|r| r["accepted"] == true).count();
+    assert_eq!(points.len(), accepted, "{fusion}");
+    for extent in ["segment", "patch"] {
+        assert!(points.iter().any(|p| p["extent"] == extent), "no {extent}: {fusion}");
+    }
+    let merged = planes.iter().filter(|p| p["sources"] == serde_json::json!(["audio", "vision"]));
+    assert!(merged.count() >= 3, "walls seen and heard: {planes:?}");
+    // Table 3: each boundary's A+V row; each sofa's top seen within 5 cm.
+    let table = e["table"].as_array().expect("Table 3 rows");
+    for object in ["wall -x", "wall +x", "wall -y", "wall +y", "floor", "ceiling"] {
+        let fused = table.iter().find(|r| r["object"] == object && r["source"] == "A+V");
+        assert!(fused.is_some_and(|r| r["error_m"].as_f64() <= Some(0.05)), "{object}: {table:?}");
+    }
+    for object in ["sofa 0 +z", "sofa 1 +z"] {
+        let row = table.iter().find(|r| r["object"] == object).expect(object);
+        assert!(row["error_m"].as_f64().is_some_and(|m| m <= 0.05), "{row}");
     }
     app.stop().await;
 }

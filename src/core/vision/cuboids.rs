@@ -2,7 +2,8 @@
 //! box and object cuboids.
 //!
 //! - **Room box.** Per direction (−x, +x, −y, +y, −z, +z) the farthest plane on that side of the
-//!   camera among the large ones bounds the room; its normal already faces the camera, i.e. into
+//!   camera among the large ones (an area of at least 0.5 m² and a tenth of that side's largest
+//!   plane) bounds the room; its normal already faces the camera, i.e. into
 //!   the room. A side without such a plane is taken from the point cloud's extreme (a quantile)
 //!   and flagged, so that fusion (audio) can replace it. Planes within a tolerance of a boundary
 //!   become part of it.
@@ -28,8 +29,11 @@ use super::planes::{Plane, PlaneRole, merge_until_stable};
 #[serde(default, deny_unknown_fields)]
 pub struct CuboidParams {
     /// A plane can bound the room when its area is at least this (or it is its side's largest),
-    /// m².
+    /// m²...
     pub min_boundary_area_m2: f64,
+    /// ...and at least this fraction of its side's largest plane (a patch of the outdoors seen
+    /// through a window, or of a neighbour's floor, must not move the room's floor).
+    pub min_boundary_area_fraction: f64,
     /// Planes this close to a boundary, facing the same way, are part of it; points this close
     /// to a boundary do not count as object occupancy.
     pub boundary_tolerance_m: f64,
@@ -56,6 +60,7 @@ impl Default for CuboidParams {
     fn default() -> Self {
         Self {
             min_boundary_area_m2: 0.5,
+            min_boundary_area_fraction: 0.1,
             boundary_tolerance_m: 0.1,
             fallback_quantile: 0.995,
             min_object_area_m2: 0.02,
@@ -161,6 +166,21 @@ pub fn block_world(
     params: &CuboidParams,
 ) -> Result<BlockWorld, CuboidError> {
     let mut planes = planes.to_vec();
+    let mut room = room_box(&planes, points_in_room, params)?;
+    let cuboids = furnish(&mut planes, &mut room, points_in_room, params);
+    Ok(BlockWorld { planes, room, cuboids })
+}
+
+/// The room box of the module docs: per side the farthest large plane, else the point cloud's
+/// extreme (the sides' plane lists are filled by [`furnish`]).
+///
+/// # Errors
+/// [`CuboidError::NoEvidence`] when a side has neither a plane nor points.
+pub fn room_box(
+    planes: &[Plane],
+    points_in_room: &[Vector3<f64>],
+    params: &CuboidParams,
+) -> Result<RoomBox, CuboidError> {
     let mut sides = Vec::with_capacity(6);
     for (k, name) in SIDES.iter().enumerate() {
         let axis = Axis::from_index(k / 2).unwrap_or(Axis::X);
@@ -170,7 +190,11 @@ pub fn block_world(
         let largest = on_side.iter().map(|p| p.area_m2()).fold(0.0, f64::max);
         let bounding = on_side
             .iter()
-            .filter(|p| p.area_m2() >= params.min_boundary_area_m2.min(largest))
+            .filter(|p| {
+                let least =
+                    params.min_boundary_area_m2.max(params.min_boundary_area_fraction * largest);
+                p.area_m2() >= least.min(largest)
+            })
             .max_by(|a, b| a.offset_m.abs().total_cmp(&b.offset_m.abs()));
         let (offset_m, plane) = match bounding {
             Some(p) => (p.offset_m, Some(p.id)),
@@ -188,19 +212,33 @@ pub fn block_world(
         };
         sides.push(RoomSide { name, axis, offset_m, plane, planes: Vec::new() });
     }
+    let min_m = Vector3::new(sides[0].offset_m, sides[2].offset_m, sides[4].offset_m);
+    let max_m = Vector3::new(sides[1].offset_m, sides[3].offset_m, sides[5].offset_m);
+    Ok(RoomBox { min_m, max_m, sides })
+}
+
+/// Furnishes a room box: every plane within the boundary tolerance of a side (facing the same
+/// way) becomes part of that boundary and is listed on the side; every other plane is an object
+/// face, extruded through the occupancy points into a cuboid; overlapping cuboids are merged.
+/// Returns the cuboids, ids `0..n`. (Fusion calls this again with the fused room.)
+pub fn furnish(
+    planes: &mut [Plane],
+    room: &mut RoomBox,
+    points_in_room: &[Vector3<f64>],
+    params: &CuboidParams,
+) -> Vec<Cuboid> {
+    for side in room.sides.iter_mut() {
+        side.planes.clear();
+    }
     for plane in planes.iter_mut() {
         let k = 2 * plane.axis.index() + usize::from(plane.side() > 0.0);
-        if (plane.offset_m - sides[k].offset_m).abs() <= params.boundary_tolerance_m {
+        if (plane.offset_m - room.sides[k].offset_m).abs() <= params.boundary_tolerance_m {
             plane.role = PlaneRole::Boundary;
-            sides[k].planes.push(plane.id);
+            room.sides[k].planes.push(plane.id);
         } else {
             plane.role = PlaneRole::Object;
         }
     }
-    let min_m = Vector3::new(sides[0].offset_m, sides[2].offset_m, sides[4].offset_m);
-    let max_m = Vector3::new(sides[1].offset_m, sides[3].offset_m, sides[5].offset_m);
-    let room = RoomBox { min_m, max_m, sides };
-
     // Occupancy points: inside the room and off its boundaries.
     let tol = params.boundary_tolerance_m;
     let occupancy: Vec<Vector3<f64>> = points_in_room
@@ -211,13 +249,13 @@ pub fn block_world(
     let mut cuboids: Vec<Cuboid> = planes
         .iter()
         .filter(|p| p.role == PlaneRole::Object && p.area_m2() >= params.min_object_area_m2)
-        .filter_map(|p| extrude(p, &room, &occupancy, params))
+        .filter_map(|p| extrude(p, room, &occupancy, params))
         .collect();
     merge_cuboids(&mut cuboids, params.merge_overlap);
     for (id, c) in cuboids.iter_mut().enumerate() {
         c.id = id;
     }
-    Ok(BlockWorld { planes, room, cuboids })
+    cuboids
 }
 
 /// The cuboid of one object plane, or `None` when the plane lies outside the room.
@@ -354,6 +392,53 @@ mod tests {
         // Planes of the box are objects, the walls boundaries.
         let objects = world.planes.iter().filter(|p| p.role == PlaneRole::Object).count();
         assert!(objects >= min_object_planes, "box faces: {objects}");
+    }
+
+    #[test]
+    fn a_small_patch_beyond_the_floor_does_not_move_it() {
+        // A 4 × 4 × 3 m room, and 0.8 × 0.8 m of something seen 0.3 m below its floor (the
+        // outdoors through a window): above the 0.5 m² floor but under a tenth of the floor's
+        // 16 m², so the floor stays.
+        let plane = |axis: Axis, offset: f64, lo: [f64; 3], hi: [f64; 3]| {
+            let (mut lo, mut hi) = (Vector3::from(lo), Vector3::from(hi));
+            lo[axis.index()] = offset;
+            hi[axis.index()] = offset;
+            let normal = -axis.unit() * offset.signum();
+            Plane {
+                id: 0,
+                axis,
+                offset_m: offset,
+                normal,
+                fitted_normal: normal,
+                bounds_min_m: lo,
+                bounds_max_m: hi,
+                inliers: 100,
+                rms_m: 0.0,
+                role: PlaneRole::Object,
+                segments: vec![],
+            }
+        };
+        let (lo, hi) = ([-2.0, -2.0, -2.0], [2.0, 2.0, 1.0]);
+        let mut planes: Vec<Plane> = [
+            (Axis::X, -2.0),
+            (Axis::X, 2.0),
+            (Axis::Y, -2.0),
+            (Axis::Y, 2.0),
+            (Axis::Z, -2.0),
+            (Axis::Z, 1.0),
+        ]
+        .iter()
+        .map(|&(a, o)| plane(a, o, lo, hi))
+        .collect();
+        planes.push(plane(Axis::Z, -2.3, [2.2, 0.0, 0.0], [3.0, 0.8, 0.0]));
+        for (id, p) in planes.iter_mut().enumerate() {
+            p.id = id;
+        }
+        let world = block_world(&planes, &[], &CuboidParams::default()).expect("closed room");
+        assert_eq!(world.room.min_m.z, -2.0);
+        let all = CuboidParams { min_boundary_area_fraction: 0.0, ..CuboidParams::default() };
+        let world = block_world(&planes, &[], &all).expect("closed room");
+        assert_eq!(world.room.min_m.z, -2.3, "without the fraction the patch wins");
     }
 
     #[test]

@@ -156,7 +156,7 @@ impl Plane {
 }
 
 /// Quantile `q` of values (sorted in place), by linear interpolation.
-fn quantile(values: &mut [f64], q: f64) -> f64 {
+pub(crate) fn quantile(values: &mut [f64], q: f64) -> f64 {
     values.sort_by(f64::total_cmp);
     if values.is_empty() {
         return f64::NAN;
@@ -325,7 +325,7 @@ fn mergeable(a: &Plane, b: &Plane, params: &PlaneParams) -> bool {
     })
 }
 
-fn absorb(into: &mut Plane, other: Plane) {
+pub(crate) fn absorb(into: &mut Plane, other: Plane) {
     let (n1, n2) = (into.inliers as f64, other.inliers as f64);
     let offset = (n1 * into.offset_m + n2 * other.offset_m) / (n1 + n2);
     let pooled = n1 * (into.rms_m.powi(2) + (into.offset_m - offset).powi(2))
