@@ -1005,7 +1005,7 @@ impl VisionModel {
             let cuboid = best
                 .filter(|(_, iou, _)| *iou >= TABLE_MIN_IOU)
                 .map(|(k, _, _)| (&self.world.cuboids[k], &self.cuboid_faces[k]));
-            for a in 0..3 {
+            for (a, axis) in AXES.iter().enumerate() {
                 for (sign, truth_m, wall_m) in
                     [("-", b.min_m[a], room.min_m[a]), ("+", b.max_m[a], room.max_m[a])]
                 {
@@ -1015,11 +1015,9 @@ impl VisionModel {
                     let estimate =
                         cuboid.map(|(c, _)| if sign == "-" { c.min_m[a] } else { c.max_m[a] });
                     let source = cuboid.map_or("none", |(_, f)| source_code(&f.sources));
-                    rows.push(
-                        json!({"object": format!("{name} {i} {sign}{}", AXES[a]), "axis": AXES[a],
+                    rows.push(json!({"object": format!("{name} {i} {sign}{axis}"), "axis": axis,
                                      "source": source, "truth_m": truth_m, "estimate_m": estimate,
-                                     "error_m": estimate.map(|e| (e - truth_m).abs())}),
-                    );
+                                     "error_m": estimate.map(|e| (e - truth_m).abs())}));
                 }
             }
         }
