@@ -876,7 +876,7 @@ components:
                     required: [outcome, audio_m, vision_m, fused_m, sources, materials]
                     properties:
                       outcome: { type: string, enum: [agree, mirror, glass, audio_object, disagree, audio_hidden, vision_nearer, audio_only, vision_only, neither] }
-                      audio_m: { type: [number, 'null'] }
+                      audio_m: { type: [number, 'null'], description: 'null when no reflector measured the side (a floor placed from array_height_m included).' }
                       vision_m: { type: [number, 'null'], description: 'null when no plane bounded the side.' }
                       fused_m: { type: number }
                       sources: { type: array, items: { type: string, enum: [audio, vision] } }
@@ -941,7 +941,7 @@ components:
                 size_error_m: { $ref: '#/components/schemas/PartialVec3' }
                 size_relative_error: { $ref: '#/components/schemas/PartialVec3' }
                 table:
-                  description: 'Combined jobs: laid out like Table 3 of the audio-visual paper. One row per boundary and source (A, V, A+V: what each half measured and the fused value), then one row per face of each truth box that does not lie on a room boundary (object `sofa 0 +x`: box 0''s +x face), with the best-overlapping cuboid''s face and that cuboid''s sources (`none` and null estimate when no cuboid overlaps the box).'
+                  description: 'Combined jobs: laid out like Table 3 of the audio-visual paper. Per boundary a row for what sound measured (row audio, source A), what vision measured (row vision, source V) and the fused value (row fused, source the halves behind it: A, V or A+V), then one row per face of each truth box that does not lie on a room boundary (object `sofa 0 +x`: box 0''s +x face), (row object) with the face of the cuboid overlapping it most (IoU ≥ 0.1) and that cuboid''s sources (`none` and null estimate when no cuboid overlaps the box).'
                   oneOf:
                     - type: 'null'
                     - type: array
@@ -952,6 +952,7 @@ components:
                         properties:
                           object: { type: string }
                           axis: { type: string, enum: [x, y, z] }
+                          row: { type: string, enum: [audio, vision, fused, object] }
                           source: { type: string, enum: [A, V, A+V, none] }
                           truth_m: { type: number }
                           estimate_m: { type: [number, 'null'] }

@@ -181,7 +181,7 @@ pub fn fuse_sides(
                 sources,
                 materials,
                 outcome,
-                audio_m: audio[k].map(|a| a.offset_m),
+                audio_m: a.map(|a| a.offset_m),
                 vision_m: v.bounded.then_some(v.offset_m),
             };
         match (a, v.bounded) {

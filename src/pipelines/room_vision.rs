@@ -1015,7 +1015,7 @@ impl VisionModel {
                     let estimate =
                         cuboid.map(|(c, _)| if sign == "-" { c.min_m[a] } else { c.max_m[a] });
                     let source = cuboid.map_or("none", |(_, f)| source_code(&f.sources));
-                    rows.push(json!({"object": format!("{name} {i} {sign}{axis}"), "axis": axis,
+                    rows.push(json!({"object": format!("{name} {i} {sign}{axis}"), "axis": axis, "row": "object",
                                      "source": source, "truth_m": truth_m, "estimate_m": estimate,
                                      "error_m": estimate.map(|e| (e - truth_m).abs())}));
                 }
@@ -1114,8 +1114,9 @@ fn fusion_json(fusion: &Fusion) -> Value {
            "reflection_points": fusion.points})
 }
 
-/// The evaluation laid out like Table 3 of the audio-visual paper: per boundary and source
-/// (`A`, `V`, `A+V`), the truth, the estimate and the error.
+/// The evaluation laid out like Table 3 of the audio-visual paper: per boundary what sound
+/// (`A`) and vision (`V`) measured and the fused value (its source the sensors behind it), the
+/// truth, the estimate and the error.
 fn sources_table(fused: &[FusedSide; 6], t: &crate::jobs::manifest::TruthBox) -> Vec<Value> {
     let name = |f: &FusedSide| match f.side.as_str() {
         "-z" => "floor".to_owned(),
@@ -1126,12 +1127,16 @@ fn sources_table(fused: &[FusedSide; 6], t: &crate::jobs::manifest::TruthBox) ->
     for f in fused {
         let a = f.side.axis();
         let truth_m = if f.side.sign() < 0.0 { t.min_m[a] } else { t.max_m[a] };
-        for (source, estimate) in [("A", f.audio_m), ("V", f.vision_m), ("A+V", Some(f.offset_m))] {
+        let fused_by = source_code(&f.sources);
+        let estimates = [
+            ("audio", "A", f.audio_m),
+            ("vision", "V", f.vision_m),
+            ("fused", fused_by, Some(f.offset_m)),
+        ];
+        for (row, source, estimate) in estimates {
             if let Some(e) = estimate {
-                rows.push(
-                    json!({"object": name(f), "axis": AXES[a], "source": source, "truth_m": truth_m,
-                                 "estimate_m": e, "error_m": (e - truth_m).abs()}),
-                );
+                rows.push(json!({"object": name(f), "axis": AXES[a], "row": row, "source": source,
+                                 "truth_m": truth_m, "estimate_m": e, "error_m": (e - truth_m).abs()}));
             }
         }
     }

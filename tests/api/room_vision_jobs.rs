@@ -191,7 +191,8 @@ async fn sound_and_vision_fuse_into_one_room_and_a_mirror_is_found() {
             assert_eq!(fusion[side]["outcome"], "agree", "{side}: {fusion}");
         }
         let table = e["table"].as_array().expect("Table 3 rows");
-        assert!(table.iter().any(|r| r["source"] == "A+V" && r["object"] == "floor"), "{table:?}");
+        let floor = table.iter().find(|r| r["row"] == "fused" && r["object"] == "floor");
+        assert!(floor.is_some_and(|r| r["source"] == "A+V"), "{table:?}");
         let (min, max) = (&truth["room"]["min_m"], &truth["room"]["max_m"]);
         let inside = |p: &Value| {
             (0..3).all(|a| {
@@ -288,10 +289,10 @@ async fn the_papers_ur2_room_fuses_through_its_glass_and_featureless_walls() {
     }
     let merged = planes.iter().filter(|p| p["sources"] == serde_json::json!(["audio", "vision"]));
     assert!(merged.count() >= 3, "walls seen and heard: {planes:?}");
-    // Table 3: each boundary's A+V row; each sofa's top seen within 5 cm.
+    // Table 3: each boundary's fused row; each sofa's top seen within 5 cm.
     let table = e["table"].as_array().expect("Table 3 rows");
     for object in ["wall -x", "wall +x", "wall -y", "wall +y", "floor", "ceiling"] {
-        let fused = table.iter().find(|r| r["object"] == object && r["source"] == "A+V");
+        let fused = table.iter().find(|r| r["object"] == object && r["row"] == "fused");
         assert!(fused.is_some_and(|r| r["error_m"].as_f64() <= Some(0.05)), "{object}: {table:?}");
     }
     for object in ["sofa 0 +z", "sofa 1 +z"] {
