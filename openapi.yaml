@@ -839,7 +839,7 @@ components:
           type: object
           description: Vision jobs only, diagnostics of the stereo half.
           additionalProperties: false
-          required: [valid_disparity_fraction, quarter_turns, pair_rotation_deg, shared_rotation, align_inliers, align_rms_deg]
+          required: [valid_disparity_fraction, quarter_turns, pair_rotation_deg, shared_rotation, align_inliers, align_rms_deg, seen_through]
           properties:
             valid_disparity_fraction: { type: number, minimum: 0, maximum: 1 }
             quarter_turns: { type: integer, minimum: 0, maximum: 3 }
@@ -847,6 +847,18 @@ components:
             shared_rotation: { type: boolean, description: 'The bottom image was resampled with the top''s rotation (the alignments agreed within 2°).' }
             align_inliers: { type: array, items: { type: integer, minimum: 0 } }
             align_rms_deg: { type: array, items: { type: number, minimum: 0 } }
+            seen_through:
+              type: array
+              description: 'Room sides whose bounding plane vision sees through a nearer parallel plane (a window or a mirror in a wall, the paper''s failure modes): the side keeps what vision measured (seen_m) with its confidence cut to a quarter and the material the geometry suggests (glass; glossy + shiny when the far plane is where the opposite wall''s mirror image in the nearer plane would be).'
+              items:
+                type: object
+                additionalProperties: false
+                required: [side, through_m, seen_m, kind]
+                properties:
+                  side: { type: string, enum: ['-x', '+x', '-y', '+y', '-z', '+z'] }
+                  through_m: { type: number, description: The nearer plane's offset. }
+                  seen_m: { type: number, description: The far plane's offset (the side's). }
+                  kind: { type: string, enum: [glass, mirror] }
         fusion:
           description: 'Combined jobs: per room side how the audio and vision boundaries related (agree, mirror, glass, audio_object, disagree, audio_hidden, vision_nearer, audio_only, vision_only, neither), each offset, the fused one; the vision planes and cuboids dropped as seen behind a boundary; and what became of each accepted reflection point (projected onto the segmentation: a plane over its segment when the segment''s points fit a plane within 0.3 rad of the reflector''s axis, else a 50 cm square at the point; then merged with vision''s planes). null otherwise.'
           oneOf:

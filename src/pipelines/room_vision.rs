@@ -75,6 +75,14 @@ pub struct VisionParams {
     pub full_confidence_fraction: f64,
     /// Factor on the confidence of a room side bounded by no plane (default 0.5).
     pub fallback_confidence: f64,
+    /// A room side's plane is *seen through* a nearer parallel plane (a window or a mirror in a
+    /// wall) when that plane lies at least this much nearer, metres (default 0.3)...
+    pub see_through_gap_m: f64,
+    /// ...and at least this share of the far plane's rectangle, projected from the camera onto
+    /// the nearer plane, falls inside the nearer plane's rectangle (default 0.5).
+    pub see_through_overlap: f64,
+    /// Factor on the confidence of a side seen through a nearer plane (default 0.25).
+    pub see_through_confidence: f64,
     /// Rectangles are grown by this margin when finding a face's pixels, metres (default 0.02).
     pub evidence_margin_m: f64,
     /// Size of the sensor markers in the model, metres (default 0.08).
@@ -101,6 +109,9 @@ impl Default for VisionParams {
             evidence_stride: 2,
             full_confidence_fraction: 0.6,
             fallback_confidence: 0.5,
+            see_through_gap_m: 0.3,
+            see_through_overlap: 0.5,
+            see_through_confidence: 0.25,
             evidence_margin_m: 0.02,
             marker_m: 0.08,
             shared_rotation_max_rad: 2f64.to_radians(),
@@ -181,6 +192,8 @@ pub struct VisionModel {
     occupancy: Vec<Vector3<f64>>,
     /// Whether the bottom image was resampled with the top's rotation.
     shared_rotation: bool,
+    /// Per room side, when vision's boundary there is seen through a nearer wall.
+    seen_through: Vec<Option<SeenThrough>>,
     /// Set once [`VisionModel::fuse`] ran.
     fusion: Option<Fusion>,
 }
@@ -313,6 +326,7 @@ pub fn run(
         segmentation,
         occupancy,
         shared_rotation: shared,
+        seen_through: Vec::new(),
         fusion: None,
     };
     model.label(params);
@@ -442,6 +456,84 @@ impl Evidence<'_> {
     }
 }
 
+/// A room side whose bounding plane vision sees through a nearer parallel plane — a window or a
+/// mirror in a wall, the layout paper's failure modes: the side keeps the far plane (what vision
+/// measured) with a low confidence and the material the geometry suggests.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct SeenThrough {
+    /// The nearer plane's offset (the wall with the hole).
+    through_m: f64,
+    /// The far plane's offset (vision's side).
+    seen_m: f64,
+    /// A mirror when the far plane lies where the opposite side's mirror image in the nearer
+    /// plane would (`2 · through − opposite`, within 10 cm or 3 %), else glass.
+    mirror: bool,
+}
+
+impl SeenThrough {
+    fn materials(&self) -> Vec<&'static str> {
+        if self.mirror { vec!["glossy", "shiny"] } else { vec!["glass"] }
+    }
+}
+
+/// Whether side `k`'s bounding plane is seen through a nearer plane ([`SeenThrough`]), else, for
+/// a wall, through an opening the floor and ceiling end at: both of their planes stop more than
+/// the gap short of it (a glass wall from floor to ceiling).
+fn seen_through(world: &BlockWorld, k: usize, params: &VisionParams) -> Option<SeenThrough> {
+    let side = world.room.sides.get(k)?;
+    let far = side.plane.and_then(|id| world.planes.iter().find(|p| p.id == id))?;
+    let (b, c) = far.in_plane_axes();
+    let opposite = world.room.sides.get(k ^ 1)?.offset_m;
+    let classify = |through_m: f64| {
+        let image = 2.0 * through_m - opposite;
+        let tolerance = 0.1f64.max(0.03 * image.abs());
+        let mirror = (far.offset_m - image).abs() <= tolerance;
+        SeenThrough { through_m, seen_m: far.offset_m, mirror }
+    };
+    let nearer = world
+        .planes
+        .iter()
+        .filter(|q| q.axis == far.axis && q.side() == far.side())
+        .filter(|q| q.offset_m.abs() <= far.offset_m.abs() - params.see_through_gap_m)
+        .filter(|q| q.area_m2() >= params.cuboids.min_boundary_area_m2)
+        .find(|q| {
+            // The far rectangle as the camera sees it on the nearer plane.
+            let s = q.offset_m / far.offset_m;
+            let span = |i: usize| {
+                let (lo, hi) = (far.bounds_min_m[i] * s, far.bounds_max_m[i] * s);
+                (lo.min(hi), lo.max(hi))
+            };
+            let ((b0, b1), (c0, c1)) = (span(b), span(c));
+            let inside = |lo: f64, hi: f64, i: usize| {
+                (hi.min(q.bounds_max_m[i]) - lo.max(q.bounds_min_m[i])).max(0.0)
+            };
+            let area = (b1 - b0) * (c1 - c0);
+            area > 0.0 && inside(b0, b1, b) * inside(c0, c1, c) >= params.see_through_overlap * area
+        })
+        .map(|q| classify(q.offset_m));
+    if nearer.is_some() {
+        return nearer;
+    }
+    let a = far.axis.index();
+    // Where the floor's and the ceiling's planes end toward this wall.
+    if a == 2 {
+        return None;
+    }
+    let ends: Vec<f64> = [4, 5]
+        .iter()
+        .filter_map(|&z| world.room.sides.get(z)?.plane)
+        .filter_map(|id| world.planes.iter().find(|p| p.id == id))
+        .map(|p| if far.side() > 0.0 { p.bounds_max_m[a] } else { p.bounds_min_m[a] })
+        .collect();
+    if ends.len() == 2
+        && ends.iter().all(|e| far.side() * (far.offset_m - e) > params.see_through_gap_m)
+    {
+        let reach = if far.side() > 0.0 { ends[0].max(ends[1]) } else { ends[0].min(ends[1]) };
+        return Some(classify(reach));
+    }
+    None
+}
+
 /// A face vision measured with `fraction` of its pixels matched.
 fn vision_face(fraction: f64, label: &'static str, factor: f64, params: &VisionParams) -> Face {
     Face {
@@ -536,19 +628,30 @@ impl VisionModel {
             .map(|p| vision_face(evidence.plane(p), plane_label(p), 1.0, params))
             .collect();
         let room = &self.world.room;
+        let seen_through: Vec<Option<SeenThrough>> =
+            (0..room.sides.len()).map(|k| seen_through(&self.world, k, params)).collect();
         let side_faces = room
             .sides
             .iter()
-            .map(|s| {
+            .zip(&seen_through)
+            .map(|(s, through)| {
                 let fraction =
                     evidence.fraction(s.axis.index(), s.offset_m, &room.min_m, &room.max_m);
-                let factor = if s.plane.is_some() { 1.0 } else { params.fallback_confidence };
+                let mut factor = if s.plane.is_some() { 1.0 } else { params.fallback_confidence };
+                if through.is_some() {
+                    factor *= params.see_through_confidence;
+                }
                 let label = labels::label_plane(s.axis, s.offset_m.signum(), true);
-                vision_face(fraction, label, factor, params)
+                let mut face = vision_face(fraction, label, factor, params);
+                if let Some(t) = through {
+                    face.materials.extend(t.materials());
+                }
+                face
             })
             .collect();
         self.plane_faces = plane_faces;
         self.side_faces = side_faces;
+        self.seen_through = seen_through;
         self.cuboid_faces = self.cuboid_faces(params);
     }
 
@@ -818,6 +921,21 @@ impl VisionModel {
         self.depth.pixel_position(u, v, 2).ok().map(|q| q.norm())
     }
 
+    /// The sides vision sees through a nearer wall: side, the wall's and the far plane's
+    /// offsets, `glass` or `mirror`.
+    fn seen_through_json(&self) -> Vec<Value> {
+        SIDES
+            .iter()
+            .zip(&self.seen_through)
+            .filter_map(|(side, t)| {
+                let t = t.as_ref()?;
+                let kind = if t.mirror { "mirror" } else { "glass" };
+                Some(json!({"side": side, "through_m": t.through_m, "seen_m": t.seen_m,
+                            "kind": kind}))
+            })
+            .collect()
+    }
+
     /// Fraction of all pixels with a valid disparity.
     pub fn valid_fraction(&self) -> f64 {
         self.valid_fraction
@@ -901,7 +1019,8 @@ impl VisionModel {
                        "pair_rotation_deg": self.pair.top_from_bottom.angle().to_degrees(),
                        "shared_rotation": self.shared_rotation,
                        "align_inliers": [self.pair.top.inliers(), self.pair.bottom.inliers()],
-                       "align_rms_deg": [self.pair.top.rms_rad.to_degrees(), self.pair.bottom.rms_rad.to_degrees()]},
+                       "align_rms_deg": [self.pair.top.rms_rad.to_degrees(), self.pair.bottom.rms_rad.to_degrees()],
+                       "seen_through": self.seen_through_json()},
             "fusion": self.fusion.as_ref().map(fusion_json),
             "evaluation": truth.and_then(|t| self.evaluate(t)),
         })
@@ -1201,4 +1320,60 @@ fn face_error(
     tmax: &Vector3<f64>,
 ) -> f64 {
     (c.min_m - tmin).abs().max().max((c.max_m - tmax).abs().max())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::vision::align::Axis;
+
+    /// A plane `p[axis] = offset` over `lo … hi` (room frame, camera at the origin).
+    fn plane(id: usize, axis: Axis, offset: f64, lo: [f64; 3], hi: [f64; 3]) -> Plane {
+        let (mut lo, mut hi) = (Vector3::from(lo), Vector3::from(hi));
+        lo[axis.index()] = offset;
+        hi[axis.index()] = offset;
+        let normal = -axis.unit() * offset.signum();
+        Plane {
+            id,
+            axis,
+            offset_m: offset,
+            normal,
+            fitted_normal: normal,
+            bounds_min_m: lo,
+            bounds_max_m: hi,
+            inliers: 100,
+            rms_m: 0.0,
+            role: PlaneRole::Object,
+            segments: vec![],
+        }
+    }
+
+    /// A 4 × 4 × 3 m room whose +y wall holds a mirror (vision sees the virtual −y wall at
+    /// 2 · 2 − (−2) = 6 m through it) and whose +x wall is glass (the outdoors at 5 m; floor and
+    /// ceiling end at 2 m).
+    #[test]
+    fn windows_and_mirrors_in_walls_are_reported_as_seen_through() {
+        let (lo, hi) = ([-2.0, -2.0, -1.5], [2.0, 2.0, 1.5]);
+        let planes = vec![
+            plane(0, Axis::Z, -1.5, lo, hi),
+            plane(1, Axis::Z, 1.5, lo, hi),
+            plane(2, Axis::X, -2.0, lo, hi),
+            plane(3, Axis::Y, -2.0, lo, hi),
+            plane(4, Axis::Y, 2.0, lo, hi),
+            // Through the mirror (x −1…1, z −0.5…1 on the wall): the virtual wall at 6 m.
+            plane(5, Axis::Y, 6.0, [-3.0, 0.0, -1.5], [3.0, 0.0, 3.0]),
+            plane(6, Axis::X, 5.0, [0.0, -4.0, -3.0], [0.0, 4.0, 3.0]),
+        ];
+        let world = block_world(&planes, &[], &CuboidParams::default()).expect("room");
+        let params = VisionParams::default();
+        let found: Vec<Option<SeenThrough>> =
+            (0..6).map(|k| seen_through(&world, k, &params)).collect();
+        let glass = found[1].expect("+x seen through");
+        assert!(!glass.mirror && glass.through_m == 2.0 && glass.seen_m == 5.0, "{glass:?}");
+        let mirror = found[3].expect("+y seen through");
+        assert!(mirror.mirror && mirror.through_m == 2.0 && mirror.seen_m == 6.0, "{mirror:?}");
+        for k in [0, 2, 4, 5] {
+            assert_eq!(found[k], None, "side {k}");
+        }
+    }
 }

@@ -64,6 +64,8 @@ async fn a_rendered_stereo_pair_gives_the_room_and_its_boxes() {
         assert!(error <= BOUNDARY_TOLERANCE_M, "{side}: {b}");
         assert_eq!(result["room"]["boundaries"][side]["sources"][0], "vision");
     }
+    // No wall of this textured room is taken for a window or a mirror.
+    assert_eq!(result["vision"]["seen_through"], serde_json::json!([]), "{}", result["vision"]);
     for (a, e) in evaluation["size_relative_error"].as_array().expect("size").iter().enumerate() {
         assert!(e.as_f64().is_some_and(|e| e <= SIZE_TOLERANCE), "axis {a}: {evaluation}");
     }
@@ -129,8 +131,8 @@ const BOX_MIN_IOU: f64 = 0.6;
 const BOX_FACE_TOLERANCE_M: f64 = 0.10;
 
 /// Render `scene`, submit it with both halves (top, bottom, rir), and return the result of the
-/// succeeded job and the truth.
-async fn combined_result(app: &TestApp, scene: &RoomAudioScene) -> (Value, Value) {
+/// succeeded job, the truth and the model's node names.
+async fn combined_result(app: &TestApp, scene: &RoomAudioScene) -> (Value, Value, Vec<String>) {
     let files = room_files(scene).expect("renders");
     let manifest = String::from_utf8_lossy(file(&files, "manifest.json")).into_owned();
     let truth: Value = serde_json::from_slice(file(&files, "truth.json")).expect("truth");
@@ -144,7 +146,7 @@ async fn combined_result(app: &TestApp, scene: &RoomAudioScene) -> (Value, Value
     if let Some(report) = validate_glb(&glb) {
         assert_eq!(report["numErrors"], 0, "{report}");
     }
-    (result, truth)
+    (result, truth, glb_node_names(&glb))
 }
 
 /// Issue 6 (fusion, first part): both halves of the small room together. Every boundary is
@@ -168,9 +170,10 @@ async fn sound_and_vision_fuse_into_one_room_and_a_mirror_is_found() {
     materials.pos_y = Material::Glass;
     for (what, scene) in [("textured", &scene), ("mirror on +x", &mirrored), ("glass +y", &glazed)]
     {
-        let (result, truth) = combined_result(&app, scene).await;
+        let (result, truth, _) = combined_result(&app, scene).await;
         let e = &result["evaluation"];
         eprintln!("{what}: fusion {}\ntable {}", result["fusion"], e["table"]);
+        eprintln!("{what}: seen through {}", result["vision"]["seen_through"]);
         for side in ["-x", "+x", "-y", "+y", "-z", "+z"] {
             let b = &e["boundaries"][side];
             assert!(b["error_m"].as_f64().is_some_and(|m| m <= 0.05), "{what} {side}: {b}");
@@ -210,6 +213,11 @@ async fn sound_and_vision_fuse_into_one_room_and_a_mirror_is_found() {
         let mats = &result["room"]["boundaries"]["+y"]["materials"];
         let is_glass = mats.as_array().is_some_and(|m| m.iter().any(|v| v == "glass"));
         assert_eq!(is_glass, glass_y, "{what}: +y {mats}, {}", result["fusion"]);
+        // Vision alone already reports the glass wall, from the floor and ceiling ending 3 m
+        // short of the outdoors it sees: kept, with a quarter of the confidence.
+        let seen_through = result["vision"]["seen_through"].as_array().expect("seen through");
+        let glass_seen = seen_through.iter().any(|t| t["side"] == "+y" && t["kind"] == "glass");
+        assert_eq!(glass_seen, glass_y, "{what}: {seen_through:?}");
         let want = if glass_y { "glass" } else { "agree" };
         assert_eq!(result["fusion"]["sides"]["+y"]["outcome"], want, "{}", result["fusion"]);
         if scene.room.materials.as_ref().is_some_and(|m| m.pos_x == Material::Mirror) {
@@ -241,10 +249,18 @@ async fn the_papers_ur2_room_fuses_through_its_glass_and_featureless_walls() {
     let camera = &mut scene.vision.as_mut().expect("a vision block").camera;
     (camera.width, camera.height) = (1024, 512);
     let app = TestApp::spawn(0).await;
-    let (result, truth) = combined_result(&app, &scene).await;
+    let (result, truth, nodes) = combined_result(&app, &scene).await;
     let e = &result["evaluation"];
     let fusion = &result["fusion"];
+    // The model: room, objects, planes, reflectors and sensors.
+    for name in ["boundary:+x", "plane:0", "cuboid:0", "reflector:0", "sensor:top_camera"] {
+        assert!(nodes.iter().any(|n| n == name), "{name} in {nodes:?}");
+    }
+    for name in ["sensor:array", "sensor:source", "sensor:bottom_camera"] {
+        assert!(nodes.iter().any(|n| n == name), "{name} in {nodes:?}");
+    }
     eprintln!("UR2: fusion {fusion}\ntable {}", e["table"]);
+    eprintln!("UR2: seen through {}", result["vision"]["seen_through"]);
     for side in ["-x", "+x", "-y", "+y", "-z", "+z"] {
         let b = &e["boundaries"][side];
         assert!(b["error_m"].as_f64().is_some_and(|m| m <= 0.05), "{side}: {b}");
@@ -253,6 +269,8 @@ async fn the_papers_ur2_room_fuses_through_its_glass_and_featureless_walls() {
         assert!(boundary["confidence"].as_f64().is_some_and(|c| (0.0..=1.0).contains(&c)));
     }
     assert_eq!(fusion["sides"]["+x"]["outcome"], "glass", "{fusion}");
+    let seen_through = &result["vision"]["seen_through"];
+    assert_eq!(seen_through[0]["side"], "+x", "vision alone flags the glass: {seen_through}");
     let mats = &result["room"]["boundaries"]["+x"]["materials"];
     assert!(mats.as_array().is_some_and(|m| m.iter().any(|v| v == "glass")), "{mats}");
     // Vision's own −y is the cabinet's front (the wall behind it has no texture to match).
