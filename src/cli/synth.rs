@@ -13,8 +13,10 @@
 //! also writes `top.png` and `bottom.png`, and the manifest has both halves in the vision room
 //! frame (origin at the top camera, z up, +y the wall axis nearest the top camera's forward
 //! direction): `vision.baseline_m`, and the audio block with `array_position_m`,
-//! `array_rotation` and `source_position_m` in that frame; the truth is in that frame too. For
-//! a vision-only job, drop the manifest's `audio` block and upload `top` and `bottom` alone.
+//! `array_rotation` and `source_position_m` in that frame; the truth is in that frame too. With
+//! `vision.draw_sensors` the cameras see the array and the loudspeaker, and the manifest gives
+//! them as `array_pixel` and `source_pixel` of the top image instead. For a vision-only job,
+//! drop the manifest's `audio` block and upload `top` and `bottom` alone.
 
 use std::path::{Path, PathBuf};
 
@@ -22,6 +24,7 @@ use nalgebra::{Rotation3, Vector3};
 use serde_json::json;
 
 use crate::core::formats::wav::{self, SampleFormat};
+use crate::core::vision::equirect::Equirect;
 use crate::jobs::manifest::room::{ArrayPreset, ArraySpec};
 use crate::synth::room_audio::{RoomAudioScene, render_room_audio};
 use crate::synth::room_vision::render_stereo_pair;
@@ -264,6 +267,20 @@ fn vision_room_files(
     audio["source_position_m"] = json!(source_m);
     if let Some(obj) = audio.as_object_mut() {
         obj.remove("array_height_m");
+    }
+    // Sensors drawn for the cameras: the job finds them from their pixels in the top image.
+    if scene.vision.as_ref().is_some_and(|v| v.draw_sensors) {
+        let image = Equirect::new(camera.width, camera.height);
+        let pixel = |p: [f64; 3]| {
+            let d = room_from_camera.inverse() * (Vector3::from(p) - origin);
+            image.pixel(&d).map(|(u, v)| json!([u, v])).ok_or("a sensor at the camera")
+        };
+        audio["array_pixel"] = pixel(scene.array.centre_m)?;
+        audio["source_pixel"] = pixel(scene.source_m)?;
+        if let Some(obj) = audio.as_object_mut() {
+            obj.remove("array_position_m");
+            obj.remove("source_position_m");
+        }
     }
     let mut manifest = json!({
         "kind": "room",

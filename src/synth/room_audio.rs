@@ -123,7 +123,17 @@ pub struct SceneVision {
     pub lighting: Lighting,
     #[serde(default)]
     pub render: VisionRenderParams,
+    /// Draw the sensors for the cameras (sound passes them): the array as a textured plate
+    /// [`ARRAY_PLATE_M`] across and 2 cm thick, the loudspeaker as a [`LOUDSPEAKER_M`] cube,
+    /// each centred on its position — so that `array_pixel` and `source_pixel` can be tried.
+    #[serde(default)]
+    pub draw_sensors: bool,
 }
+
+/// Side of the plate that stands for the array when the sensors are drawn (m).
+pub const ARRAY_PLATE_M: f64 = 0.22;
+/// Side of the cube that stands for the loudspeaker when the sensors are drawn (m).
+pub const LOUDSPEAKER_M: f64 = 0.15;
 
 impl RoomAudioScene {
     /// The scene as the stereo renderer takes it, when it has a `vision` block: room sides and
@@ -131,19 +141,31 @@ impl RoomAudioScene {
     pub fn vision_scene(&self) -> Option<VisionScene> {
         let vision = self.vision.as_ref()?;
         let materials = self.room.materials.unwrap_or(SideMaterials::uniform(Material::Textured));
+        let mut boxes: Vec<VisionBox> = self
+            .boxes
+            .iter()
+            .map(|b| VisionBox {
+                min_m: b.min_m,
+                max_m: b.max_m,
+                material: b.material.unwrap_or(Material::Textured),
+                label: b.label.clone(),
+            })
+            .collect();
+        if vision.draw_sensors {
+            let around = |c: [f64; 3], half: [f64; 3], label: &str| VisionBox {
+                min_m: [0, 1, 2].map(|a| c[a] - half[a]),
+                max_m: [0, 1, 2].map(|a| c[a] + half[a]),
+                material: Material::Textured,
+                label: Some(label.to_owned()),
+            };
+            let plate = 0.5 * ARRAY_PLATE_M;
+            boxes.push(around(self.array.centre_m, [plate, plate, 0.01], "array"));
+            boxes.push(around(self.source_m, [0.5 * LOUDSPEAKER_M; 3], "loudspeaker"));
+        }
         Some(VisionScene {
             name: self.name.clone(),
             room: VisionRoom { min_m: self.room.min_m, max_m: self.room.max_m, materials },
-            boxes: self
-                .boxes
-                .iter()
-                .map(|b| VisionBox {
-                    min_m: b.min_m,
-                    max_m: b.max_m,
-                    material: b.material.unwrap_or(Material::Textured),
-                    label: b.label.clone(),
-                })
-                .collect(),
+            boxes,
             camera: vision.camera,
             noise: vision.noise,
             lighting: vision.lighting.clone(),

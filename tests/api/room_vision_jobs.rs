@@ -319,3 +319,53 @@ async fn the_papers_ur2_room_fuses_through_its_glass_and_featureless_walls() {
     }
     app.stop().await;
 }
+
+/// Issue 6 point 1: the array and the loudspeaker placed from pixels of the top image. With
+/// `draw_sensors` the small room's cameras see the array (a 22 cm plate) and the loudspeaker (a
+/// 15 cm cube), and `synth room` writes `array_pixel` and `source_pixel` (their centres
+/// projected into the top image) instead of positions; the job reads each position from the
+/// depth there — the near face of the sensor, as the paper did (its errors 5–17 cm). Both come
+/// out within [`SENSOR_TOLERANCE_M`], and the fused room within [`PIXEL_BOUNDARY_TOLERANCE_M`]
+/// (sound's walls move with the sensors' errors).
+#[tokio::test]
+async fn the_array_and_loudspeaker_are_placed_from_their_pixels() {
+    let mut scene = small_room();
+    scene.vision.as_mut().expect("a vision block").draw_sensors = true;
+    let files = room_files(&scene).expect("renders");
+    let manifest: Value = serde_json::from_slice(file(&files, "manifest.json")).expect("json");
+    let audio = &manifest["audio"];
+    assert!(audio["array_pixel"].is_array() && audio["array_position_m"].is_null(), "{audio}");
+    assert!(audio["source_pixel"].is_array() && audio["source_position_m"].is_null(), "{audio}");
+    let app = TestApp::spawn(0).await;
+    let (result, truth, _) = combined_result(&app, &scene).await;
+    let sensors = &result["sensors"];
+    eprintln!("sensors {sensors}\ntruth {truth}\nfusion {}", result["fusion"]);
+    for (found, want) in [("array_centre_m", "array_centre_m"), ("source_m", "source_m")] {
+        let error = (0..3)
+            .map(|a| {
+                let d = sensors[found][a].as_f64().expect("found")
+                    - truth[want][a].as_f64().expect("truth");
+                d * d
+            })
+            .sum::<f64>()
+            .sqrt();
+        eprintln!("{found}: {error:.3} m off");
+        assert!(error <= SENSOR_TOLERANCE_M, "{found}: {} vs {}", sensors[found], truth[want]);
+    }
+    let e = &result["evaluation"];
+    for side in ["-x", "+x", "-y", "+y", "-z", "+z"] {
+        let b = &e["boundaries"][side];
+        assert!(
+            b["error_m"].as_f64().is_some_and(|m| m <= PIXEL_BOUNDARY_TOLERANCE_M),
+            "{side}: {b}"
+        );
+    }
+    app.stop().await;
+}
+
+/// A sensor placed from its pixel lands on its near face: half the loudspeaker cube plus the
+/// depth error (measured: array 2 mm, loudspeaker 7.4 cm).
+const SENSOR_TOLERANCE_M: f64 = 0.10;
+/// The fused room's tolerance when the sensors come from pixels: the issue's 5 cm (measured
+/// ≤ 3.4 cm, ±y, where the loudspeaker's 7 cm error along y moves sound's walls).
+const PIXEL_BOUNDARY_TOLERANCE_M: f64 = 0.05;
