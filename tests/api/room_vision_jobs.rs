@@ -190,6 +190,13 @@ async fn sound_and_vision_fuse_into_one_room_and_a_mirror_is_found() {
         // plane is the cabinet's front, which vision sees there too, so vision's wall stands.
         let fusion = &result["fusion"]["sides"];
         assert_eq!(fusion["-x"]["outcome"], "audio_object", "{fusion}");
+        // ...and that echo's plane merged with the cabinet's front: its cuboid is seen and heard.
+        let cabinet =
+            e["cuboids"].as_array().expect("per box").iter().find(|b| b["label"] == "cabinet");
+        let id = cabinet.and_then(|b| b["cuboid"].as_u64()).expect("the cabinet's cuboid");
+        let cuboid = result["cuboids"].as_array().expect("cuboids").iter().find(|c| c["id"] == id);
+        let sources = cuboid.map(|c| c["sources"].clone()).unwrap_or_default();
+        assert_eq!(sources, serde_json::json!(["audio", "vision"]), "{what}: cabinet {cuboid:?}");
         for side in ["-y", "-z"] {
             assert_eq!(fusion[side]["outcome"], "agree", "{side}: {fusion}");
         }
