@@ -18,10 +18,12 @@
 //! put floor and ceiling 6–10 cm off with a rig tilted 2°.)
 //!
 //! Confidence of a plane, boundary or cuboid is the fraction of the pixels whose ray meets its
-//! rectangle that have a valid disparity, relative to [`VisionParams::full_confidence_fraction`]
-//! (a featureless, glass or mirror face matches poorly and is reported with low confidence, never
-//! dropped); a room side taken from the point cloud because no plane bounds it is scaled by
-//! [`VisionParams::fallback_confidence`].
+//! rectangle that have a valid disparity, relative to [`VisionParams::full_confidence_fraction`],
+//! scaled down where those pixels have little contrast (a featureless, glass or mirror face
+//! matches poorly, or only on the light's fall-off, and is reported with low confidence and
+//! `flat`, never dropped); a room side taken from the point cloud because no plane bounds it is
+//! scaled by [`VisionParams::fallback_confidence`], one vision sees through a nearer wall
+//! ([`SeenThrough`]) by [`VisionParams::see_through_confidence`].
 //!
 //! `elements` (eq. 7): `[type, x_min, x_max, y_min, y_max, z_min, z_max, label, materials]`,
 //! type 1 per plane (order of `planes`), then type 2 per cuboid; the label index table is
@@ -40,7 +42,7 @@ use crate::core::vision::align::{
 use crate::core::vision::cuboids::{BlockWorld, Cuboid, CuboidParams, SIDES, block_world, furnish};
 use crate::core::vision::depth::{DepthMap, encode_disparity_png, encode_ply, range_map};
 use crate::core::vision::equirect::Equirect;
-use crate::core::vision::labels::{self, LabelParams};
+use crate::core::vision::labels::{self, FaceEvidence, LabelParams};
 use crate::core::vision::planes::{
     Plane, PlaneParams, PlaneRole, absorb, fit_planes, merge_until_stable, plane_from_points,
     quantile,
@@ -190,6 +192,8 @@ pub struct VisionModel {
     segmentation: Segmentation,
     /// The occupancy cloud the cuboids were extruded through (room frame).
     occupancy: Vec<Vector3<f64>>,
+    /// Local contrast of the aligned top image ([`labels::texture_map`]).
+    texture: Vec<f32>,
     /// Whether the bottom image was resampled with the top's rotation.
     shared_rotation: bool,
     /// Per room side, when vision's boundary there is seen through a nearer wall.
@@ -294,6 +298,7 @@ pub fn run(
         .map_err(|e| PipelineError::failed("depth", e.to_string()))?;
     ctx.artifact("points.ply", "application/x-ply", encode_ply(&cloud))?;
 
+    let texture = labels::texture_map(&aligned_top);
     ctx.stage("segment")?;
     let segmentation = segment(image, &rgb_to_f32(&aligned_top), &depth.range_m, &params.segment)
         .map_err(|e| PipelineError::failed("segment", e.to_string()))?;
@@ -325,6 +330,7 @@ pub fn run(
         depth,
         segmentation,
         occupancy,
+        texture,
         shared_rotation: shared,
         seen_through: Vec::new(),
         fusion: None,
@@ -396,23 +402,27 @@ fn normalise_cuboids(world: &mut BlockWorld) {
 struct Evidence<'a> {
     image: Equirect,
     depth: &'a DepthMap,
+    /// [`labels::texture_map`] of the aligned top image.
+    texture: &'a [f32],
     params: &'a VisionParams,
 }
 
 impl Evidence<'_> {
-    /// Valid-disparity fraction of the pixels (outside the cropped poles) whose ray meets the
-    /// rectangle `p[axis] = offset` within `min_m … max_m` on the other axes; 0 when none do.
-    fn fraction(
+    /// The valid-disparity fraction and median contrast of the pixels (outside the cropped
+    /// poles) whose ray meets the rectangle `p[axis] = offset` within `min_m … max_m` on the
+    /// other axes; zeros when none do.
+    fn measure(
         &self,
         axis: usize,
         offset: f64,
         min_m: &Vector3<f64>,
         max_m: &Vector3<f64>,
-    ) -> f64 {
+    ) -> FaceEvidence {
         let crop = self.params.stereo.pole_crop_deg.to_radians();
         let margin = self.params.evidence_margin_m;
         let stride = self.params.evidence_stride.max(1);
         let (mut seen, mut valid) = (0usize, 0usize);
+        let mut contrast: Vec<f32> = Vec::new();
         for v in (0..self.image.height).step_by(stride) {
             let polar = self.image.polar(v as f64);
             if polar < crop || polar > std::f64::consts::PI - crop {
@@ -432,27 +442,37 @@ impl Evidence<'_> {
                     .filter(|&a| a != axis)
                     .all(|a| p[a] >= min_m[a] - margin && p[a] <= max_m[a] + margin);
                 if inside {
+                    let i = v * self.image.width + u;
                     seen += 1;
-                    valid += usize::from(self.depth.range_m[v * self.image.width + u].is_finite());
+                    valid += usize::from(self.depth.range_m[i].is_finite());
+                    contrast.push(self.texture.get(i).copied().unwrap_or(0.0));
                 }
             }
         }
-        if seen == 0 { 0.0 } else { valid as f64 / seen as f64 }
+        if seen == 0 {
+            return FaceEvidence::default();
+        }
+        // The median: the face's edges and whatever stands in front of part of it do not count.
+        let middle = contrast.len() / 2;
+        let (_, median, _) = contrast.select_nth_unstable_by(middle, f32::total_cmp);
+        FaceEvidence { valid_fraction: valid as f64 / seen as f64, texture: f64::from(*median) }
     }
 
-    fn plane(&self, p: &Plane) -> f64 {
-        self.fraction(p.axis.index(), p.offset_m, &p.bounds_min_m, &p.bounds_max_m)
+    fn plane(&self, p: &Plane) -> FaceEvidence {
+        self.measure(p.axis.index(), p.offset_m, &p.bounds_min_m, &p.bounds_max_m)
     }
 
-    /// The fraction of the cuboid's best-seen face (of the six, the one with most evidence).
-    fn cuboid(&self, c: &Cuboid) -> f64 {
+    /// The cuboid's best-seen face (of the six, the one with the most valid disparities).
+    fn cuboid(&self, c: &Cuboid) -> FaceEvidence {
         (0..6)
             .map(|k| {
                 let a = k / 2;
                 let offset = if k % 2 == 0 { c.min_m[a] } else { c.max_m[a] };
-                self.fraction(a, offset, &c.min_m, &c.max_m)
+                self.measure(a, offset, &c.min_m, &c.max_m)
             })
-            .fold(0.0, f64::max)
+            .fold(FaceEvidence::default(), |best, e| {
+                if e.valid_fraction > best.valid_fraction { e } else { best }
+            })
     }
 }
 
@@ -534,12 +554,21 @@ fn seen_through(world: &BlockWorld, k: usize, params: &VisionParams) -> Option<S
     None
 }
 
-/// A face vision measured with `fraction` of its pixels matched.
-fn vision_face(fraction: f64, label: &'static str, factor: f64, params: &VisionParams) -> Face {
+/// A face vision measured: its confidence is the share of its pixels matched (relative to
+/// [`VisionParams::full_confidence_fraction`]) times `factor`, scaled down where it has little
+/// contrast.
+fn vision_face(
+    evidence: FaceEvidence,
+    label: &'static str,
+    factor: f64,
+    params: &VisionParams,
+) -> Face {
+    let matched = (evidence.valid_fraction / params.full_confidence_fraction).min(1.0);
+    let confidence = factor * matched * evidence.contrast_factor(&params.labels);
     Face {
         label,
-        materials: labels::materials_from_evidence(fraction, &params.labels),
-        confidence: (factor * fraction / params.full_confidence_fraction).clamp(0.0, 1.0),
+        materials: labels::materials_from_evidence(&evidence, &params.labels),
+        confidence: confidence.clamp(0.0, 1.0),
         sources: vec!["vision"],
         reflectors: Vec::new(),
     }
@@ -612,6 +641,7 @@ impl VisionModel {
         Evidence {
             image: Equirect::new(self.depth.width, self.depth.height),
             depth: &self.depth,
+            texture: &self.texture,
             params,
         }
     }
@@ -635,14 +665,13 @@ impl VisionModel {
             .iter()
             .zip(&seen_through)
             .map(|(s, through)| {
-                let fraction =
-                    evidence.fraction(s.axis.index(), s.offset_m, &room.min_m, &room.max_m);
+                let seen = evidence.measure(s.axis.index(), s.offset_m, &room.min_m, &room.max_m);
                 let mut factor = if s.plane.is_some() { 1.0 } else { params.fallback_confidence };
                 if through.is_some() {
                     factor *= params.see_through_confidence;
                 }
                 let label = labels::label_plane(s.axis, s.offset_m.signum(), true);
-                let mut face = vision_face(fraction, label, factor, params);
+                let mut face = vision_face(seen, label, factor, params);
                 if let Some(t) = through {
                     face.materials.extend(t.materials());
                 }
@@ -707,20 +736,32 @@ impl VisionModel {
         for (k, f) in fused.iter().enumerate() {
             room.sides[k].offset_m = f.offset_m;
             let a = room.sides[k].axis.index();
-            if k % 2 == 0 {
-                room.min_m[a] = f.offset_m
-            } else {
-                room.max_m[a] = f.offset_m
-            }
+            if k % 2 == 0 { room.min_m[a] = f.offset_m } else { room.max_m[a] = f.offset_m }
+        }
+        // What the image shows where the fused sides are (vision's own side may have been
+        // something else: a featureless wall's side is some nearer plane).
+        let seen: Vec<FaceEvidence> = {
+            let (evidence, room) = (self.evidence(params), &self.world.room);
+            room.sides
+                .iter()
+                .map(|s| evidence.measure(s.axis.index(), s.offset_m, &room.min_m, &room.max_m))
+                .collect()
+        };
+        for (k, f) in fused.iter().enumerate() {
             let face = &mut self.side_faces[k];
             face.confidence = f.confidence;
             face.sources = f.sources.clone();
-            for m in &f.materials {
-                if !face.materials.contains(m) {
+            let through = self.seen_through.get(k).copied().flatten();
+            face.materials = labels::materials_from_evidence(&seen[k], &params.labels);
+            for m in
+                through.iter().flat_map(SeenThrough::materials).chain(f.materials.iter().copied())
+            {
+                if !face.materials.contains(&m) {
                     face.materials.push(m);
                 }
             }
         }
+        let room = &self.world.room;
         let (room_min, room_max) = (room.min_m, room.max_m);
         let (lo, hi) = (room_min.add_scalar(-margin_m), room_max.add_scalar(margin_m));
         let outside = |min_m: &Vector3<f64>, max_m: &Vector3<f64>| {
@@ -903,7 +944,7 @@ impl VisionModel {
         let evidence = self.evidence(params);
         let face = Face {
             label: plane_label(&plane),
-            materials: labels::materials_from_evidence(evidence.plane(&plane), &params.labels),
+            materials: labels::materials_from_evidence(&evidence.plane(&plane), &params.labels),
             confidence: point.confidence,
             sources: vec!["audio"],
             reflectors: vec![point.reflector],

@@ -117,6 +117,52 @@ async fn a_rendered_stereo_pair_gives_the_room_and_its_boxes() {
     app.stop().await;
 }
 
+/// Issue 5 point 9's failure modes, vision alone: a featureless −y wall leaves vision nothing
+/// to match but the light's fall-off, so its side comes from the point cloud's extent (5.4 cm
+/// off) and is reported `flat` with a confidence under [`FEATURELESS_MAX_CONFIDENCE`] (measured
+/// 0.03), never hidden; a glass +y wall shows the outdoors 3 m beyond it, which vision keeps as
+/// the side but reports as seen through (floor and ceiling end at the glass), `glass`, with a
+/// quarter of the confidence.
+#[tokio::test]
+async fn a_featureless_or_glass_wall_is_reported_with_low_confidence() {
+    use avrecon::synth::room_vision::Material;
+    let app = TestApp::spawn(0).await;
+    for (material, name) in [(Material::Featureless, "flat"), (Material::Glass, "glass")] {
+        let mut scene = small_room();
+        let materials = scene.room.materials.as_mut().expect("the example names its materials");
+        if material == Material::Featureless {
+            materials.neg_y = material;
+        } else {
+            materials.pos_y = material;
+        }
+        let side = if material == Material::Featureless { "-y" } else { "+y" };
+        let files = room_files(&scene).expect("renders");
+        let mut manifest: Value =
+            serde_json::from_slice(file(&files, "manifest.json")).expect("json");
+        manifest.as_object_mut().expect("object").remove("audio");
+        let parts = [
+            ("top", file(&files, "top.png").to_vec()),
+            ("bottom", file(&files, "bottom.png").to_vec()),
+        ];
+        let (_, result) =
+            app.succeeded_result(form(&manifest.to_string(), &parts), "RoomResult").await;
+        let boundary = &result["room"]["boundaries"][side];
+        eprintln!("{name} {side}: {boundary}; seen through {}", result["vision"]["seen_through"]);
+        let materials = boundary["materials"].as_array().expect("materials");
+        assert!(materials.iter().any(|m| m == name), "{side}: {boundary}");
+        let confidence = boundary["confidence"].as_f64().expect("confidence");
+        assert!(confidence <= FEATURELESS_MAX_CONFIDENCE, "{side}: {boundary}");
+        for other in ["-x", "+x", "-z", "+z"] {
+            let c = result["room"]["boundaries"][other]["confidence"].as_f64();
+            assert!(c.is_some_and(|c| c > 0.9), "{other}: {}", result["room"]["boundaries"]);
+        }
+    }
+    app.stop().await;
+}
+
+/// Highest confidence a featureless or seen-through wall may be reported with.
+const FEATURELESS_MAX_CONFIDENCE: f64 = 0.3;
+
 /// Worst boundary error allowed at 768×384 (the issue's 5 cm up to 4 m); measured ≤ 1.1 mm for
 /// the walls at 2.0–2.9 m, 1.6 mm (floor, 1.5 m) and 1.0 mm (ceiling, 1.3 m) since matching moved
 /// into the rig frame. Matched in the room frame with the rig tilted 2°, floor and ceiling were

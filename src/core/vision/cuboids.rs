@@ -28,8 +28,9 @@ use super::planes::{Plane, PlaneRole, merge_until_stable};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct CuboidParams {
-    /// A plane can bound the room when its area is at least this (or it is its side's largest),
-    /// m²...
+    /// A plane can bound the room when its area is at least this, m² (a side with no such plane
+    /// is taken from the point cloud: a featureless wall leaves only scraps, and a scrap near
+    /// the camera's nadir put a wall 1.8 m inside the room)...
     pub min_boundary_area_m2: f64,
     /// ...and at least this fraction of its side's largest plane (a patch of the outdoors seen
     /// through a window, or of a neighbour's floor, must not move the room's floor).
@@ -193,7 +194,7 @@ pub fn room_box(
             .filter(|p| {
                 let least =
                     params.min_boundary_area_m2.max(params.min_boundary_area_fraction * largest);
-                p.area_m2() >= least.min(largest)
+                p.area_m2() >= least
             })
             .max_by(|a, b| a.offset_m.abs().total_cmp(&b.offset_m.abs()));
         let (offset_m, plane) = match bounding {
