@@ -118,9 +118,9 @@ async fn a_rendered_stereo_pair_gives_the_room_and_its_boxes() {
 }
 
 /// Issue 5 point 9's failure modes, vision alone: a featureless −y wall leaves vision nothing
-/// to match but the light's fall-off, so its side comes from the point cloud's extent (5.4 cm
-/// off) and is reported `flat` with a confidence under [`FEATURELESS_MAX_CONFIDENCE`] (measured
-/// 0.03), never hidden; a glass +y wall shows the outdoors 3 m beyond it, which vision keeps as
+/// to match but the light's fall-off, so no plane bounds its side: it is placed where the floor
+/// and ceiling planes reach (2.1 cm off) and reported `flat` with a confidence under
+/// [`FEATURELESS_MAX_CONFIDENCE`] (measured 0.04), never hidden; a glass +y wall shows the outdoors 3 m beyond it, which vision keeps as
 /// the side but reports as seen through (floor and ceiling end at the glass), `glass`, with a
 /// quarter of the confidence.
 #[tokio::test]

@@ -3,10 +3,12 @@
 //!
 //! - **Room box.** Per direction (−x, +x, −y, +y, −z, +z) the farthest plane on that side of the
 //!   camera among the large ones (an area of at least 0.5 m² and a tenth of that side's largest
-//!   plane) bounds the room; its normal already faces the camera, i.e. into
-//!   the room. A side without such a plane is taken from the point cloud's extreme (a quantile)
-//!   and flagged, so that fusion (audio) can replace it. Planes within a tolerance of a boundary
-//!   become part of it.
+//!   plane) bounds the room; its normal already faces the camera, i.e. into the room. A small
+//!   wall plane the floor or ceiling runs on past is not the wall but an object in front of one
+//!   vision cannot see (a featureless wall). A side without a bounding plane is flagged, so that
+//!   fusion (audio) can replace it, and placed where the floor and ceiling planes reach toward
+//!   it (walls), else at the point cloud's extreme (a quantile). Planes within a tolerance of a
+//!   boundary become part of it.
 //! - **Objects.** Every other plane inside the room is extruded away from the camera (along its
 //!   inward-pointing −normal) through the point cloud: along the extrusion, points not on the
 //!   room's boundaries and inside the plane's rectangle (grown by a margin, so the object's other
@@ -35,6 +37,14 @@ pub struct CuboidParams {
     /// ...and at least this fraction of its side's largest plane (a patch of the outdoors seen
     /// through a window, or of a neighbour's floor, must not move the room's floor).
     pub min_boundary_area_fraction: f64,
+    /// A wall's farthest plane is not the wall when the floor's or the ceiling's plane runs on
+    /// past it by more than this, metres (default 0.3): it stands in front of a wall vision
+    /// cannot see, and the side is placed where they reach (flagged as bounded by no plane, like
+    /// a wall with no plane at all)...
+    pub floor_overrun_m: f64,
+    /// ...and the plane covers less than this share of the wall the floor and ceiling span
+    /// (default 0.5).
+    pub overrun_max_wall_share: f64,
     /// Planes this close to a boundary, facing the same way, are part of it; points this close
     /// to a boundary do not count as object occupancy.
     pub boundary_tolerance_m: f64,
@@ -62,6 +72,8 @@ impl Default for CuboidParams {
         Self {
             min_boundary_area_m2: 0.5,
             min_boundary_area_fraction: 0.1,
+            floor_overrun_m: 0.3,
+            overrun_max_wall_share: 0.5,
             boundary_tolerance_m: 0.1,
             fallback_quantile: 0.995,
             min_object_area_m2: 0.02,
@@ -182,24 +194,50 @@ pub fn room_box(
     points_in_room: &[Vector3<f64>],
     params: &CuboidParams,
 ) -> Result<RoomBox, CuboidError> {
-    let mut sides = Vec::with_capacity(6);
-    for (k, name) in SIDES.iter().enumerate() {
+    // The bounding plane per side, floor and ceiling first: a wall's is checked against them.
+    let mut bounding: [Option<&Plane>; 6] = [None; 6];
+    // Per wall side how far the floor and ceiling planes reach toward it, and whether they run
+    // on past its plane.
+    let mut reach_to: [Option<f64>; 6] = [None; 6];
+    let mut overrun: [bool; 6] = [false; 6];
+    for k in [4, 5, 0, 1, 2, 3] {
         let axis = Axis::from_index(k / 2).unwrap_or(Axis::X);
         let sign = if k % 2 == 1 { 1.0 } else { -1.0 };
         let on_side: Vec<&Plane> =
             planes.iter().filter(|p| p.axis == axis && p.side() == sign).collect();
         let largest = on_side.iter().map(|p| p.area_m2()).fold(0.0, f64::max);
-        let bounding = on_side
-            .iter()
-            .filter(|p| {
-                let least =
-                    params.min_boundary_area_m2.max(params.min_boundary_area_fraction * largest);
-                p.area_m2() >= least
-            })
+        let least = params.min_boundary_area_m2.max(params.min_boundary_area_fraction * largest);
+        let farthest = on_side
+            .into_iter()
+            .filter(|p| p.area_m2() >= least)
             .max_by(|a, b| a.offset_m.abs().total_cmp(&b.offset_m.abs()));
-        let (offset_m, plane) = match bounding {
-            Some(p) => (p.offset_m, Some(p.id)),
-            None => {
+        // A small wall plane the floor or the ceiling runs on past is something in front of a
+        // wall vision cannot see (a featureless one): the wall is where they reach. (A large
+        // one stays: a mirror in it shows the floor running on.)
+        let a = axis.index();
+        if let (true, Some(floor), Some(ceiling)) = (a < 2, bounding[4], bounding[5]) {
+            let reach = |z: &Plane| if sign > 0.0 { z.bounds_max_m[a] } else { z.bounds_min_m[a] };
+            let reach = sign * (sign * reach(floor)).max(sign * reach(ceiling));
+            reach_to[k] = Some(reach);
+            let across = 1 - a; // the other horizontal axis
+            let wall_m2 = (floor.bounds_max_m[across] - floor.bounds_min_m[across])
+                * (ceiling.offset_m - floor.offset_m);
+            overrun[k] = farthest.is_some_and(|p| {
+                p.area_m2() < params.overrun_max_wall_share * wall_m2
+                    && sign * (reach - p.offset_m) > params.floor_overrun_m
+            });
+        }
+        bounding[k] = farthest.filter(|_| !overrun[k]);
+    }
+    let mut sides = Vec::with_capacity(6);
+    for (k, name) in SIDES.iter().enumerate() {
+        let axis = Axis::from_index(k / 2).unwrap_or(Axis::X);
+        let sign = if k % 2 == 1 { 1.0 } else { -1.0 };
+        // A wall no plane bounds is where the floor and ceiling reach, else the points' extent.
+        let (offset_m, plane) = match (bounding[k], reach_to[k]) {
+            (Some(p), _) => (p.offset_m, Some(p.id)),
+            (None, Some(reach)) => (reach, None),
+            (None, None) => {
                 let mut values: Vec<f64> =
                     points_in_room.iter().map(|p| sign * p[axis.index()]).collect();
                 if values.is_empty() {
@@ -440,6 +478,17 @@ mod tests {
         let all = CuboidParams { min_boundary_area_fraction: 0.0, ..CuboidParams::default() };
         let world = block_world(&planes, &[], &all).expect("closed room");
         assert_eq!(world.room.min_m.z, -2.3, "without the fraction the patch wins");
+
+        // No +y wall plane (featureless), a 1 × 0.7 m table front at y = 1 that floor and
+        // ceiling run on past: the side is where they reach, bounded by no plane.
+        let mut planes: Vec<Plane> =
+            planes.into_iter().filter(|p| p.id != 3 && p.id != 6).collect();
+        planes.push(plane(Axis::Y, 1.0, [0.0, 0.0, -2.0], [1.0, 0.0, -1.3]));
+        for (id, p) in planes.iter_mut().enumerate() {
+            p.id = id;
+        }
+        let world = block_world(&planes, &[], &CuboidParams::default()).expect("closed room");
+        assert_eq!((world.room.max_m.y, world.room.sides[3].plane), (2.0, None));
     }
 
     #[test]
