@@ -25,9 +25,11 @@
 //! manifest's `array_height_m` or else from the floor vision found, and every reflector is
 //! turned and moved into the room frame. The two halves' boundaries are then fused per side
 //! ([`super::room_fusion`]): audio offsets where both agree, glass and mirrors from their
-//! disagreement, vision geometry seen behind a boundary dropped; the result's `fusion` block
-//! says what happened on each side and `evaluation.table` lays the errors out like the paper's
-//! Table 3.
+//! disagreement, vision geometry seen behind a boundary dropped; each accepted reflection point
+//! becomes a plane (over its image segment, or a 50 cm patch) merged with vision's planes, and
+//! the cuboids are built again from them. The result's `fusion` block says what happened on each
+//! side and to each reflection point, and `evaluation.table` lays the errors out like the
+//! paper's Table 3.
 //!
 //! `elements` (eq. 7 of the layout paper) of an audio-only job: `[1, x_min, x_max, y_min, y_max,
 //! z_min, z_max, label, materials]` per plane, in the order of `planes`. Label index table: 0 =
@@ -331,7 +333,7 @@ fn rotate_peak(peak: &Peak, room_from_array: &Rotation3<f64>) -> Peak {
 }
 
 /// A combined job: the vision result with the audio reflectors moved into its room frame
-/// (module docs; no fusion yet).
+/// and fused with it (module docs, [`super::room_fusion`]).
 fn combined(
     m: &RoomManifest,
     audio: &AudioSpec,
