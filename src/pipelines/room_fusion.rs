@@ -65,6 +65,11 @@ pub struct FusionParams {
     pub patch_m: f64,
 }
 
+/// The confidence of a surface two independent measurements found: `1 − (1 − a)(1 − b)`.
+pub fn either_confidence(a: f64, b: f64) -> f64 {
+    1.0 - (1.0 - a) * (1.0 - b)
+}
+
 impl FusionParams {
     /// Largest offset difference at which two measurements of a plane at `distance_m` from the
     /// camera agree.
@@ -189,7 +194,7 @@ pub fn fuse_sides(
                 // Positive: vision lies beyond the audio wall, seen from inside the room.
                 let beyond = side.sign() * (v.offset_m - a.offset_m);
                 if beyond.abs() <= tol {
-                    let c = 1.0 - (1.0 - a.confidence) * (1.0 - v.confidence);
+                    let c = either_confidence(a.confidence, v.confidence);
                     fused(a.offset_m, c, vec!["audio", "vision"], vec![], Outcome::Agree)
                 } else if beyond > 0.0 {
                     let at = |d: f64| params.tolerance(d);

@@ -54,7 +54,9 @@ use crate::core::vision::stereo::{DisparityMap, StereoParams, match_vertical};
 use crate::jobs::manifest::Truth;
 use crate::jobs::manifest::room::VisionSpec;
 use crate::jobs::pipeline::{JobContext, JobInputs, PipelineError};
-use crate::pipelines::room_fusion::{AudioPoint, FusedSide, FusionParams, VisionSide};
+use crate::pipelines::room_fusion::{
+    AudioPoint, FusedSide, FusionParams, VisionSide, either_confidence,
+};
 
 /// Tunables of the vision half, one struct per stage.
 #[derive(Debug, Clone, PartialEq)]
@@ -151,21 +153,27 @@ impl Face {
         self.sources.contains(&"audio")
     }
 
+    /// Adds sensors to `sources`, each once, `audio` first.
+    fn add_sources<'s>(&mut self, sources: impl IntoIterator<Item = &'s &'static str>) {
+        add_new(&mut self.sources, sources.into_iter().copied());
+        self.sources.sort_by_key(|s| *s != "audio");
+    }
+
     /// Folds `other` (the same surface, measured again) into this face.
     fn absorb(&mut self, other: Face) {
-        for s in other.sources {
-            if !self.sources.contains(&s) {
-                self.sources.push(s);
-            }
-        }
-        self.sources.sort_by_key(|s| *s != "audio");
-        for m in other.materials {
-            if !self.materials.contains(&m) {
-                self.materials.push(m);
-            }
-        }
+        self.add_sources(&other.sources);
+        add_new(&mut self.materials, other.materials);
         self.reflectors.extend(other.reflectors);
-        self.confidence = 1.0 - (1.0 - self.confidence) * (1.0 - other.confidence);
+        self.confidence = either_confidence(self.confidence, other.confidence);
+    }
+}
+
+/// Appends the names `items` has that `list` lacks, in order.
+fn add_new(list: &mut Vec<&'static str>, items: impl IntoIterator<Item = &'static str>) {
+    for item in items {
+        if !list.contains(&item) {
+            list.push(item);
+        }
     }
 }
 
@@ -345,15 +353,12 @@ fn rig_lookup(image: Equirect, rig_from_room: &Rotation3<f64>) -> Option<Vec<usi
     if rig_from_room.angle() <= 1e-9 {
         return None;
     }
-    let (w, h) = (image.width, image.height);
+    let w = image.width;
     Some(
-        (0..w * h)
+        (0..w * image.height)
             .map(|i| {
                 let d = rig_from_room * image.ray((i % w) as f64, (i / w) as f64);
-                let (u, v) = image.pixel(&d).unwrap_or(((i % w) as f64, (i / w) as f64));
-                let u = (u.round() as i64).rem_euclid(w as i64) as usize;
-                let v = (v.round().max(0.0) as usize).min(h - 1);
-                v * w + u
+                image.nearest_index(&d).unwrap_or(i)
             })
             .collect(),
     )
@@ -421,7 +426,8 @@ impl Evidence<'_> {
         let crop = self.params.stereo.pole_crop_deg.to_radians();
         let margin = self.params.evidence_margin_m;
         let stride = self.params.evidence_stride.max(1);
-        let (mut seen, mut valid) = (0usize, 0usize);
+        let mut valid = 0usize;
+        // One contrast value per pixel that sees the rectangle.
         let mut contrast: Vec<f32> = Vec::new();
         for v in (0..self.image.height).step_by(stride) {
             let polar = self.image.polar(v as f64);
@@ -443,12 +449,12 @@ impl Evidence<'_> {
                     .all(|a| p[a] >= min_m[a] - margin && p[a] <= max_m[a] + margin);
                 if inside {
                     let i = v * self.image.width + u;
-                    seen += 1;
                     valid += usize::from(self.depth.range_m[i].is_finite());
                     contrast.push(self.texture.get(i).copied().unwrap_or(0.0));
                 }
             }
         }
+        let seen = contrast.len();
         if seen == 0 {
             return FaceEvidence::default();
         }
@@ -534,24 +540,10 @@ fn seen_through(world: &BlockWorld, k: usize, params: &VisionParams) -> Option<S
     if nearer.is_some() {
         return nearer;
     }
-    let a = far.axis.index();
-    // Where the floor's and the ceiling's planes end toward this wall.
-    if a == 2 {
-        return None;
-    }
-    let ends: Vec<f64> = [4, 5]
-        .iter()
-        .filter_map(|&z| world.room.sides.get(z)?.plane)
-        .filter_map(|id| world.planes.iter().find(|p| p.id == id))
-        .map(|p| if far.side() > 0.0 { p.bounds_max_m[a] } else { p.bounds_min_m[a] })
-        .collect();
-    if ends.len() == 2
-        && ends.iter().all(|e| far.side() * (far.offset_m - e) > params.see_through_gap_m)
-    {
-        let reach = if far.side() > 0.0 { ends[0].max(ends[1]) } else { ends[0].min(ends[1]) };
-        return Some(classify(reach));
-    }
-    None
+    // Floor and ceiling end short of this wall.
+    side.reach_m
+        .filter(|reach| far.side() * (far.offset_m - reach) > params.see_through_gap_m)
+        .map(classify)
 }
 
 /// A face vision measured: its confidence is the share of its pixels matched (relative to
@@ -706,13 +698,8 @@ impl VisionModel {
                 for f in c.planes.iter().filter_map(|&id| self.plane_faces.get(id)) {
                     face.confidence = face.confidence.max(f.confidence);
                     face.reflectors.extend(&f.reflectors);
-                    for s in &f.sources {
-                        if !face.sources.contains(s) {
-                            face.sources.push(s);
-                        }
-                    }
+                    face.add_sources(&f.sources);
                 }
-                face.sources.sort_by_key(|s| *s != "audio");
                 face
             })
             .collect()
@@ -753,13 +740,8 @@ impl VisionModel {
             face.sources = f.sources.clone();
             let through = self.seen_through.get(k).copied().flatten();
             face.materials = labels::materials_from_evidence(&seen[k], &params.labels);
-            for m in
-                through.iter().flat_map(SeenThrough::materials).chain(f.materials.iter().copied())
-            {
-                if !face.materials.contains(&m) {
-                    face.materials.push(m);
-                }
-            }
+            let found = through.iter().flat_map(SeenThrough::materials);
+            add_new(&mut face.materials, found.chain(f.materials.iter().copied()));
         }
         let room = &self.world.room;
         let (room_min, room_max) = (room.min_m, room.max_m);
@@ -878,11 +860,7 @@ impl VisionModel {
         let offset = p[a];
         let image = Equirect::new(self.depth.width, self.depth.height);
         let w = image.width;
-        let segment = image.pixel(&p).map(|(u, v)| {
-            let u = (u.round() as i64).rem_euclid(w as i64) as usize;
-            let v = (v.round().max(0.0) as usize).min(image.height - 1);
-            self.segmentation.labels[v * w + u]
-        });
+        let segment = image.nearest_index(&p).map(|i| self.segmentation.labels[i]);
         let pixels: Vec<usize> = match segment {
             Some(label) => (0..self.segmentation.labels.len())
                 .filter(|&i| self.segmentation.labels[i] == label)
@@ -1367,27 +1345,7 @@ fn face_error(
 mod tests {
     use super::*;
     use crate::core::vision::align::Axis;
-
-    /// A plane `p[axis] = offset` over `lo … hi` (room frame, camera at the origin).
-    fn plane(id: usize, axis: Axis, offset: f64, lo: [f64; 3], hi: [f64; 3]) -> Plane {
-        let (mut lo, mut hi) = (Vector3::from(lo), Vector3::from(hi));
-        lo[axis.index()] = offset;
-        hi[axis.index()] = offset;
-        let normal = -axis.unit() * offset.signum();
-        Plane {
-            id,
-            axis,
-            offset_m: offset,
-            normal,
-            fitted_normal: normal,
-            bounds_min_m: lo,
-            bounds_max_m: hi,
-            inliers: 100,
-            rms_m: 0.0,
-            role: PlaneRole::Object,
-            segments: vec![],
-        }
-    }
+    use crate::core::vision::planes::test_plane as plane;
 
     /// A 4 × 4 × 3 m room whose +y wall holds a mirror (vision sees the virtual −y wall at
     /// 2 · 2 − (−2) = 6 m through it) and whose +x wall is glass (the outdoors at 5 m; floor and

@@ -109,6 +109,9 @@ pub struct RoomSide {
     pub plane: Option<usize>,
     /// Ids of all planes that are part of this boundary.
     pub planes: Vec<usize>,
+    /// A wall's: how far the floor's and the ceiling's planes reach toward it (the farther of
+    /// the two), when both sides have one.
+    pub reach_m: Option<f64>,
 }
 
 /// The room box: inward-facing boundaries.
@@ -249,7 +252,8 @@ pub fn room_box(
                 (sign * values[at.min(values.len() - 1)], None)
             }
         };
-        sides.push(RoomSide { name, axis, offset_m, plane, planes: Vec::new() });
+        let reach_m = reach_to[k];
+        sides.push(RoomSide { name, axis, offset_m, plane, planes: Vec::new(), reach_m });
     }
     let min_m = Vector3::new(sides[0].offset_m, sides[2].offset_m, sides[4].offset_m);
     let max_m = Vector3::new(sides[1].offset_m, sides[3].offset_m, sides[5].offset_m);
@@ -375,7 +379,7 @@ fn merge_cuboids(cuboids: &mut Vec<Cuboid>, overlap: f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::core::vision::planes::{PlaneParams, fit_planes};
+    use crate::core::vision::planes::{PlaneParams, fit_planes, test_plane};
     use crate::core::vision::segment::{SegmentParams, points_from_range, segment, test_scene};
 
     #[test]
@@ -438,25 +442,7 @@ mod tests {
         // A 4 × 4 × 3 m room, and 0.8 × 0.8 m of something seen 0.3 m below its floor (the
         // outdoors through a window): above the 0.5 m² floor but under a tenth of the floor's
         // 16 m², so the floor stays.
-        let plane = |axis: Axis, offset: f64, lo: [f64; 3], hi: [f64; 3]| {
-            let (mut lo, mut hi) = (Vector3::from(lo), Vector3::from(hi));
-            lo[axis.index()] = offset;
-            hi[axis.index()] = offset;
-            let normal = -axis.unit() * offset.signum();
-            Plane {
-                id: 0,
-                axis,
-                offset_m: offset,
-                normal,
-                fitted_normal: normal,
-                bounds_min_m: lo,
-                bounds_max_m: hi,
-                inliers: 100,
-                rms_m: 0.0,
-                role: PlaneRole::Object,
-                segments: vec![],
-            }
-        };
+        let plane = |axis, offset, lo, hi| test_plane(0, axis, offset, lo, hi);
         let (lo, hi) = ([-2.0, -2.0, -2.0], [2.0, 2.0, 1.0]);
         let mut planes: Vec<Plane> = [
             (Axis::X, -2.0),

@@ -62,6 +62,15 @@ impl Equirect {
         let (azimuth, polar) = angles(d)?;
         Some((self.column(azimuth), self.row(polar)))
     }
+
+    /// Row-major index of the pixel nearest the one a direction falls on (columns wrap, rows
+    /// clamp); `None` for a zero vector.
+    pub fn nearest_index(&self, d: &Vector3<f64>) -> Option<usize> {
+        let (u, v) = self.pixel(d)?;
+        let u = (u.round() as i64).rem_euclid(self.width as i64) as usize;
+        let v = (v.round().max(0.0) as usize).min(self.height.saturating_sub(1));
+        Some(v * self.width + u)
+    }
 }
 
 /// Unit direction of azimuth λ and polar angle θ.

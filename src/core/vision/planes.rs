@@ -342,6 +342,29 @@ pub(crate) fn absorb(into: &mut Plane, other: Plane) {
     into.segments.extend(other.segments);
 }
 
+/// For tests: the plane `p[axis] = offset` over `lo … hi`, its normal facing the camera at the
+/// origin, 100 inliers, role `Object`.
+#[cfg(test)]
+pub(crate) fn test_plane(id: usize, axis: Axis, offset: f64, lo: [f64; 3], hi: [f64; 3]) -> Plane {
+    let (mut lo, mut hi) = (Vector3::from(lo), Vector3::from(hi));
+    lo[axis.index()] = offset;
+    hi[axis.index()] = offset;
+    let normal = -axis.unit() * offset.signum();
+    Plane {
+        id,
+        axis,
+        offset_m: offset,
+        normal,
+        fitted_normal: normal,
+        bounds_min_m: lo,
+        bounds_max_m: hi,
+        inliers: 100,
+        rms_m: 0.0,
+        role: PlaneRole::Object,
+        segments: vec![],
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
