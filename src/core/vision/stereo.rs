@@ -15,10 +15,11 @@
 //!   then optionally a few Gauss–Newton (ESM) steps of the continuous row shift that minimises
 //!   the mean-removed SSD of the windows, which removes the parabola's pixel locking.
 //!
-//! The ZNCC of every (pixel, disparity) is computed from exact integer box sums (running sums
-//! over the window, once per disparity), streaming over the disparities with a few numbers of
-//! state per pixel (best, its neighbours, best non-adjacent), in tiles of columns run in
-//! parallel with rayon; nothing of size pixels × disparities is ever stored.
+//! The ZNCC of every (pixel, disparity) is computed from exact integer box sums of the
+//! luminance centred on mid-grey (running sums over the window, once per disparity; their
+//! combination in f32), streaming over the disparities with a few numbers of state per pixel
+//! (best, its neighbours, best non-adjacent), in tiles of columns run in parallel with rayon;
+//! nothing of size pixels × disparities is ever stored.
 //!
 //! Sign (SPEC §1): the stored disparity is `d = v_bottom − v_top` in rows, i.e. `θ_b − θ_t`
 //! divided by `π/H`; it is ≤ 0 for a bottom camera below the top one (a point is seen nearer
@@ -79,7 +80,7 @@ impl Default for StereoParams {
             ordering_radius_rows: 4,
             pole_crop_deg: 5.0,
             refine_iterations: 2,
-            tile_columns: 16,
+            tile_columns: 64,
         }
     }
 }
@@ -151,6 +152,9 @@ pub enum StereoError {
     #[error("params.{field}: {message}")]
     BadParams { field: &'static str, message: &'static str },
 }
+
+/// The middle of the luminance range, subtracted before the products of the search.
+const LUMA_MID: i64 = 510;
 
 /// Luminance scaled to `0..=1020` (4 × 8-bit, Rec. 601 weights): the matcher's integer input.
 pub fn luma(image: &RgbImage) -> Vec<u16> {
@@ -695,25 +699,28 @@ impl<'a> Prepared<'a> {
         let (rw, rh) = (self.params.window_radius_u, self.params.window_radius_v);
         let span = tw + 2 * rw;
         let column = |x: usize| (u0 + w + x - rw) % w;
-        // The tile's columns with their horizontal halo, as i32.
+        // The tile's columns with their horizontal halo, centred on mid-grey (ZNCC does not
+        // change with an offset, and centred values keep the products and sums small).
         let columns: Vec<usize> = (0..span).map(column).collect();
-        let gather = |img: &[u16]| -> Vec<i32> {
-            let mut out = vec![0i32; h * span];
+        let gather = |img: &[u16]| -> Vec<i16> {
+            let mut out = vec![0i16; h * span];
             for (v, row) in out.chunks_exact_mut(span).enumerate() {
                 for (o, &c) in row.iter_mut().zip(&columns) {
-                    *o = img[v * w + c] as i32;
+                    *o = img[v * w + c] as i16 - LUMA_MID as i16;
                 }
             }
             out
         };
         let (t_img, b_img) = (gather(self.top), gather(self.bottom));
-        let local = |src: &[i32]| -> Vec<i32> {
-            (0..h * tw).map(|i| src[(i / tw) * w + u0 + i % tw]).collect()
+        // The window sums of the centred values, as f32 (exact: below 2²⁴).
+        let offset = (self.n * LUMA_MID) as i32;
+        let centred = |src: &[i32]| -> Vec<f32> {
+            (0..h * tw).map(|i| (src[(i / tw) * w + u0 + i % tw] - offset) as f32).collect()
         };
         let localf = |src: &[f32]| -> Vec<f32> {
             (0..h * tw).map(|i| src[(i / tw) * w + u0 + i % tw]).collect()
         };
-        let (t_sum, b_sum) = (local(&self.top_sum), local(&self.bottom_sum));
+        let (t_sum, b_sum) = (centred(&self.top_sum), centred(&self.bottom_sum));
         let (t_inv, b_inv) = (localf(&self.top_inv), localf(&self.bottom_inv));
         let mut tracks = Tracks::new(h * tw);
         let mut bottoms = Bottoms { best: vec![NONE; h * tw], best_k: vec![-1; h * tw] };
@@ -721,7 +728,7 @@ impl<'a> Prepared<'a> {
         let mut products = vec![0i32; span];
         let mut col = vec![0i32; tw];
         let mut zncc = vec![0f32; tw];
-        let n = self.n;
+        let nf = self.n as f32;
         let k_top = (self.row_lo..self.row_hi).map(|v| self.kmax[v]).max().unwrap_or(0);
         for k in 0..=k_top {
             // Rows whose search reaches k (a contiguous band around the horizon).
@@ -733,7 +740,7 @@ impl<'a> Prepared<'a> {
                 let (tr, br) =
                     (&t_img[r * span..(r + 1) * span], &b_img[(r - k) * span..(r - k + 1) * span]);
                 for ((p, &t), &bb) in products.iter_mut().zip(tr).zip(br) {
-                    *p = t * bb;
+                    *p = t as i32 * bb as i32;
                 }
                 let mut s: i32 = products[..2 * rw + 1].iter().sum();
                 let out = &mut hsum[r * tw..(r + 1) * tw];
@@ -763,7 +770,8 @@ impl<'a> Prepared<'a> {
                 }
                 let vb = v - k;
                 let (row, row_b) = (v * tw..(v + 1) * tw, vb * tw..(vb + 1) * tw);
-                // ZNCC of the row (exact in f64: every term is an integer below 2⁵³).
+                // ZNCC of the row: `(n Σtb − Σt Σb) / sqrt(var_t var_b)` of the centred values;
+                // the box sums are exact integers, their combination f32.
                 for ((((z, &c), &ts), &bs), (&ti, &bi)) in zncc
                     .iter_mut()
                     .zip(&col)
@@ -771,8 +779,7 @@ impl<'a> Prepared<'a> {
                     .zip(&b_sum[row_b.clone()])
                     .zip(t_inv[row.clone()].iter().zip(&b_inv[row_b.clone()]))
                 {
-                    let num = n as f64 * c as f64 - ts as f64 * bs as f64;
-                    *z = (num * (ti * bi) as f64) as f32;
+                    *z = (nf * c as f32 - ts * bs) * (ti * bi);
                 }
                 tracks.push_row(row.start, k as i32, &zncc);
                 bottoms.push_row(row_b.start, k as i32, &zncc);
