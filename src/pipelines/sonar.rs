@@ -13,6 +13,7 @@ use crate::core::export::glb::{NodeId, Rgba, SceneBuilder, Shape};
 use crate::core::formats::{ARIS_MEDIA_TYPE, image_header};
 use crate::core::sonar::aris::ArisRecording;
 use crate::core::sonar::associate::{Correspondence, associate};
+use crate::core::sonar::evaluate::match_nearest;
 use crate::core::sonar::features::{Features, draw_features, extract_features};
 use crate::core::sonar::measure::{MeasureParams, SonarView, drop_dark_pairs, observations};
 use crate::core::sonar::triangulate::{TriangulatedPoint, triangulate};
@@ -203,22 +204,9 @@ fn result_json(
 /// Each truth point matched to its nearest estimate (each estimate used once, closest pairs
 /// first): error per point, RMSE over the matched, and how many were missed or extra.
 fn evaluate(truth: &Truth, points: &[TriangulatedPoint]) -> Value {
-    let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
-    for (t, tp) in truth.points_m.iter().enumerate() {
-        let tp = Point3::from(*tp);
-        for (e, p) in points.iter().enumerate() {
-            pairs.push(((p.position_m - tp).norm(), t, e));
-        }
-    }
-    pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let (mut truth_used, mut est_used) =
-        (vec![None; truth.points_m.len()], vec![false; points.len()]);
-    for (d, t, e) in pairs {
-        if truth_used[t].is_none() && !est_used[e] {
-            truth_used[t] = Some((e, d));
-            est_used[e] = true;
-        }
-    }
+    let truth_points: Vec<Point3<f64>> = truth.points_m.iter().map(|p| Point3::from(*p)).collect();
+    let estimates: Vec<Point3<f64>> = points.iter().map(|p| p.position_m).collect();
+    let truth_used = match_nearest(&truth_points, &estimates);
     let rows: Vec<Value> = truth
         .points_m
         .iter()

@@ -5,6 +5,7 @@
 pub mod aris;
 pub mod aris_beams;
 pub mod associate;
+pub mod evaluate;
 pub mod features;
 pub mod geometry;
 pub mod hough;

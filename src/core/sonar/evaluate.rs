@@ -1,0 +1,115 @@
+//! A measurement judged against known truth (synthetic scenes): each truth point matched to its
+//! nearest estimate (the job's `evaluation` block), and each correspondence judged by which
+//! truth point its features are images of (the accuracy bench, `tests/bench/sonar_accuracy.rs`).
+//! Pure; the truth comes from the caller (the simulator's `truth.json`).
+
+use nalgebra::Point3;
+
+use super::associate::Correspondence;
+use super::features::Feature;
+
+/// Each truth point's nearest estimate, each estimate used once, closest pairs first:
+/// per truth point `Some((estimate index, distance in metres))` or `None` when every estimate
+/// went to a nearer truth point.
+///
+/// ```
+/// use avrecon::core::sonar::evaluate::match_nearest;
+/// use nalgebra::Point3;
+/// let truth = [Point3::new(0.0, 0.0, 0.0), Point3::new(1.0, 0.0, 0.0)];
+/// let found = [Point3::new(1.0, 0.01, 0.0)];
+/// assert_eq!(match_nearest(&truth, &found), vec![None, Some((0, 0.01))]);
+/// ```
+pub fn match_nearest(
+    truth: &[Point3<f64>],
+    estimates: &[Point3<f64>],
+) -> Vec<Option<(usize, f64)>> {
+    let mut pairs: Vec<(f64, usize, usize)> = Vec::with_capacity(truth.len() * estimates.len());
+    for (t, tp) in truth.iter().enumerate() {
+        for (e, p) in estimates.iter().enumerate() {
+            pairs.push(((p - tp).norm(), t, e));
+        }
+    }
+    pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let (mut matched, mut used) = (vec![None; truth.len()], vec![false; estimates.len()]);
+    for (d, t, e) in pairs {
+        if matched[t].is_none() && !used[e] {
+            matched[t] = Some((e, d));
+            used[e] = true;
+        }
+    }
+    matched
+}
+
+/// The truth point each feature of a view is the image of: the nearest of `projections`
+/// (`(row, col)` of every truth point in that view, pixels) within `radius_px`, else `None`.
+pub fn label_features(
+    features: &[Feature],
+    projections: &[(f64, f64)],
+    radius_px: f64,
+) -> Vec<Option<usize>> {
+    features
+        .iter()
+        .map(|f| {
+            projections
+                .iter()
+                .enumerate()
+                .map(|(t, &(row, col))| (t, (f.row - row).hypot(f.col - col)))
+                .filter(|&(_, d)| d <= radius_px)
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .map(|(t, _)| t)
+        })
+        .collect()
+}
+
+/// The truth point a correspondence measures: `Some(t)` when every one of its features is
+/// labelled `t` (`labels[view][feature]`, from [`label_features`]), `None` when any feature has
+/// no label, another label, or names a feature that does not exist (a wrong correspondence).
+pub fn correspondence_truth(c: &Correspondence, labels: &[Vec<Option<usize>>]) -> Option<usize> {
+    let mut found = None;
+    for &(view, feature) in &c.views {
+        let label = labels.get(view).and_then(|l| l.get(feature)).copied().flatten()?;
+        if found.is_some_and(|t| t != label) {
+            return None;
+        }
+        found = Some(label);
+    }
+    found
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn at(row: f64, col: f64) -> Feature {
+        Feature { row, col, range_m: 0.0, azimuth_rad: 0.0 }
+    }
+
+    #[test]
+    fn features_take_the_nearest_projection_within_the_radius() {
+        let projections = [(10.0, 10.0), (14.0, 10.0), (50.0, 50.0)];
+        let labels =
+            label_features(&[at(11.0, 10.0), at(13.5, 10.5), at(30.0, 30.0)], &projections, 6.0);
+        assert_eq!(labels, vec![Some(0), Some(1), None]);
+    }
+
+    #[test]
+    fn a_correspondence_is_right_only_when_all_its_features_agree() {
+        let labels = vec![vec![Some(0), Some(1)], vec![Some(1), None], vec![Some(0)]];
+        let c = |views: &[(usize, usize)]| Correspondence { views: views.to_vec() };
+        assert_eq!(correspondence_truth(&c(&[(0, 1), (1, 0)]), &labels), Some(1));
+        assert_eq!(correspondence_truth(&c(&[(0, 0), (1, 0)]), &labels), None);
+        assert_eq!(correspondence_truth(&c(&[(0, 0), (1, 1)]), &labels), None);
+        assert_eq!(correspondence_truth(&c(&[(0, 0), (2, 0)]), &labels), Some(0));
+        assert_eq!(correspondence_truth(&c(&[(0, 0), (2, 5)]), &labels), None);
+    }
+
+    #[test]
+    fn nearest_matching_takes_the_closest_pairs_first() {
+        let truth = [Point3::new(0.0, 0.0, 0.0), Point3::new(0.1, 0.0, 0.0)];
+        let found = [Point3::new(0.06, 0.0, 0.0), Point3::new(0.09, 0.0, 0.0)];
+        let m = match_nearest(&truth, &found);
+        assert_eq!(m[1].map(|x| x.0), Some(1));
+        assert_eq!(m[0].map(|x| x.0), Some(0));
+        assert!(match_nearest(&truth, &[]).iter().all(Option::is_none));
+    }
+}

@@ -1,0 +1,132 @@
+//! Accuracy of sonar jobs over noise realisations (issue 3 point 7), a bench binary:
+//! `cargo bench --bench sonar_accuracy` (`SONAR_SEEDS`, default 16; `SONAR_VERBOSE=1` prints
+//! every run).
+//!
+//! The example scenes `examples/sonar-prism-2views` and `examples/sonar-prism-3views`, each
+//! rendered by the simulator with `noise.seed` 1000, 1001, … and once noise-free (speckle and
+//! background off, jitter seed 1), measured as the job measures them
+//! ([`measure`] with the default parameters, on the frames as the PNGs store them). Every feature
+//! is labelled with the prism vertex (top or bottom) whose projection is nearest to it, 6 px at
+//! most; a correspondence is right when all its features carry one label. Printed per scene:
+//! the pooled RMSE over the right correspondences of top vertices, the worst run's RMSE,
+//! W = correspondences that are not right, M = top vertices without a right correspondence
+//! (both totals over the runs).
+
+use avrecon::core::sonar::evaluate::{correspondence_truth, label_features};
+use avrecon::core::sonar::measure::{MeasureParams, SonarView, measure};
+use avrecon::jobs::manifest::Truth;
+use avrecon::synth::sonar::{SonarScene, TruthPoints, render};
+use nalgebra::Point3;
+
+/// A feature farther than this from every projected vertex is no vertex's image, pixels.
+const LABEL_RADIUS_PX: f64 = 6.0;
+
+/// What one run of one scene gave.
+struct Run {
+    /// Error of each right correspondence of a top vertex: (vertex, metres).
+    errors: Vec<(usize, f64)>,
+    wrong: usize,
+    missed: usize,
+}
+
+fn run(scene: &SonarScene) -> Run {
+    let capture = render(scene).expect("the example scene renders");
+    let truth: Truth = serde_json::from_value(capture.truth.clone()).expect("truth parses");
+    let top_z = truth.points_m.iter().map(|p| p[2]).fold(f64::NEG_INFINITY, f64::max);
+    let is_top = |t: usize| truth.points_m[t][2] > top_z - 1e-6;
+    let views: Vec<SonarView> = capture
+        .frames
+        .iter()
+        .zip(&capture.world_from_sonar)
+        .map(|(image, pose)| SonarView {
+            image: image.clone(),
+            geometry: capture.geometry.clone(),
+            pose: *pose,
+        })
+        .collect();
+    let m = measure(&views, &MeasureParams::default()).expect("the measurement runs");
+    let labels: Vec<Vec<Option<usize>>> = m
+        .features
+        .iter()
+        .zip(&truth.views)
+        .map(|(f, tv)| {
+            let projections: Vec<(f64, f64)> = tv.points.iter().map(|p| (p.row, p.col)).collect();
+            label_features(&f.features, &projections, LABEL_RADIUS_PX)
+        })
+        .collect();
+    let mut errors = Vec::new();
+    let mut wrong = 0;
+    for (c, p) in m.correspondences.iter().zip(&m.points) {
+        match correspondence_truth(c, &labels) {
+            Some(t) if is_top(t) => {
+                errors.push((t, (p.position_m - Point3::from(truth.points_m[t])).norm()));
+            }
+            Some(_) => {}
+            None => wrong += 1,
+        }
+    }
+    let missed = (0..truth.points_m.len())
+        .filter(|&t| is_top(t) && !errors.iter().any(|(v, _)| *v == t))
+        .count();
+    if std::env::var_os("SONAR_VERBOSE").is_some() {
+        let e: Vec<String> = errors.iter().map(|(t, e)| format!("v{t} {:.1}", e * 1e3)).collect();
+        println!(
+            "  seed {} jitter/noise: errors mm [{}], W {wrong}, M {missed}, {} correspondences",
+            scene.noise.seed,
+            e.join(", "),
+            m.correspondences.len()
+        );
+    }
+    Run { errors, wrong, missed }
+}
+
+fn rms(errors: &[(usize, f64)]) -> f64 {
+    (errors.iter().map(|(_, e)| e * e).sum::<f64>() / errors.len().max(1) as f64).sqrt()
+}
+
+fn main() {
+    let seeds: u64 = std::env::var("SONAR_SEEDS").ok().and_then(|v| v.parse().ok()).unwrap_or(16);
+    println!("| scene | runs | pooled RMSE (worst run) | W | M |");
+    println!("|---|---|---|---|---|");
+    for name in ["sonar-prism-2views", "sonar-prism-3views"] {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("examples")
+            .join(name)
+            .join("scene.json");
+        let text = std::fs::read_to_string(&path).expect("example scene");
+        let mut scene = SonarScene::from_json(&text).expect("scene parses");
+        scene.truth.points = TruthPoints::Vertices;
+
+        let runs: Vec<Run> = (0..seeds)
+            .map(|k| {
+                let mut s = scene.clone();
+                s.noise.seed = 1000 + k;
+                run(&s)
+            })
+            .collect();
+        let pooled: Vec<(usize, f64)> = runs.iter().flat_map(|r| r.errors.clone()).collect();
+        let worst = runs.iter().map(|r| rms(&r.errors)).fold(0.0, f64::max);
+        println!(
+            "| {name}, noisy | {seeds} | {:.1} ({:.1}) mm | {} | {} |",
+            rms(&pooled) * 1e3,
+            worst * 1e3,
+            runs.iter().map(|r| r.wrong).sum::<usize>(),
+            runs.iter().map(|r| r.missed).sum::<usize>(),
+        );
+
+        let mut clean = scene.clone();
+        clean.noise.seed = 1;
+        clean.noise.speckle = false;
+        clean.noise.background_level = 0.0;
+        let r = run(&clean);
+        let each: Vec<String> =
+            r.errors.iter().map(|(t, e)| format!("v{t} {:.1}", e * 1e3)).collect();
+        println!(
+            "| {name}, noise-free | 1 | {:.1} mm ({}) | {} | {} |",
+            rms(&r.errors) * 1e3,
+            each.join(", "),
+            r.wrong,
+            r.missed
+        );
+    }
+}
