@@ -1,6 +1,6 @@
 //! Accuracy of sonar jobs over noise realisations (issue 3 point 7), a bench binary:
 //! `cargo bench --bench sonar_accuracy` (`SONAR_SEEDS`, default 16; `SONAR_VERBOSE=1` prints
-//! every run).
+//! every run, `SONAR_VERBOSE=2` also each vertex's nearest feature and its offset in pixels).
 //!
 //! The example scenes `examples/sonar-prism-2views` and `examples/sonar-prism-3views`, each
 //! rendered by the simulator with `noise.seed` 1000, 1001, … and once noise-free (speckle and
@@ -68,6 +68,35 @@ fn run(scene: &SonarScene) -> Run {
     let missed = (0..truth.points_m.len())
         .filter(|&t| is_top(t) && !errors.iter().any(|(v, _)| *v == t))
         .count();
+    if std::env::var_os("SONAR_VERBOSE").is_some_and(|v| v == "2") {
+        // Where each vertex landed: the nearest feature's offset from its projection, pixels.
+        for (k, (f, tv)) in m.features.iter().zip(&truth.views).enumerate() {
+            let near: Vec<String> = tv
+                .points
+                .iter()
+                .enumerate()
+                .filter(|(_, p)| p.in_fan)
+                .filter_map(|(t, p)| {
+                    let (d, x) = f
+                        .features
+                        .iter()
+                        .map(|x| ((x.row - p.row).hypot(x.col - p.col), x))
+                        .min_by(|a, b| a.0.total_cmp(&b.0))?;
+                    (d <= LABEL_RADIUS_PX).then(|| {
+                        format!(
+                            "v{t}@({:.1},{:.1}) el {:.1}°: {:+.2},{:+.2}",
+                            p.row,
+                            p.col,
+                            p.elevation_deg,
+                            x.row - p.row,
+                            x.col - p.col
+                        )
+                    })
+                })
+                .collect();
+            println!("    view {k}: {} features; {}", f.features.len(), near.join("; "));
+        }
+    }
     if std::env::var_os("SONAR_VERBOSE").is_some() {
         let e: Vec<String> = errors.iter().map(|(t, e)| format!("v{t} {:.1}", e * 1e3)).collect();
         println!(
