@@ -712,14 +712,14 @@ impl<'a> Prepared<'a> {
             out
         };
         let (t_img, b_img) = (gather(self.top), gather(self.bottom));
+        // Index in the whole image of the tile's i-th pixel (`h × tw`, row-major).
+        let in_image = |i: usize| (i / tw) * w + u0 + i % tw;
         // The window sums of the centred values, as f32 (exact: below 2²⁴).
         let offset = (self.n * LUMA_MID) as i32;
         let centred = |src: &[i32]| -> Vec<f32> {
-            (0..h * tw).map(|i| (src[(i / tw) * w + u0 + i % tw] - offset) as f32).collect()
+            (0..h * tw).map(|i| (src[in_image(i)] - offset) as f32).collect()
         };
-        let localf = |src: &[f32]| -> Vec<f32> {
-            (0..h * tw).map(|i| src[(i / tw) * w + u0 + i % tw]).collect()
-        };
+        let localf = |src: &[f32]| -> Vec<f32> { (0..h * tw).map(|i| src[in_image(i)]).collect() };
         let (t_sum, b_sum) = (centred(&self.top_sum), centred(&self.bottom_sum));
         let (t_inv, b_inv) = (localf(&self.top_inv), localf(&self.bottom_inv));
         let mut tracks = Tracks::new(h * tw);
