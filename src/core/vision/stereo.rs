@@ -18,8 +18,12 @@
 //! The ZNCC of every (pixel, disparity) is computed from exact integer box sums of the
 //! luminance centred on mid-grey (running sums over the window, once per disparity; their
 //! combination in f32), streaming over the disparities with a few numbers of state per pixel
-//! (best, its neighbours, best non-adjacent), in tiles of columns run in parallel with rayon;
-//! nothing of size pixels × disparities is ever stored.
+//! (best, its neighbours, best non-adjacent), in tiles of columns run in parallel with rayon
+//! and, within a tile, in bands of rows searched over all their disparities in turn (so a
+//! band's state stays in cache); nothing of size pixels × disparities is ever stored. The
+//! per-pixel updates and the refinement's window sums run eight lanes at a time on
+//! `wide::f32x8` (safe portable vectors: the compiler left the equivalent scalar loops
+//! scalar).
 //!
 //! Sign (SPEC §1): the stored disparity is `d = v_bottom − v_top` in rows, i.e. `θ_b − θ_t`
 //! divided by `π/H`; it is ≤ 0 for a bottom camera below the top one (a point is seen nearer
@@ -29,9 +33,12 @@
 //! Not here: rectification/alignment (the pair must already share its rotation), depth
 //! (`depth.rs`), and colour (matching runs on luminance).
 
+use std::ops::{Add, Mul, Sub};
+
 use image::RgbImage;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use wide::f32x8;
 
 use crate::core::vision::equirect::Equirect;
 
@@ -375,20 +382,23 @@ pub(crate) struct Raw {
     pub(crate) bottom_best_k: Vec<i32>,
 }
 
-/// The search results of one tile of `tw` columns from `u0`, both `height × tw`: the top
-/// pixels' tracks and the bottom pixels' best `(zncc, k)`.
+/// The search results of one tile of `tw` columns from `u0`, both `height × stride` (the
+/// columns rounded up to whole vectors, see [`Prepared::match_tile`]): the top pixels' tracks
+/// and the bottom pixels' best `(zncc, k)`.
 struct TileMatch {
     u0: usize,
     tw: usize,
+    stride: usize,
     tracks: Tracks,
     bottoms: Bottoms,
 }
 
-/// The [`Track`]s of a tile as a structure of arrays, so that a row of them updates with
-/// per-lane selects instead of branches ([`Tracks::push_row`]).
+/// The [`Track`]s of a tile as a structure of arrays, so that a row of them updates eight
+/// lanes at a time with vector selects instead of branches ([`Tracks::push_row`]). Disparities
+/// are kept as f32 (exact: far below 2²⁴) so that all lanes share the float comparison masks.
 struct Tracks {
     best: Vec<f32>,
-    best_k: Vec<i32>,
+    best_k: Vec<f32>,
     left: Vec<f32>,
     right: Vec<f32>,
     second: Vec<f32>,
@@ -398,20 +408,14 @@ struct Tracks {
 /// The bottom pixels' best ZNCC and its disparity, as a structure of arrays.
 struct Bottoms {
     best: Vec<f32>,
-    best_k: Vec<i32>,
-}
-
-/// `max` for numbers known not to be NaN (one instruction, no NaN handling).
-#[inline]
-fn max_no_nan(a: f32, b: f32) -> f32 {
-    if a > b { a } else { b }
+    best_k: Vec<f32>,
 }
 
 impl Tracks {
     fn new(n: usize) -> Self {
         Self {
             best: vec![NONE; n],
-            best_k: vec![-1; n],
+            best_k: vec![-1.0; n],
             left: vec![NONE; n],
             right: vec![NONE; n],
             second: vec![NONE; n],
@@ -421,59 +425,73 @@ impl Tracks {
 
     /// [`Track::push`] of disparity `k` for the tracks `start..start + z.len()`, the ZNCCs in
     /// `z` (never NaN), without branches: each lane takes what the branch it would have taken
-    /// computes.
+    /// computes. [`CHUNK`] lanes at a time.
     #[inline]
     fn push_row(&mut self, start: usize, k: i32, z: &[f32]) {
-        let n = z.len();
-        let end = start + n;
-        let best = &mut self.best[start..end];
-        let best_k = &mut self.best_k[start..end];
-        let left = &mut self.left[start..end];
-        let right = &mut self.right[start..end];
-        let second = &mut self.second[start..end];
-        let prev = &mut self.prev[start..end];
-        for x in 0..n {
-            let (zx, b, bk, s) = (z[x], best[x], best_k[x], second[x]);
-            let better = zx > b;
-            let next = k == bk + 1;
+        let (kf, none) = (f32x8::splat(k as f32), f32x8::splat(NONE));
+        debug_assert_eq!(z.len() % CHUNK, 0);
+        for (c, zc) in z.chunks_exact(CHUNK).enumerate() {
+            let r = start + c * CHUNK..start + (c + 1) * CHUNK;
+            let z = load(zc);
+            let mut best = load(&self.best[r.clone()]);
+            let mut best_k = load(&self.best_k[r.clone()]);
+            let mut left = load(&self.left[r.clone()]);
+            let mut right = load(&self.right[r.clone()]);
+            let mut second = load(&self.second[r.clone()]);
+            let prev = load(&self.prev[r.clone()]);
+            let better = z.simd_gt(best);
+            let after = best_k + f32x8::ONE;
+            let next = after.simd_eq(kf);
             // A new winner: the old one joins `second` unless adjacent to k, when its own left
-            // neighbour (k − 2) does (with no old winner, b = left = −∞ and nothing changes).
-            let joining = if bk + 1 < k { b } else { left[x] };
-            second[x] = if better {
-                max_no_nan(s, joining)
-            } else if next {
-                s
-            } else {
-                max_no_nan(s, zx)
-            };
-            right[x] = if better {
-                NONE
-            } else if next {
-                zx
-            } else {
-                right[x]
-            };
-            left[x] = if better { prev[x] } else { left[x] };
-            best[x] = if better { zx } else { b };
-            best_k[x] = if better { k } else { bk };
-            prev[x] = zx;
+            // neighbour (k − 2) does (with no old winner, best = left = −∞ and nothing changes).
+            let joining = after.simd_lt(kf).select(best, left);
+            second = second.fast_max(better.select(joining, next.select(none, z)));
+            right = better.select(none, next.select(z, right));
+            left = better.select(prev, left);
+            best = better.select(z, best);
+            best_k = better.select(kf, best_k);
+            store(&mut self.best[r.clone()], best);
+            store(&mut self.best_k[r.clone()], best_k);
+            store(&mut self.left[r.clone()], left);
+            store(&mut self.right[r.clone()], right);
+            store(&mut self.second[r.clone()], second);
+            store(&mut self.prev[r], z);
         }
     }
 }
 
 impl Bottoms {
-    /// The bottom pixels `start..start + z.len()` take disparity `k` where `z` beats their best.
+    /// The bottom pixels `start..start + z.len()` take disparity `k` where `z` beats their
+    /// best, [`CHUNK`] lanes at a time.
     #[inline]
     fn push_row(&mut self, start: usize, k: i32, z: &[f32]) {
-        let n = z.len();
-        let best = &mut self.best[start..start + n];
-        let best_k = &mut self.best_k[start..start + n];
-        for x in 0..n {
-            let better = z[x] > best[x];
-            best[x] = if better { z[x] } else { best[x] };
-            best_k[x] = if better { k } else { best_k[x] };
+        let kf = f32x8::splat(k as f32);
+        debug_assert_eq!(z.len() % CHUNK, 0);
+        for (c, zc) in z.chunks_exact(CHUNK).enumerate() {
+            let r = start + c * CHUNK..start + (c + 1) * CHUNK;
+            let (z, best, best_k) =
+                (load(zc), load(&self.best[r.clone()]), load(&self.best_k[r.clone()]));
+            let better = z.simd_gt(best);
+            store(&mut self.best[r.clone()], better.select(z, best));
+            store(&mut self.best_k[r], better.select(kf, best_k));
         }
     }
+}
+
+/// Lanes of the row updates' vectors.
+const CHUNK: usize = 8;
+
+/// A chunk of [`CHUNK`] values as a vector.
+#[inline(always)]
+fn load(src: &[f32]) -> f32x8 {
+    f32x8::new(src.try_into().expect("a whole chunk"))
+}
+
+/// Write a vector to a chunk of [`CHUNK`] values.
+#[inline(always)]
+fn store(dst: &mut [f32], lanes: f32x8) {
+    let dst: &mut [f32; CHUNK] = dst.try_into().expect("a whole chunk");
+    *dst = lanes.to_array();
 }
 
 /// Per-pixel streaming state of the winner-take-all search, one pixel at a time: the reference
@@ -522,37 +540,63 @@ impl Track {
     }
 }
 
+/// Rows per band of the search (see [`Prepared::match_tile`]): a performance knob only.
+const SEARCH_BAND_ROWS: usize = 32;
+
 /// A refinement step smaller than this (rows) ends the iterations early.
 const REFINE_CONVERGED_ROWS: f32 = 0.02;
 
-/// Per-column partial sums of the refinement: `b`, `g`, `t·g`, `b·g`, `g²` (see
-/// [`accumulate_row`]) for each of the up to 31 columns of a window.
-type Lanes = [[f32; 31]; 5];
+/// The refinement's sums over a window of `b`, `g`, `t·g`, `b·g`, `g²` (see [`accumulate`]):
+/// the columns of whole [`CHUNK`]s in vector lanes, the rest one by one.
+struct WindowSums {
+    lanes: [f32x8; 5],
+    rest: [f32; 5],
+}
 
-/// Add one window row to the refinement's per-column sums of `b`, `g`, `t·g`, `b·g`, `g²`, where
-/// `b = p0 + (p1 − p0) f` is the bottom row interpolated at fraction `f` and
-/// `g = (t' + g0 + (g1 − g0) f) / 2` the mean of both images' vertical gradients. Columns are
-/// independent lanes (no loop-carried sum), so the loop vectorises; [`lane_sums`] totals them.
-fn accumulate_row(acc: &mut Lanes, f: f32, [t, tg, p0, p1, g0, g1]: [&[f32]; 6]) {
-    let n = t.len();
-    let (tg, p0, p1, g0, g1) = (&tg[..n], &p0[..n], &p1[..n], &g0[..n], &g1[..n]);
-    let [a0, a1, a2, a3, a4] = acc;
-    let (a0, a1, a2, a3, a4) =
-        (&mut a0[..n], &mut a1[..n], &mut a2[..n], &mut a3[..n], &mut a4[..n]);
-    for x in 0..n {
-        let bv = p0[x] + (p1[x] - p0[x]) * f;
-        let g = 0.5 * (tg[x] + g0[x] + (g1[x] - g0[x]) * f);
-        a0[x] += bv;
-        a1[x] += g;
-        a2[x] += t[x] * g;
-        a3[x] += bv * g;
-        a4[x] += g * g;
+impl WindowSums {
+    fn new() -> Self {
+        Self { lanes: [f32x8::ZERO; 5], rest: [0.0; 5] }
+    }
+
+    /// Add one window row: the top row `t` and its gradient `tg`, the bottom rows `p0`, `p1`
+    /// around the shifted row and their gradients `g0`, `g1`, all of the window's width.
+    #[inline]
+    fn add_row(&mut self, f: f32, rows: [&[f32]; 6]) {
+        let [t, tg, p0, p1, g0, g1] = rows;
+        let n = t.len();
+        let whole = n - n % CHUNK;
+        let fv = f32x8::splat(f);
+        for c in (0..whole).step_by(CHUNK) {
+            let at = |row: &[f32]| load(&row[c..c + CHUNK]);
+            accumulate(&mut self.lanes, fv, [at(t), at(tg), at(p0), at(p1), at(g0), at(g1)]);
+        }
+        for x in whole..n {
+            accumulate(&mut self.rest, f, [t[x], tg[x], p0[x], p1[x], g0[x], g1[x]]);
+        }
+    }
+
+    /// The five totals.
+    fn totals(&self) -> [f32; 5] {
+        std::array::from_fn(|i| self.lanes[i].reduce_add() + self.rest[i])
     }
 }
 
-/// The five totals of the first `n` lanes.
-fn lane_sums(acc: &Lanes, n: usize) -> [f32; 5] {
-    acc.map(|lane| lane[..n].iter().sum())
+/// Add one column (scalars) or chunk of columns (vectors) of a window row to the sums of `b`,
+/// `g`, `t·g`, `b·g`, `g²`, where `b = p0 + (p1 − p0) f` is the bottom row interpolated at
+/// fraction `f` and `g = (t' + g0 + (g1 − g0) f) / 2` the mean of both images' vertical
+/// gradients.
+#[inline(always)]
+fn accumulate<T>(acc: &mut [T; 5], f: T, [t, tg, p0, p1, g0, g1]: [T; 6])
+where
+    T: Copy + Add<Output = T> + Sub<Output = T> + Mul<Output = T> + Mul<f32, Output = T>,
+{
+    let bv = p0 + (p1 - p0) * f;
+    let g = (tg + g0 + (g1 - g0) * f) * 0.5;
+    acc[0] = acc[0] + bv;
+    acc[1] = acc[1] + g;
+    acc[2] = acc[2] + t * g;
+    acc[3] = acc[3] + bv * g;
+    acc[4] = acc[4] + g * g;
 }
 
 /// The `2·rw + 1` values of row `row` of a `width`-wide plane centred on column `u`: a slice of
@@ -666,8 +710,9 @@ impl<'a> Prepared<'a> {
             .into_par_iter()
             .map(|u0| {
                 let tw = tile.min(w - u0);
-                let (tracks, bottoms) = self.match_tile(u0, tw);
-                TileMatch { u0, tw, tracks, bottoms }
+                let stride = tw.next_multiple_of(CHUNK);
+                let (tracks, bottoms) = self.match_tile(u0, stride);
+                TileMatch { u0, tw, stride, tracks, bottoms }
             })
             .collect();
         let mut raw = Raw {
@@ -678,22 +723,29 @@ impl<'a> Prepared<'a> {
             second: vec![NONE; w * h],
             bottom_best_k: vec![-1; w * h],
         };
-        for TileMatch { u0, tw, tracks, bottoms } in tiles {
+        for TileMatch { u0, tw, stride, tracks, bottoms } in tiles {
             for v in 0..h {
-                let (dst, src) = (v * w + u0..v * w + u0 + tw, v * tw..(v + 1) * tw);
-                raw.best_k[dst.clone()].copy_from_slice(&tracks.best_k[src.clone()]);
+                let (dst, src) = (v * w + u0..v * w + u0 + tw, v * stride..v * stride + tw);
+                for (k, &kf) in raw.best_k[dst.clone()].iter_mut().zip(&tracks.best_k[src.clone()])
+                {
+                    *k = kf as i32;
+                }
                 raw.best[dst.clone()].copy_from_slice(&tracks.best[src.clone()]);
                 raw.left[dst.clone()].copy_from_slice(&tracks.left[src.clone()]);
                 raw.right[dst.clone()].copy_from_slice(&tracks.right[src.clone()]);
                 raw.second[dst.clone()].copy_from_slice(&tracks.second[src.clone()]);
-                raw.bottom_best_k[dst].copy_from_slice(&bottoms.best_k[src]);
+                for (k, &kf) in raw.bottom_best_k[dst].iter_mut().zip(&bottoms.best_k[src]) {
+                    *k = kf as i32;
+                }
             }
         }
         raw
     }
 
-    /// One tile of `tw` columns starting at `u0`: the top pixels' tracks and the bottom pixels'
-    /// best `(zncc, k)`, both `h × tw`.
+    /// One tile of `tw` columns starting at `u0` (wrapping around azimuth), a whole number of
+    /// [`CHUNK`]s: the top pixels' tracks and the bottom pixels' best `(zncc, k)`, both
+    /// `h × tw`. (A tile that ends the image is widened to whole chunks with the columns after
+    /// it, whose results the caller drops.)
     fn match_tile(&self, u0: usize, tw: usize) -> (Tracks, Bottoms) {
         let (w, h) = (self.width, self.height);
         let (rw, rh) = (self.params.window_radius_u, self.params.window_radius_v);
@@ -713,7 +765,7 @@ impl<'a> Prepared<'a> {
         };
         let (t_img, b_img) = (gather(self.top), gather(self.bottom));
         // Index in the whole image of the tile's i-th pixel (`h × tw`, row-major).
-        let in_image = |i: usize| (i / tw) * w + u0 + i % tw;
+        let in_image = |i: usize| (i / tw) * w + (u0 + i % tw) % w;
         // The window sums of the centred values, as f32 (exact: below 2²⁴).
         let offset = (self.n * LUMA_MID) as i32;
         let centred = |src: &[i32]| -> Vec<f32> {
@@ -723,66 +775,77 @@ impl<'a> Prepared<'a> {
         let (t_sum, b_sum) = (centred(&self.top_sum), centred(&self.bottom_sum));
         let (t_inv, b_inv) = (localf(&self.top_inv), localf(&self.bottom_inv));
         let mut tracks = Tracks::new(h * tw);
-        let mut bottoms = Bottoms { best: vec![NONE; h * tw], best_k: vec![-1; h * tw] };
+        let mut bottoms = Bottoms { best: vec![NONE; h * tw], best_k: vec![-1.0; h * tw] };
         let mut hsum = vec![0i32; h * tw];
         let mut products = vec![0i32; span];
         let mut col = vec![0i32; tw];
         let mut zncc = vec![0f32; tw];
         let nf = self.n as f32;
-        let k_top = (self.row_lo..self.row_hi).map(|v| self.kmax[v]).max().unwrap_or(0);
-        for k in 0..=k_top {
-            // Rows whose search reaches k (a contiguous band around the horizon).
-            let rows: Vec<usize> =
-                (self.row_lo..self.row_hi).filter(|&v| self.kmax[v] >= k).collect();
-            let (Some(&a), Some(&b)) = (rows.first(), rows.last()) else { break };
-            // Horizontal window sums of the products for the rows the windows touch.
-            for r in a - rh..=b + rh {
-                let (tr, br) =
-                    (&t_img[r * span..(r + 1) * span], &b_img[(r - k) * span..(r - k + 1) * span]);
-                for ((p, &t), &bb) in products.iter_mut().zip(tr).zip(br) {
-                    *p = t as i32 * bb as i32;
-                }
-                let mut s: i32 = products[..2 * rw + 1].iter().sum();
-                let out = &mut hsum[r * tw..(r + 1) * tw];
-                out[0] = s;
-                for x in 1..tw {
-                    s += products[x + 2 * rw] - products[x - 1];
-                    out[x] = s;
-                }
-            }
-            col.iter_mut().for_each(|c| *c = 0);
-            for r in a - rh..=a + rh {
-                for (c, &s) in col.iter_mut().zip(&hsum[r * tw..(r + 1) * tw]) {
-                    *c += s;
-                }
-            }
-            for v in a..=b {
-                if v > a {
-                    let (add, sub) = ((v + rh) * tw, (v - rh - 1) * tw);
-                    for ((c, &plus), &minus) in
-                        col.iter_mut().zip(&hsum[add..add + tw]).zip(&hsum[sub..sub + tw])
-                    {
-                        *c += plus - minus;
+        // Bands of rows, each searched over all its disparities before the next: a band's
+        // tracks stay in cache across the disparities. The bottom pixels still receive their
+        // disparities in increasing order (a bottom row `v − k` meets later bands at larger k),
+        // so the result is the same as one pass over all rows.
+        for v0 in (self.row_lo..self.row_hi).step_by(SEARCH_BAND_ROWS) {
+            let v1 = (v0 + SEARCH_BAND_ROWS).min(self.row_hi);
+            let k_top = (v0..v1).map(|v| self.kmax[v]).max().unwrap_or(0);
+            for k in 0..=k_top {
+                // Rows of the band whose search reaches k.
+                let (Some(a), Some(b)) =
+                    ((v0..v1).find(|&v| self.kmax[v] >= k), (v0..v1).rfind(|&v| self.kmax[v] >= k))
+                else {
+                    break;
+                };
+                // Horizontal window sums of the products for the rows the windows touch.
+                for r in a - rh..=b + rh {
+                    let (tr, br) = (
+                        &t_img[r * span..(r + 1) * span],
+                        &b_img[(r - k) * span..(r - k + 1) * span],
+                    );
+                    for ((p, &t), &bb) in products.iter_mut().zip(tr).zip(br) {
+                        *p = t as i32 * bb as i32;
+                    }
+                    let mut s: i32 = products[..2 * rw + 1].iter().sum();
+                    let out = &mut hsum[r * tw..(r + 1) * tw];
+                    out[0] = s;
+                    for x in 1..tw {
+                        s += products[x + 2 * rw] - products[x - 1];
+                        out[x] = s;
                     }
                 }
-                if self.kmax[v] < k {
-                    continue;
+                col.iter_mut().for_each(|c| *c = 0);
+                for r in a - rh..=a + rh {
+                    for (c, &s) in col.iter_mut().zip(&hsum[r * tw..(r + 1) * tw]) {
+                        *c += s;
+                    }
                 }
-                let vb = v - k;
-                let (row, row_b) = (v * tw..(v + 1) * tw, vb * tw..(vb + 1) * tw);
-                // ZNCC of the row: `(n Σtb − Σt Σb) / sqrt(var_t var_b)` of the centred values;
-                // the box sums are exact integers, their combination f32.
-                for ((((z, &c), &ts), &bs), (&ti, &bi)) in zncc
-                    .iter_mut()
-                    .zip(&col)
-                    .zip(&t_sum[row.clone()])
-                    .zip(&b_sum[row_b.clone()])
-                    .zip(t_inv[row.clone()].iter().zip(&b_inv[row_b.clone()]))
-                {
-                    *z = (nf * c as f32 - ts * bs) * (ti * bi);
+                for v in a..=b {
+                    if v > a {
+                        let (add, sub) = ((v + rh) * tw, (v - rh - 1) * tw);
+                        for ((c, &plus), &minus) in
+                            col.iter_mut().zip(&hsum[add..add + tw]).zip(&hsum[sub..sub + tw])
+                        {
+                            *c += plus - minus;
+                        }
+                    }
+                    if self.kmax[v] < k {
+                        continue;
+                    }
+                    let vb = v - k;
+                    let (row, row_b) = (v * tw..(v + 1) * tw, vb * tw..(vb + 1) * tw);
+                    // ZNCC of the row: `(n Σtb − Σt Σb) / sqrt(var_t var_b)` of the centred values;
+                    // the box sums are exact integers, their combination f32.
+                    for ((((z, &c), &ts), &bs), (&ti, &bi)) in zncc
+                        .iter_mut()
+                        .zip(&col)
+                        .zip(&t_sum[row.clone()])
+                        .zip(&b_sum[row_b.clone()])
+                        .zip(t_inv[row.clone()].iter().zip(&b_inv[row_b.clone()]))
+                    {
+                        *z = (nf * c as f32 - ts * bs) * (ti * bi);
+                    }
+                    tracks.push_row(row.start, k as i32, &zncc);
+                    bottoms.push_row(row_b.start, k as i32, &zncc);
                 }
-                tracks.push_row(row.start, k as i32, &zncc);
-                bottoms.push_row(row_b.start, k as i32, &zncc);
             }
         }
         (tracks, bottoms)
@@ -906,7 +969,7 @@ impl<'a> Prepared<'a> {
                 return start;
             }
             // Sums of b, g, t·g, b·g, g² over the window (t's sum is fixed).
-            let mut lanes: Lanes = [[0f32; 31]; 5];
+            let mut sums = WindowSums::new();
             for vt in v - rh..=v + rh {
                 // y ≥ 1 (checked above), so truncation is the floor (no libm call).
                 let y = vt as f32 - s;
@@ -918,9 +981,9 @@ impl<'a> Prepared<'a> {
                 let p1 = window_row(bottom, (r0 + 1, u, w), rw, b_p1);
                 let g0 = window_row(bgrad, (r0, u, w), rw, b_g0);
                 let g1 = window_row(bgrad, (r0 + 1, u, w), rw, b_g1);
-                accumulate_row(&mut lanes, f, [tv, tg, p0, p1, g0, g1]);
+                sums.add_row(f, [tv, tg, p0, p1, g0, g1]);
             }
-            let acc = lane_sums(&lanes, 2 * rw + 1);
+            let acc = sums.totals();
             let num = (acc[2] - sum_t * acc[1] / n) - (acc[3] - acc[0] * acc[1] / n);
             let den = acc[4] - acc[1] * acc[1] / n;
             if den <= 1e-3 {
@@ -1084,10 +1147,10 @@ mod tests {
     #[test]
     fn branch_free_rows_match_the_scalar_track() {
         let mut rng = Rng::stream(5, &[]);
-        let (lanes, disparities) = (7, 40);
+        let (lanes, disparities) = (24, 40);
         let mut tracks = Tracks::new(lanes);
         let mut scalar = vec![Track::EMPTY; lanes];
-        let mut bottoms = Bottoms { best: vec![NONE; lanes], best_k: vec![-1; lanes] };
+        let mut bottoms = Bottoms { best: vec![NONE; lanes], best_k: vec![-1.0; lanes] };
         for k in 0..disparities {
             // Coarse values so that ties and adjacent winners occur.
             let z: Vec<f32> =
@@ -1099,10 +1162,10 @@ mod tests {
             }
         }
         for (x, t) in scalar.iter().enumerate() {
-            let got = (tracks.best[x], tracks.best_k[x], tracks.left[x], tracks.right[x]);
+            let got = (tracks.best[x], tracks.best_k[x] as i32, tracks.left[x], tracks.right[x]);
             assert_eq!(got, (t.best, t.best_k, t.left, t.right), "lane {x}");
             assert_eq!((tracks.second[x], tracks.prev[x]), (t.second, t.prev), "lane {x}");
-            assert_eq!((bottoms.best[x], bottoms.best_k[x]), (t.best, t.best_k), "lane {x}");
+            assert_eq!((bottoms.best[x], bottoms.best_k[x] as i32), (t.best, t.best_k), "lane {x}");
         }
     }
 
