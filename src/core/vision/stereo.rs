@@ -38,7 +38,7 @@ use std::ops::{Add, Mul, Sub};
 use image::RgbImage;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use wide::f32x8;
+use wide::{f32x8, i32x8};
 
 use crate::core::vision::equirect::Equirect;
 
@@ -336,7 +336,18 @@ fn window_stats(
                     c.1 += x * x;
                 }
             }
-            let at = |u: isize| col[u.rem_euclid(width as isize) as usize];
+            // Columns wrap around azimuth; a window column is never more than a width away.
+            let wide = width as isize;
+            let at = |u: isize| {
+                let u = if u < 0 {
+                    u + wide
+                } else if u >= wide {
+                    u - wide
+                } else {
+                    u
+                };
+                col[u as usize]
+            };
             let (mut s1, mut s2) = (0i64, 0i64);
             for du in -(rw as isize)..=rw as isize {
                 s1 += at(du).0;
@@ -394,7 +405,7 @@ struct TileMatch {
 }
 
 /// The [`Track`]s of a tile as a structure of arrays, so that a row of them updates eight
-/// lanes at a time with vector selects instead of branches ([`Tracks::push_row`]). Disparities
+/// lanes at a time with vector selects instead of branches ([`Tracks::push`]). Disparities
 /// are kept as f32 (exact: far below 2²⁴) so that all lanes share the float comparison masks.
 struct Tracks {
     best: Vec<f32>,
@@ -423,58 +434,49 @@ impl Tracks {
         }
     }
 
-    /// [`Track::push`] of disparity `k` for the tracks `start..start + z.len()`, the ZNCCs in
-    /// `z` (never NaN), without branches: each lane takes what the branch it would have taken
-    /// computes. [`CHUNK`] lanes at a time.
-    #[inline]
-    fn push_row(&mut self, start: usize, k: i32, z: &[f32]) {
-        let (kf, none) = (f32x8::splat(k as f32), f32x8::splat(NONE));
-        debug_assert_eq!(z.len() % CHUNK, 0);
-        for (c, zc) in z.chunks_exact(CHUNK).enumerate() {
-            let r = start + c * CHUNK..start + (c + 1) * CHUNK;
-            let z = load(zc);
-            let mut best = load(&self.best[r.clone()]);
-            let mut best_k = load(&self.best_k[r.clone()]);
-            let mut left = load(&self.left[r.clone()]);
-            let mut right = load(&self.right[r.clone()]);
-            let mut second = load(&self.second[r.clone()]);
-            let prev = load(&self.prev[r.clone()]);
-            let better = z.simd_gt(best);
-            let after = best_k + f32x8::ONE;
-            let next = after.simd_eq(kf);
-            // A new winner: the old one joins `second` unless adjacent to k, when its own left
-            // neighbour (k − 2) does (with no old winner, best = left = −∞ and nothing changes).
-            let joining = after.simd_lt(kf).select(best, left);
-            second = second.fast_max(better.select(joining, next.select(none, z)));
-            right = better.select(none, next.select(z, right));
-            left = better.select(prev, left);
-            best = better.select(z, best);
-            best_k = better.select(kf, best_k);
-            store(&mut self.best[r.clone()], best);
-            store(&mut self.best_k[r.clone()], best_k);
-            store(&mut self.left[r.clone()], left);
-            store(&mut self.right[r.clone()], right);
-            store(&mut self.second[r.clone()], second);
-            store(&mut self.prev[r], z);
-        }
+    /// [`Track::push`] of disparity `k` (all lanes) for the tracks `i..i + CHUNK`, their
+    /// ZNCCs in `z` (never NaN), without branches: each lane takes what the branch it would
+    /// have taken computes.
+    #[inline(always)]
+    fn push(&mut self, i: usize, kf: f32x8, z: f32x8) {
+        let none = f32x8::splat(NONE);
+        let r = i..i + CHUNK;
+        let mut best = load(&self.best[r.clone()]);
+        let mut best_k = load(&self.best_k[r.clone()]);
+        let mut left = load(&self.left[r.clone()]);
+        let mut right = load(&self.right[r.clone()]);
+        let mut second = load(&self.second[r.clone()]);
+        let prev = load(&self.prev[r.clone()]);
+        let better = z.simd_gt(best);
+        let after = best_k + f32x8::ONE;
+        let next = after.simd_eq(kf);
+        // A new winner: the old one joins `second` unless adjacent to k, when its own left
+        // neighbour (k − 2) does (with no old winner, best = left = −∞ and nothing changes).
+        let joining = after.simd_lt(kf).select(best, left);
+        second = second.fast_max(better.select(joining, next.select(none, z)));
+        right = better.select(none, next.select(z, right));
+        left = better.select(prev, left);
+        best = better.select(z, best);
+        best_k = better.select(kf, best_k);
+        store(&mut self.best[r.clone()], best);
+        store(&mut self.best_k[r.clone()], best_k);
+        store(&mut self.left[r.clone()], left);
+        store(&mut self.right[r.clone()], right);
+        store(&mut self.second[r.clone()], second);
+        store(&mut self.prev[r], z);
     }
 }
 
 impl Bottoms {
-    /// The bottom pixels `start..start + z.len()` take disparity `k` where `z` beats their
-    /// best, [`CHUNK`] lanes at a time.
-    #[inline]
-    fn push_row(&mut self, start: usize, k: i32, z: &[f32]) {
-        let kf = f32x8::splat(k as f32);
-        debug_assert_eq!(z.len() % CHUNK, 0);
-        for (c, zc) in z.chunks_exact(CHUNK).enumerate() {
-            let r = start + c * CHUNK..start + (c + 1) * CHUNK;
-            let (z, best, best_k) =
-                (load(zc), load(&self.best[r.clone()]), load(&self.best_k[r.clone()]));
-            let better = z.simd_gt(best);
-            store(&mut self.best[r.clone()], better.select(z, best));
-            store(&mut self.best_k[r], better.select(kf, best_k));
-        }
+    /// The bottom pixels `i..i + CHUNK` take disparity `k` (all lanes) where `z` beats their
+    /// best.
+    #[inline(always)]
+    fn push(&mut self, i: usize, kf: f32x8, z: f32x8) {
+        let r = i..i + CHUNK;
+        let (best, best_k) = (load(&self.best[r.clone()]), load(&self.best_k[r.clone()]));
+        let better = z.simd_gt(best);
+        store(&mut self.best[r.clone()], better.select(z, best));
+        store(&mut self.best_k[r], better.select(kf, best_k));
     }
 }
 
@@ -495,7 +497,7 @@ fn store(dst: &mut [f32], lanes: f32x8) {
 }
 
 /// Per-pixel streaming state of the winner-take-all search, one pixel at a time: the reference
-/// that [`Tracks::push_row`] (what the search runs) is tested against.
+/// that [`Tracks::push`] (what the search runs) is tested against.
 #[cfg(test)]
 #[derive(Clone, Copy)]
 struct Track {
@@ -669,11 +671,11 @@ impl<'a> Prepared<'a> {
                 return (Vec::new(), Vec::new());
             }
             let f: Vec<f32> = img.iter().map(|&x| x as f32).collect();
-            let g = (0..width * height)
-                .map(|i| {
-                    let (v, u) = (i / width, i % width);
-                    let (up, down) = (v.saturating_sub(1), (v + 1).min(height - 1));
-                    0.5 * (f[down * width + u] - f[up * width + u])
+            let g = (0..height)
+                .flat_map(|v| {
+                    let (up, down) = (v.saturating_sub(1) * width, (v + 1).min(height - 1) * width);
+                    let (up, down) = (&f[up..up + width], &f[down..down + width]);
+                    up.iter().zip(down).map(|(&a, &b)| 0.5 * (b - a))
                 })
                 .collect();
             (f, g)
@@ -764,22 +766,26 @@ impl<'a> Prepared<'a> {
             out
         };
         let (t_img, b_img) = (gather(self.top), gather(self.bottom));
-        // Index in the whole image of the tile's i-th pixel (`h × tw`, row-major).
-        let in_image = |i: usize| (i / tw) * w + (u0 + i % tw) % w;
+        // The tile's own columns (without the halo), and a plane's values at the tile's pixels
+        // (`h × tw`, row-major).
+        let own = &columns[rw..rw + tw];
+        let local = |src: &[f32]| -> Vec<f32> {
+            (0..h).flat_map(|v| own.iter().map(move |&c| src[v * w + c])).collect()
+        };
         // The window sums of the centred values, as f32 (exact: below 2²⁴).
         let offset = (self.n * LUMA_MID) as i32;
         let centred = |src: &[i32]| -> Vec<f32> {
-            (0..h * tw).map(|i| (src[in_image(i)] - offset) as f32).collect()
+            (0..h)
+                .flat_map(|v| own.iter().map(move |&c| (src[v * w + c] - offset) as f32))
+                .collect()
         };
-        let localf = |src: &[f32]| -> Vec<f32> { (0..h * tw).map(|i| src[in_image(i)]).collect() };
         let (t_sum, b_sum) = (centred(&self.top_sum), centred(&self.bottom_sum));
-        let (t_inv, b_inv) = (localf(&self.top_inv), localf(&self.bottom_inv));
+        let (t_inv, b_inv) = (local(&self.top_inv), local(&self.bottom_inv));
         let mut tracks = Tracks::new(h * tw);
         let mut bottoms = Bottoms { best: vec![NONE; h * tw], best_k: vec![-1.0; h * tw] };
         let mut hsum = vec![0i32; h * tw];
         let mut products = vec![0i32; span];
         let mut col = vec![0i32; tw];
-        let mut zncc = vec![0f32; tw];
         let nf = self.n as f32;
         // Bands of rows, each searched over all its disparities before the next: a band's
         // tracks stay in cache across the disparities. The bottom pixels still receive their
@@ -789,6 +795,7 @@ impl<'a> Prepared<'a> {
             let v1 = (v0 + SEARCH_BAND_ROWS).min(self.row_hi);
             let k_top = (v0..v1).map(|v| self.kmax[v]).max().unwrap_or(0);
             for k in 0..=k_top {
+                let kf = f32x8::splat(k as f32);
                 // Rows of the band whose search reaches k.
                 let (Some(a), Some(b)) =
                     ((v0..v1).find(|&v| self.kmax[v] >= k), (v0..v1).rfind(|&v| self.kmax[v] >= k))
@@ -832,19 +839,18 @@ impl<'a> Prepared<'a> {
                     }
                     let vb = v - k;
                     let (row, row_b) = (v * tw..(v + 1) * tw, vb * tw..(vb + 1) * tw);
-                    // ZNCC of the row: `(n Σtb − Σt Σb) / sqrt(var_t var_b)` of the centred values;
-                    // the box sums are exact integers, their combination f32.
-                    for ((((z, &c), &ts), &bs), (&ti, &bi)) in zncc
-                        .iter_mut()
-                        .zip(&col)
-                        .zip(&t_sum[row.clone()])
-                        .zip(&b_sum[row_b.clone()])
-                        .zip(t_inv[row.clone()].iter().zip(&b_inv[row_b.clone()]))
-                    {
-                        *z = (nf * c as f32 - ts * bs) * (ti * bi);
+                    // ZNCC of the row: `(n Σtb − Σt Σb) / sqrt(var_t var_b)` of the centred
+                    // values; the box sums are exact integers, their combination f32.
+                    for x in (0..tw).step_by(CHUNK) {
+                        let (i, ib) = (row.start + x, row_b.start + x);
+                        let c: [i32; CHUNK] = col[x..x + CHUNK].try_into().expect("a chunk");
+                        let c = f32x8::from_i32x8(i32x8::new(c));
+                        let (ts, bs) = (load(&t_sum[i..i + CHUNK]), load(&b_sum[ib..ib + CHUNK]));
+                        let (ti, bi) = (load(&t_inv[i..i + CHUNK]), load(&b_inv[ib..ib + CHUNK]));
+                        let z = (c * nf - ts * bs) * (ti * bi);
+                        tracks.push(i, kf, z);
+                        bottoms.push(ib, kf, z);
                     }
-                    tracks.push_row(row.start, k as i32, &zncc);
-                    bottoms.push_row(row_b.start, k as i32, &zncc);
                 }
             }
         }
@@ -1155,8 +1161,11 @@ mod tests {
             // Coarse values so that ties and adjacent winners occur.
             let z: Vec<f32> =
                 (0..lanes).map(|_| (rng.uniform() * 8.0).floor() as f32 / 8.0).collect();
-            tracks.push_row(0, k, &z);
-            bottoms.push_row(0, k, &z);
+            for i in (0..lanes).step_by(CHUNK) {
+                let zc = load(&z[i..i + CHUNK]);
+                tracks.push(i, f32x8::splat(k as f32), zc);
+                bottoms.push(i, f32x8::splat(k as f32), zc);
+            }
             for (t, &zx) in scalar.iter_mut().zip(&z) {
                 t.push(k, zx);
             }
