@@ -292,8 +292,8 @@ struct Prepared<'a> {
     bottom_inv: Vec<f32>,
     /// Largest disparity searched per row (rows).
     kmax: Vec<usize>,
-    /// Luminance and its central vertical difference as f32, for the sub-pixel refinement
-    /// (empty when it is off).
+    /// Luminance and half its vertical gradient (a quarter of the central difference) as f32,
+    /// for the sub-pixel refinement (empty when it is off).
     top_f: Vec<f32>,
     top_grad: Vec<f32>,
     bottom_f: Vec<f32>,
@@ -543,7 +543,7 @@ impl Track {
 }
 
 /// Rows per band of the search (see [`Prepared::match_tile`]): a performance knob only.
-const SEARCH_BAND_ROWS: usize = 32;
+const SEARCH_BAND_ROWS: usize = 64;
 
 /// A refinement step smaller than this (rows) ends the iterations early.
 const REFINE_CONVERGED_ROWS: f32 = 0.02;
@@ -585,15 +585,15 @@ impl WindowSums {
 
 /// Add one column (scalars) or chunk of columns (vectors) of a window row to the sums of `b`,
 /// `g`, `t·g`, `b·g`, `g²`, where `b = p0 + (p1 − p0) f` is the bottom row interpolated at
-/// fraction `f` and `g = (t' + g0 + (g1 − g0) f) / 2` the mean of both images' vertical
-/// gradients.
+/// fraction `f` and `g = tg + g0 + (g1 − g0) f` the mean of both images' vertical gradients
+/// (the planes hold half of each image's gradient, so the mean needs no halving).
 #[inline(always)]
 fn accumulate<T>(acc: &mut [T; 5], f: T, [t, tg, p0, p1, g0, g1]: [T; 6])
 where
-    T: Copy + Add<Output = T> + Sub<Output = T> + Mul<Output = T> + Mul<f32, Output = T>,
+    T: Copy + Add<Output = T> + Sub<Output = T> + Mul<Output = T>,
 {
     let bv = p0 + (p1 - p0) * f;
-    let g = (tg + g0 + (g1 - g0) * f) * 0.5;
+    let g = tg + g0 + (g1 - g0) * f;
     acc[0] = acc[0] + bv;
     acc[1] = acc[1] + g;
     acc[2] = acc[2] + t * g;
@@ -675,7 +675,7 @@ impl<'a> Prepared<'a> {
                 .flat_map(|v| {
                     let (up, down) = (v.saturating_sub(1) * width, (v + 1).min(height - 1) * width);
                     let (up, down) = (&f[up..up + width], &f[down..down + width]);
-                    up.iter().zip(down).map(|(&a, &b)| 0.5 * (b - a))
+                    up.iter().zip(down).map(|(&a, &b)| 0.25 * (b - a))
                 })
                 .collect();
             (f, g)
@@ -963,11 +963,8 @@ impl<'a> Prepared<'a> {
             (&self.top_f, &self.top_grad, &self.bottom_f, &self.bottom_grad);
         let mut buffers = [[0f32; 31]; 6];
         let [b_t, b_tg, b_p0, b_p1, b_g0, b_g1] = &mut buffers;
-        // The top window's sum does not change between iterations.
-        let mut sum_t = 0f32;
-        for vt in v - rh..=v + rh {
-            sum_t += window_row(top, (vt, u, w), rw, b_t).iter().sum::<f32>();
-        }
+        // The top window's sum: the search's exact box sum (below 2²⁴, so exact in f32).
+        let sum_t = self.top_sum[v * w + u] as f32;
         let mut s = start;
         for _ in 0..self.params.refine_iterations {
             let y_first = (v - rh) as f32 - s;
