@@ -44,8 +44,8 @@ use crate::core::vision::depth::{DepthMap, encode_disparity_png, encode_ply, ran
 use crate::core::vision::equirect::Equirect;
 use crate::core::vision::labels::{self, FaceEvidence, LabelParams};
 use crate::core::vision::planes::{
-    Plane, PlaneParams, PlaneRole, absorb, fit_planes, merge_until_stable, plane_from_points,
-    quantile,
+    Plane, PlaneParams, PlaneRole, StereoNoise, absorb, fit_planes, merge_until_stable,
+    plane_from_points, quantile,
 };
 use crate::core::vision::segment::{
     SegmentParams, Segmentation, points_from_range, segment, segmentation_image,
@@ -193,6 +193,8 @@ pub struct VisionModel {
     side_faces: Vec<Face>,
     cuboid_faces: Vec<Face>,
     bottom_camera_m: Vector3<f64>,
+    /// How the pair's range noise grows with distance and toward the baseline.
+    noise: StereoNoise,
     valid_fraction: f64,
     /// Range of the aligned top image (its rays are room-frame directions).
     depth: DepthMap,
@@ -315,7 +317,12 @@ pub fn run(
 
     ctx.stage("planes")?;
     let points = points_from_range(image, &depth.range_m);
-    let planes = fit_planes(&segmentation, &points, &params.planes);
+    let noise = StereoNoise {
+        baseline_m: vision.baseline_m,
+        baseline_dir: baseline_in_room,
+        rad_per_px: std::f64::consts::PI / image.height as f64,
+    };
+    let planes = fit_planes(&segmentation, &points, &noise, &params.planes);
 
     ctx.stage("cuboids")?;
     let occupancy: Vec<Vector3<f64>> = cloud
@@ -334,6 +341,7 @@ pub fn run(
         side_faces: Vec::new(),
         cuboid_faces: Vec::new(),
         bottom_camera_m,
+        noise,
         valid_fraction: disparity.valid_fraction(),
         depth,
         segmentation,
@@ -873,7 +881,8 @@ impl VisionModel {
             max_axis_angle_rad: fusion.segment_max_axis_angle_rad,
             ..params.planes.clone()
         };
-        let aligned = plane_from_points(&seen, &generous).is_some_and(|q| q.axis == axis);
+        let aligned =
+            plane_from_points(&seen, &self.noise, &generous).is_some_and(|q| q.axis == axis);
         record["segment"] = json!(segment);
         // The segment's pixels' rays cut by sound's plane, on the camera's side of the plane.
         let mut cut: [Vec<f64>; 3] = Default::default();

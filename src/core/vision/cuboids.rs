@@ -379,7 +379,7 @@ fn merge_cuboids(cuboids: &mut Vec<Cuboid>, overlap: f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::core::vision::planes::{PlaneParams, fit_planes, test_plane};
+    use crate::core::vision::planes::{PlaneParams, fit_planes, test_noise, test_plane};
     use crate::core::vision::segment::{SegmentParams, points_from_range, segment, test_scene};
 
     #[test]
@@ -400,7 +400,7 @@ mod tests {
             segment(scene.image, &scene.rgb, &scene.range_m, &SegmentParams::default())
                 .expect("sizes");
         let points = points_from_range(scene.image, &scene.range_m);
-        let planes = fit_planes(&segmentation, &points, &PlaneParams::default());
+        let planes = fit_planes(&segmentation, &points, &test_noise(), &PlaneParams::default());
         let cloud: Vec<Vector3<f64>> = points.iter().flatten().copied().collect();
         let world = block_world(&planes, &cloud, &CuboidParams::default()).expect("room");
         let want_min = Vector3::from(test_scene::ROOM_MIN);

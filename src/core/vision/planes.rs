@@ -38,6 +38,51 @@ pub struct PlaneParams {
     pub merge_offset_m: f64,
     /// ...when their rectangles are at most this far apart in both in-plane axes, metres.
     pub merge_gap_m: f64,
+    /// A point is fitted only when at least `min_support` of the other pixels within this
+    /// many pixels of it (a square window, wrapping in azimuth) have a point too, pixels
+    /// (0 = every point). Lone matches inside a masked band (the occluded strip behind an
+    /// object's edge, a featureless patch) are mostly wrong, and a segment made of such a band
+    /// would otherwise yield a plane reaching across the gap.
+    pub support_radius_px: usize,
+    /// See `support_radius_px` (a share in [0, 1]).
+    pub min_support: f64,
+    /// A plane's extent along each in-plane axis must be at least this many times the spread
+    /// that range noise alone gives its points along that axis. Stereo noise lies along the
+    /// rays, so that spread is the fit's RMS along the normal over the rays' median |cosine|
+    /// with the normal, times their median |component| along the axis. A vertical baseline
+    /// resolves little depth toward the poles, where a narrow strip of floor under the camera
+    /// otherwise fits a vertical sheet as tall as its noise.
+    pub min_extent_over_noise: f64,
+    /// The matcher's disparity noise, pixels (rows), for [`StereoNoise`].
+    pub disparity_sigma_px: f64,
+    /// A plane's RMS (about the snapped plane) may exceed `inlier_distance_m` only up to this
+    /// many times the RMS [`StereoNoise`] predicts for its points: a segment that straddles a
+    /// depth edge, or holds the wrong matches of an occluded strip, scatters far more than
+    /// any surface the pair resolves, and a surface the snap leaves that far from its points
+    /// is not where the model would put it.
+    pub max_rms_over_noise: f64,
+}
+
+/// What the stereo pair's range noise depends on: a disparity error of σ_δ radians moves a
+/// point at range r, at angle θ from the baseline, by σ_r = r² σ_δ / (b sin θ) along its ray.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StereoNoise {
+    /// The baseline b, metres.
+    pub baseline_m: f64,
+    /// The baseline's direction in the points' frame (unit), from the bottom camera to the top.
+    pub baseline_dir: Vector3<f64>,
+    /// Radians per disparity pixel (π / image height for an equirectangular pair).
+    pub rad_per_px: f64,
+}
+
+impl StereoNoise {
+    /// σ_r of a point (camera at the origin) for a disparity noise of `sigma_px`; sin θ is
+    /// held at or above sin 5°, the polar caps the matcher leaves out.
+    pub fn range_sigma_m(&self, p: &Vector3<f64>, sigma_px: f64) -> f64 {
+        let r = p.norm();
+        let sin = (p.cross(&self.baseline_dir).norm() / r.max(1e-9)).max(5f64.to_radians().sin());
+        r * r * sigma_px * self.rad_per_px / (self.baseline_m.max(1e-9) * sin)
+    }
 }
 
 impl Default for PlaneParams {
@@ -51,6 +96,11 @@ impl Default for PlaneParams {
             bounds_quantile: 0.01,
             merge_offset_m: 0.05,
             merge_gap_m: 0.3,
+            support_radius_px: 2,
+            min_support: 0.8,
+            min_extent_over_noise: 4.0,
+            disparity_sigma_px: 0.25,
+            max_rms_over_noise: 4.0,
         }
     }
 }
@@ -168,7 +218,11 @@ pub(crate) fn quantile(values: &mut [f64], q: f64) -> f64 {
 }
 
 /// The axis-aligned plane of one segment's points, or `None` when it fails a filter.
-pub fn plane_from_points(points: &[Vector3<f64>], params: &PlaneParams) -> Option<Plane> {
+pub fn plane_from_points(
+    points: &[Vector3<f64>],
+    noise: &StereoNoise,
+    params: &PlaneParams,
+) -> Option<Plane> {
     if points.len() < params.min_points.max(3) {
         return None;
     }
@@ -222,6 +276,18 @@ pub fn plane_from_points(points: &[Vector3<f64>], params: &PlaneParams) -> Optio
             bounds_max_m[i] = quantile(&mut values, 1.0 - params.bounds_quantile);
         }
     }
+    if !extent_beyond_noise(&inliers, a, rms_m, (&bounds_min_m, &bounds_max_m), params) {
+        return None;
+    }
+    let predicted = (inliers
+        .iter()
+        .map(|p| (noise.range_sigma_m(p, params.disparity_sigma_px) * p[a] / p.norm()).powi(2))
+        .sum::<f64>()
+        / inliers.len() as f64)
+        .sqrt();
+    if rms_m > params.inlier_distance_m.max(params.max_rms_over_noise * predicted) {
+        return None;
+    }
     Some(Plane {
         id: 0,
         axis,
@@ -237,6 +303,26 @@ pub fn plane_from_points(points: &[Vector3<f64>], params: &PlaneParams) -> Optio
     })
 }
 
+/// Whether the rectangle of a plane along `axis` (RMS `rms_m` about it) is wider, in both in-plane
+/// axes, than [`PlaneParams::min_extent_over_noise`] times the spread range noise alone gives
+/// its points (the camera at the origin).
+fn extent_beyond_noise(
+    points: &[Vector3<f64>],
+    axis: usize,
+    rms_m: f64,
+    (min, max): (&Vector3<f64>, &Vector3<f64>),
+    params: &PlaneParams,
+) -> bool {
+    let rays: Vec<Vector3<f64>> = points.iter().filter_map(|p| p.try_normalize(1e-9)).collect();
+    let mut along_normal: Vec<f64> = rays.iter().map(|d| d[axis].abs()).collect();
+    let cos_normal = quantile(&mut along_normal, 0.5).max(1e-3);
+    (0..3).filter(|&k| k != axis).all(|k| {
+        let mut along: Vec<f64> = rays.iter().map(|d| d[k].abs()).collect();
+        let spread = rms_m / cos_normal * quantile(&mut along, 0.5);
+        max[k] - min[k] >= params.min_extent_over_noise * spread
+    })
+}
+
 /// A plane per segment that passes the filters, then close planes merged; ids are `0..n` in
 /// decreasing order of inliers. `points_in_room` holds a point (room frame) or `None` per pixel
 /// of the segmentation.
@@ -246,12 +332,19 @@ pub fn plane_from_points(points: &[Vector3<f64>], params: &PlaneParams) -> Optio
 pub fn fit_planes(
     segmentation: &Segmentation,
     points_in_room: &[Option<Vector3<f64>>],
+    noise: &StereoNoise,
     params: &PlaneParams,
 ) -> Vec<Plane> {
     assert_eq!(points_in_room.len(), segmentation.labels.len(), "one point slot per pixel");
+    let supported = supported_points(
+        (segmentation.width, segmentation.height),
+        points_in_room,
+        params.support_radius_px,
+        params.min_support,
+    );
     let mut per_segment: Vec<Vec<Vector3<f64>>> = vec![Vec::new(); segmentation.count()];
-    for (label, point) in segmentation.labels.iter().zip(points_in_room) {
-        if let (Some(p), Some(bucket)) = (point, per_segment.get_mut(*label as usize)) {
+    for ((label, point), ok) in segmentation.labels.iter().zip(points_in_room).zip(&supported) {
+        if let (Some(p), Some(bucket), true) = (point, per_segment.get_mut(*label as usize), ok) {
             bucket.push(*p);
         }
     }
@@ -259,12 +352,52 @@ pub fn fit_planes(
         .iter()
         .enumerate()
         .filter_map(|(label, points)| {
-            let mut plane = plane_from_points(points, params)?;
+            let mut plane = plane_from_points(points, noise, params)?;
             plane.segments = vec![label as u32];
             Some(plane)
         })
         .collect();
     merge_planes(planes, params)
+}
+
+/// Per pixel of a `(width, height)` grid: whether it has a point and at least `min_share` of
+/// the other pixels within `radius` (a square window, columns wrapping, rows clipped) have one
+/// too. Window sums along each row first, then over the window's rows.
+fn supported_points(
+    (width, height): (usize, usize),
+    points: &[Option<Vector3<f64>>],
+    radius: usize,
+    min_share: f64,
+) -> Vec<bool> {
+    let has: Vec<bool> = points.iter().map(Option::is_some).collect();
+    if radius == 0 || width == 0 {
+        return has;
+    }
+    let r = radius.min((width - 1) / 2);
+    // Row sums over the window in u (wrapping), then column sums over the window in v.
+    let mut row_counts = vec![0u32; width * height];
+    for v in 0..height {
+        let row = &has[v * width..(v + 1) * width];
+        let mut sum: u32 = (0..=2 * r).map(|k| u32::from(row[(k + width - r) % width])).sum();
+        for u in 0..width {
+            row_counts[v * width + u] = sum;
+            sum += u32::from(row[(u + r + 1) % width]);
+            sum -= u32::from(row[(u + width - r) % width]);
+        }
+    }
+    let mut supported = vec![false; width * height];
+    for u in 0..width {
+        for v in 0..height {
+            if !has[v * width + u] {
+                continue;
+            }
+            let (v0, v1) = (v.saturating_sub(r), (v + r).min(height - 1));
+            let count: u32 = (v0..=v1).map(|k| row_counts[k * width + u]).sum();
+            let others = ((v1 - v0 + 1) * (2 * r + 1) - 1) as f64;
+            supported[v * width + u] = f64::from(count - 1) >= min_share * others;
+        }
+    }
+    supported
 }
 
 /// Merge pairs of `items` for which `mergeable` holds (`absorb` folds the second into the first)
@@ -365,6 +498,16 @@ pub(crate) fn test_plane(id: usize, axis: Axis, offset: f64, lo: [f64; 3], hi: [
     }
 }
 
+/// A 0.2 m vertical baseline on a 512-row pair, for tests.
+#[cfg(test)]
+pub(crate) fn test_noise() -> StereoNoise {
+    StereoNoise {
+        baseline_m: 0.2,
+        baseline_dir: Vector3::z(),
+        rad_per_px: std::f64::consts::PI / 512.0,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -382,7 +525,8 @@ mod tests {
         for k in 0..8 {
             points.push(Vector3::new(0.1 * k as f64, 0.5, -0.8));
         }
-        let plane = plane_from_points(&points, &PlaneParams::default()).expect("a plane");
+        let plane =
+            plane_from_points(&points, &test_noise(), &PlaneParams::default()).expect("a plane");
         assert_eq!(plane.axis, Axis::Z);
         assert_eq!(plane.normal, Vector3::z());
         assert_eq!(plane.inliers, 400, "outliers dropped");
@@ -396,14 +540,84 @@ mod tests {
         let tilted = |angle: f64| -> Vec<Vector3<f64>> {
             (0..400)
                 .map(|i| {
-                    let (x, y) = ((i % 20) as f64 * 0.1 - 1.0, (i / 20) as f64 * 0.1 - 1.0);
+                    // A 0.2 m patch, small enough that the snap stays within inlier_distance_m.
+                    let (x, y) = ((i % 20) as f64 * 0.01 - 0.1, (i / 20) as f64 * 0.01 - 0.1);
                     Vector3::new(x, y, -1.5 + angle.tan() * x)
                 })
                 .collect()
         };
         let params = PlaneParams::default();
-        assert!(plane_from_points(&tilted(0.19), &params).is_some());
-        assert!(plane_from_points(&tilted(0.21), &params).is_none());
+        assert!(plane_from_points(&tilted(0.19), &test_noise(), &params).is_some());
+        assert!(plane_from_points(&tilted(0.21), &test_noise(), &params).is_none());
+    }
+
+    #[test]
+    fn lone_points_in_a_masked_band_have_no_support() {
+        // A 12×8 grid: the left half has points, the right half only one.
+        let (w, h) = (12, 8);
+        let mut points = vec![None; w * h];
+        for v in 0..h {
+            for u in 0..6 {
+                points[v * w + u] = Some(Vector3::new(1.0, 0.0, 0.0));
+            }
+        }
+        points[4 * w + 9] = Some(Vector3::new(1.0, 0.0, 0.0));
+        let supported = supported_points((w, h), &points, 2, 0.8);
+        assert!(supported[4 * w + 2], "inside the filled half");
+        assert!(!supported[4 * w + 9], "the lone point");
+        assert!(!supported[4 * w + 5], "the filled half's edge: 14 of 24 neighbours");
+        assert!(supported[4 * w + 3], "two columns in: 19 of 24 neighbours");
+        // Columns wrap: the left edge sees no points beyond u = 0 either (u = 11 is empty).
+        assert!(!supported[4 * w]);
+    }
+
+    #[test]
+    fn a_strip_of_noisy_floor_under_the_camera_is_no_vertical_plane() {
+        // A floor strip 1.5 m below the camera at y = 0.11, 1.2 m long and 1 cm wide, its
+        // points scattered ±8 cm along their (nearly vertical) rays: the scatter fits a
+        // vertical sheet y = 0.11 about 16 cm tall.
+        let points: Vec<Vector3<f64>> = (0..600)
+            .map(|i| {
+                let x = -0.6 + 1.2 * (i % 100) as f64 / 99.0;
+                let y = 0.105 + 0.01 * (i / 100) as f64 / 5.0;
+                let floor = Vector3::new(x, y, -1.5);
+                let jitter = 0.08 * ((i * 37 % 17) as f64 / 8.0 - 1.0);
+                floor * (1.0 + jitter / floor.norm())
+            })
+            .collect();
+        let sheet = fit_plane_tls(&points).expect("a fit");
+        assert!(sheet.normal.y.abs() > 0.95, "the scatter does fit a vertical sheet");
+        assert!(plane_from_points(&points, &test_noise(), &PlaneParams::default()).is_none());
+        // A wall patch in front of the camera with the same scatter along its rays is kept.
+        let wall: Vec<Vector3<f64>> = (0..600)
+            .map(|i| {
+                let p = Vector3::new(
+                    -0.6 + 1.2 * (i % 30) as f64 / 29.0,
+                    2.0,
+                    -0.5 + (i / 30) as f64 * 0.05,
+                );
+                let jitter = 0.004 * ((i * 37 % 17) as f64 / 8.0 - 1.0);
+                p * (1.0 + jitter / p.norm())
+            })
+            .collect();
+        let plane = plane_from_points(&wall, &test_noise(), &PlaneParams::default());
+        assert_eq!(plane.map(|p| p.axis), Some(Axis::Y));
+    }
+
+    #[test]
+    fn a_plane_the_snap_leaves_far_from_its_points_is_dropped() {
+        // 10° from horizontal (within the Manhattan filter's 0.2 rad) over 1.8 m: snapped to
+        // z, its ends lie 15 cm off, far beyond the range noise 2 m from the camera.
+        let tilt = 10f64.to_radians().tan();
+        let points: Vec<Vector3<f64>> = (0..400)
+            .map(|i| {
+                let (x, y) = ((i % 20) as f64 * 0.095 - 0.9, 1.2 + (i / 20) as f64 * 0.05);
+                Vector3::new(x, y, -0.8 + tilt * x)
+            })
+            .collect();
+        assert!(plane_from_points(&points, &test_noise(), &PlaneParams::default()).is_none());
+        let params = PlaneParams { max_rms_over_noise: f64::INFINITY, ..PlaneParams::default() };
+        assert!(plane_from_points(&points, &test_noise(), &params).is_some());
     }
 
     #[test]
@@ -413,7 +627,7 @@ mod tests {
             let points: Vec<Vector3<f64>> = (0..100)
                 .map(|i| Vector3::new(x0 + (i % 10) as f64 * 0.05, (i / 10) as f64 * 0.05, z))
                 .collect();
-            plane_from_points(&points, &params).expect("a plane")
+            plane_from_points(&points, &test_noise(), &params).expect("a plane")
         };
         let planes = vec![patch(0.0, -1.0), patch(0.6, -1.03), patch(3.0, -1.0), patch(0.0, -0.8)];
         let merged = merge_planes(planes, &params);
@@ -435,7 +649,7 @@ mod tests {
         )
         .expect("sizes");
         let points = points_from_range(scene.image, &scene.range_m);
-        let planes = fit_planes(&segmentation, &points, &PlaneParams::default());
+        let planes = fit_planes(&segmentation, &points, &test_noise(), &PlaneParams::default());
         for p in &planes {
             eprintln!(
                 "plane {} {:?} offset {:.4} inliers {} rms {:.4} area {:.2}",
