@@ -11,6 +11,7 @@
 //! [`super::cuboids`].
 
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::align::Axis;
@@ -314,11 +315,17 @@ fn extent_beyond_noise(
     params: &PlaneParams,
 ) -> bool {
     let rays: Vec<Vector3<f64>> = points.iter().filter_map(|p| p.try_normalize(1e-9)).collect();
-    let mut along_normal: Vec<f64> = rays.iter().map(|d| d[axis].abs()).collect();
-    let cos_normal = quantile(&mut along_normal, 0.5).max(1e-3);
+    let median_abs = |k: usize| {
+        let mut values: Vec<f64> = rays.iter().map(|d| d[k].abs()).collect();
+        let mid = values.len() / 2;
+        *values.select_nth_unstable_by(mid, f64::total_cmp).1
+    };
+    if rays.is_empty() {
+        return false;
+    }
+    let cos_normal = median_abs(axis).max(1e-3);
     (0..3).filter(|&k| k != axis).all(|k| {
-        let mut along: Vec<f64> = rays.iter().map(|d| d[k].abs()).collect();
-        let spread = rms_m / cos_normal * quantile(&mut along, 0.5);
+        let spread = rms_m / cos_normal * median_abs(k);
         max[k] - min[k] >= params.min_extent_over_noise * spread
     })
 }
@@ -349,7 +356,7 @@ pub fn fit_planes(
         }
     }
     let planes: Vec<Plane> = per_segment
-        .iter()
+        .par_iter()
         .enumerate()
         .filter_map(|(label, points)| {
             let mut plane = plane_from_points(points, noise, params)?;
@@ -386,14 +393,11 @@ fn supported_points(
         }
     }
     let mut supported = vec![false; width * height];
-    for u in 0..width {
-        for v in 0..height {
-            if !has[v * width + u] {
-                continue;
-            }
-            let (v0, v1) = (v.saturating_sub(r), (v + r).min(height - 1));
+    for v in 0..height {
+        let (v0, v1) = (v.saturating_sub(r), (v + r).min(height - 1));
+        let others = ((v1 - v0 + 1) * (2 * r + 1) - 1) as f64;
+        for u in (0..width).filter(|&u| has[v * width + u]) {
             let count: u32 = (v0..=v1).map(|k| row_counts[k * width + u]).sum();
-            let others = ((v1 - v0 + 1) * (2 * r + 1) - 1) as f64;
             supported[v * width + u] = f64::from(count - 1) >= min_share * others;
         }
     }
