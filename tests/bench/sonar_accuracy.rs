@@ -1,6 +1,7 @@
 //! Accuracy of sonar jobs over noise realisations (issue 3 point 7), a bench binary:
 //! `cargo bench --bench sonar_accuracy` (`SONAR_SEEDS`, default 16; `SONAR_VERBOSE=1` prints
-//! every run, `SONAR_VERBOSE=2` also each vertex's nearest feature and its offset in pixels).
+//! every run, `SONAR_VERBOSE=2` also each vertex's nearest feature and its offset in pixels;
+//! `SONAR_SEABED_BAND_PX` sets `FeatureParams::seabed_band_px`).
 //!
 //! The example scenes `examples/sonar-prism-2views` and `examples/sonar-prism-3views`, each
 //! rendered by the simulator with `noise.seed` 1000, 1001, … and once noise-free (speckle and
@@ -44,7 +45,11 @@ fn run(scene: &SonarScene) -> Run {
             pose: *pose,
         })
         .collect();
-    let m = measure(&views, &MeasureParams::default()).expect("the measurement runs");
+    let mut params = MeasureParams::default();
+    if let Some(band) = std::env::var("SONAR_SEABED_BAND_PX").ok().and_then(|v| v.parse().ok()) {
+        params.features.seabed_band_px = band;
+    }
+    let m = measure(&views, &params).expect("the measurement runs");
     let labels: Vec<Vec<Option<usize>>> = m
         .features
         .iter()

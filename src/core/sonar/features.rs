@@ -144,6 +144,13 @@ pub struct FeatureParams {
     /// so lines fitted in pixels cross early; in the fan plane it is straight to within its
     /// elevation's `1 / cos φ` stretch.
     pub fan_plane_corners: bool,
+    /// Features within this many rows of the seabed's near edge are dropped (0, the default:
+    /// off; see BENCHMARKS.md for what 2–3 rows do to the prism's accuracy). A
+    /// downward-looking sonar sees the seabed begin at a range that varies slowly across the
+    /// beams; where that step crosses an object's image, the outline's contrast changes and
+    /// its segments break there, and their ends become corners of nothing. The near edge is
+    /// found in the beams beside the object (see [`seabed_front`]).
+    pub seabed_band_px: f64,
 }
 
 impl Default for FeatureParams {
@@ -170,6 +177,7 @@ impl Default for FeatureParams {
             corner_clearance_sigmas: 2.5,
             fan_plane_corners: true,
             max_features: 64,
+            seabed_band_px: 0.0,
         }
     }
 }
@@ -298,11 +306,95 @@ pub fn extract_features(
         aspect: metric_aspect(geometry, &found.roi_mask, cols),
         geometry: params.fan_plane_corners.then_some(geometry),
     };
-    let (points, edges) = merge_endpoints(rows, cols, &lines, params);
+    let front = (params.seabed_band_px > 0.0)
+        .then(|| seabed_front(rows, cols, &smoothed, &found.roi_mask))
+        .flatten();
+    let (points, edges) = merge_endpoints(rows, cols, &lines, front.as_deref(), params);
     found.features =
         points.into_iter().map(|p| Feature::from_pixel(geometry, p.row, p.col)).collect();
     found.edges = edges;
     Ok(found)
+}
+
+/// Rows of the seabed's near edge per beam, when the image shows one: in every beam whose
+/// pixels lie outside the (dilated) `object` region over a window, the row of the largest
+/// rise of the mean intensity over 6 rows; beams where that rise is weak (below half the mean
+/// after it, or 3 standard deviations of the pixels before it) give none. A quadratic in the
+/// beam index, fitted to the rows within 60 of their median and refitted to those within 10, 4
+/// and 2 of the fit, interpolates under the object. `None` when fewer than a third of the beams
+/// show the rise or stay within those windows.
+pub fn seabed_front(
+    rows: usize,
+    cols: usize,
+    smoothed: &[f32],
+    object: &[bool],
+) -> Option<Vec<f64>> {
+    const W: usize = 6;
+    let blocked = dilate(rows, cols, object, 3);
+    let mut found: Vec<(f64, f64)> = Vec::new();
+    for c in 0..cols {
+        let value = |r: usize| f64::from(smoothed[r * cols + c]);
+        let mut best: Option<(f64, usize)> = None;
+        for r in W..rows.saturating_sub(W) {
+            if (r - W..r + W).any(|k| blocked[k * cols + c]) {
+                continue;
+            }
+            let before = (r - W..r).map(value).sum::<f64>() / W as f64;
+            let after = (r..r + W).map(value).sum::<f64>() / W as f64;
+            let rise = after - before;
+            if best.is_none_or(|(b, _)| rise > b) {
+                best = Some((rise, r));
+            }
+        }
+        let Some((rise, r)) = best else { continue };
+        let after = (r..r + W).map(value).sum::<f64>() / W as f64;
+        let before: Vec<f64> = (r.saturating_sub(4 * W)..r).map(value).collect();
+        let mean = before.iter().sum::<f64>() / before.len().max(1) as f64;
+        let sd = (before.iter().map(|v| (v - mean).powi(2)).sum::<f64>()
+            / before.len().max(1) as f64)
+            .sqrt();
+        if rise > 0.0 && rise >= 0.5 * after && rise >= 3.0 * sd {
+            // The step's middle lies half a pixel before the first row of the higher mean.
+            found.push((c as f64, r as f64 - 0.5));
+        }
+    }
+    if found.len() * 3 < cols {
+        return None;
+    }
+    // From the median row, refitted with a shrinking window, so that junk rows (the far end
+    // of the object's shadow, say) are shed before they can pull a fit.
+    let mut rows_found: Vec<f64> = found.iter().map(|&(_, r)| r).collect();
+    rows_found.sort_by(f64::total_cmp);
+    let mut q = [rows_found[rows_found.len() / 2], 0.0, 0.0];
+    for window in [60.0, 10.0, 4.0, 2.0] {
+        let kept: Vec<(f64, f64)> = found
+            .iter()
+            .copied()
+            .filter(|&(c, r)| (r - (q[0] + q[1] * c + q[2] * c * c)).abs() <= window)
+            .collect();
+        if kept.len() * 3 < cols {
+            return None;
+        }
+        q = fit_quadratic(&kept)?;
+    }
+    Some((0..cols).map(|c| q[0] + q[1] * c as f64 + q[2] * (c * c) as f64).collect())
+}
+
+/// Least-squares `r = a + b c + d c²` through `(c, r)` pairs; `None` for fewer than 3 or a
+/// singular system.
+fn fit_quadratic(points: &[(f64, f64)]) -> Option<[f64; 3]> {
+    if points.len() < 3 {
+        return None;
+    }
+    let mut ata = nalgebra::Matrix3::<f64>::zeros();
+    let mut atb = nalgebra::Vector3::<f64>::zeros();
+    for &(c, r) in points {
+        let x = nalgebra::Vector3::new(1.0, c, c * c);
+        ata += x * x.transpose();
+        atb += x * r;
+    }
+    let q = ata.lu().solve(&atb)?;
+    Some([q[0], q[1], q[2]])
 }
 
 /// Gaussian blur of a row-major `rows × cols` image (no blur for σ ≤ 0 or non-finite σ).
@@ -691,6 +783,7 @@ fn merge_endpoints(
     rows: usize,
     cols: usize,
     lines: &Lines,
+    seabed_front: Option<&[f64]>,
     params: &FeatureParams,
 ) -> (Vec<PixelPoint>, Vec<[usize; 2]>) {
     let segments = lines.segments;
@@ -731,11 +824,18 @@ fn merge_endpoints(
         clusters[k].1 += segments[ends[i].0].length_px();
     }
     let margin = params.feature_margin_px.max(0.0);
+    let on_seabed_front = |p: &PixelPoint| {
+        seabed_front.is_some_and(|front| {
+            let c = (p.col.round().max(0.0) as usize).min(cols - 1);
+            (p.row - front[c]).abs() <= params.seabed_band_px
+        })
+    };
     let inside = |p: &PixelPoint| {
         p.row >= margin
             && p.col >= margin
             && p.row <= (rows - 1) as f64 - margin
             && p.col <= (cols - 1) as f64 - margin
+            && !on_seabed_front(p)
     };
     let mut kept: Vec<(PixelPoint, f64, usize)> = Vec::new();
     for (k, (members, support)) in clusters.iter().enumerate() {
@@ -983,6 +1083,38 @@ pub(crate) mod tests {
 
     fn geometry(rows: usize, cols: usize) -> SonarGeometry {
         SonarGeometry::uniform(0.5, 3.0, rows, cols, 30f64.to_radians(), 14f64.to_radians())
+    }
+
+    #[test]
+    fn the_seabed_front_is_found_beside_an_object_and_not_in_open_water() {
+        // A seabed from row 120 + (c − 64)² / 200 on, an object over beams 50..80 from row 60
+        // to 200 hiding it there, and the shadow behind the object dark to row 300.
+        let (rows, cols) = (400, 128);
+        let front = |c: usize| 120.0 + ((c as f64 - 64.0).powi(2)) / 200.0;
+        let mut data = vec![0.0f32; rows * cols];
+        for r in 0..rows {
+            for c in 0..cols {
+                let object = (50..80).contains(&c) && (60..200).contains(&r);
+                let shadow = (50..80).contains(&c) && (200..300).contains(&r);
+                data[r * cols + c] = if object {
+                    0.8
+                } else if !shadow && r as f64 >= front(c) {
+                    0.2
+                } else {
+                    0.0
+                };
+            }
+        }
+        let smoothed = gaussian(rows, cols, data.clone(), 1.5);
+        let object: Vec<bool> = data.iter().map(|&v| v > 0.5).collect();
+        let found = seabed_front(rows, cols, &smoothed, &object).expect("a seabed");
+        for c in [0, 30, 64, 100, 127] {
+            assert!((found[c] - (front(c).ceil() - 0.5)).abs() < 0.75, "beam {c}: {}", found[c]);
+        }
+        // The same object in open water: no front (the object's own top is blocked).
+        let open: Vec<f32> = data.iter().map(|&v| if v > 0.5 { v } else { 0.0 }).collect();
+        let smoothed = gaussian(rows, cols, open, 1.5);
+        assert!(seabed_front(rows, cols, &smoothed, &object).is_none());
     }
 
     /// A filled polygon, anti-aliased by 8×8 supersampling, intensity `value` on black.
