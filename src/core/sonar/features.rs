@@ -334,7 +334,7 @@ pub fn seabed_front(
     let mut found: Vec<(f64, f64)> = Vec::new();
     for c in 0..cols {
         let value = |r: usize| f64::from(smoothed[r * cols + c]);
-        let mut best: Option<(f64, usize)> = None;
+        let mut best: Option<(f64, usize, f64)> = None;
         for r in W..rows.saturating_sub(W) {
             if (r - W..r + W).any(|k| blocked[k * cols + c]) {
                 continue;
@@ -342,12 +342,11 @@ pub fn seabed_front(
             let before = (r - W..r).map(value).sum::<f64>() / W as f64;
             let after = (r..r + W).map(value).sum::<f64>() / W as f64;
             let rise = after - before;
-            if best.is_none_or(|(b, _)| rise > b) {
-                best = Some((rise, r));
+            if best.is_none_or(|(b, _, _)| rise > b) {
+                best = Some((rise, r, after));
             }
         }
-        let Some((rise, r)) = best else { continue };
-        let after = (r..r + W).map(value).sum::<f64>() / W as f64;
+        let Some((rise, r, after)) = best else { continue };
         let before: Vec<f64> = (r.saturating_sub(4 * W)..r).map(value).collect();
         let mean = before.iter().sum::<f64>() / before.len().max(1) as f64;
         let sd = (before.iter().map(|v| (v - mean).powi(2)).sum::<f64>()
@@ -366,18 +365,16 @@ pub fn seabed_front(
     let mut rows_found: Vec<f64> = found.iter().map(|&(_, r)| r).collect();
     rows_found.sort_by(f64::total_cmp);
     let mut q = [rows_found[rows_found.len() / 2], 0.0, 0.0];
+    let at = |q: &[f64; 3], c: f64| q[0] + q[1] * c + q[2] * c * c;
     for window in [60.0, 10.0, 4.0, 2.0] {
-        let kept: Vec<(f64, f64)> = found
-            .iter()
-            .copied()
-            .filter(|&(c, r)| (r - (q[0] + q[1] * c + q[2] * c * c)).abs() <= window)
-            .collect();
+        let kept: Vec<(f64, f64)> =
+            found.iter().copied().filter(|&(c, r)| (r - at(&q, c)).abs() <= window).collect();
         if kept.len() * 3 < cols {
             return None;
         }
         q = fit_quadratic(&kept)?;
     }
-    Some((0..cols).map(|c| q[0] + q[1] * c as f64 + q[2] * (c * c) as f64).collect())
+    Some((0..cols).map(|c| at(&q, c as f64)).collect())
 }
 
 /// Least-squares `r = a + b c + d c²` through `(c, r)` pairs; `None` for fewer than 3 or a

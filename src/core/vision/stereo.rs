@@ -468,6 +468,10 @@ impl Tracks {
 }
 
 impl Bottoms {
+    fn new(n: usize) -> Self {
+        Self { best: vec![NONE; n], best_k: vec![-1.0; n] }
+    }
+
     /// The bottom pixels `i..i + CHUNK` take disparity `k` (all lanes) where `z` beats their
     /// best.
     #[inline(always)]
@@ -487,6 +491,13 @@ const CHUNK: usize = 8;
 #[inline(always)]
 fn load(src: &[f32]) -> f32x8 {
     f32x8::new(src.try_into().expect("a whole chunk"))
+}
+
+/// The disparities the search tracked as f32 (whole numbers, −1 for none), as i32.
+fn to_disparities(dst: &mut [i32], src: &[f32]) {
+    for (k, &kf) in dst.iter_mut().zip(src) {
+        *k = kf as i32;
+    }
 }
 
 /// Write a vector to a chunk of [`CHUNK`] values.
@@ -728,17 +739,12 @@ impl<'a> Prepared<'a> {
         for TileMatch { u0, tw, stride, tracks, bottoms } in tiles {
             for v in 0..h {
                 let (dst, src) = (v * w + u0..v * w + u0 + tw, v * stride..v * stride + tw);
-                for (k, &kf) in raw.best_k[dst.clone()].iter_mut().zip(&tracks.best_k[src.clone()])
-                {
-                    *k = kf as i32;
-                }
+                to_disparities(&mut raw.best_k[dst.clone()], &tracks.best_k[src.clone()]);
                 raw.best[dst.clone()].copy_from_slice(&tracks.best[src.clone()]);
                 raw.left[dst.clone()].copy_from_slice(&tracks.left[src.clone()]);
                 raw.right[dst.clone()].copy_from_slice(&tracks.right[src.clone()]);
                 raw.second[dst.clone()].copy_from_slice(&tracks.second[src.clone()]);
-                for (k, &kf) in raw.bottom_best_k[dst].iter_mut().zip(&bottoms.best_k[src]) {
-                    *k = kf as i32;
-                }
+                to_disparities(&mut raw.bottom_best_k[dst], &bottoms.best_k[src]);
             }
         }
         raw
@@ -782,7 +788,7 @@ impl<'a> Prepared<'a> {
         let (t_sum, b_sum) = (centred(&self.top_sum), centred(&self.bottom_sum));
         let (t_inv, b_inv) = (local(&self.top_inv), local(&self.bottom_inv));
         let mut tracks = Tracks::new(h * tw);
-        let mut bottoms = Bottoms { best: vec![NONE; h * tw], best_k: vec![-1.0; h * tw] };
+        let mut bottoms = Bottoms::new(h * tw);
         let mut hsum = vec![0i32; h * tw];
         let mut products = vec![0i32; span];
         let mut col = vec![0i32; tw];
@@ -1153,7 +1159,7 @@ mod tests {
         let (lanes, disparities) = (24, 40);
         let mut tracks = Tracks::new(lanes);
         let mut scalar = vec![Track::EMPTY; lanes];
-        let mut bottoms = Bottoms { best: vec![NONE; lanes], best_k: vec![-1.0; lanes] };
+        let mut bottoms = Bottoms::new(lanes);
         for k in 0..disparities {
             // Coarse values so that ties and adjacent winners occur.
             let z: Vec<f32> =
