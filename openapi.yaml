@@ -666,7 +666,7 @@ components:
               points: { type: array, items: { type: integer } }
         views:
           type: array
-          description: Where each truth point projects in each view (row, col, range_m, azimuth_deg, elevation_deg, in_fan).
+          description: Where each truth point projects in each view (row, col, range_m, azimuth_deg, elevation_deg, in_fan, and visible, i.e. no surface between the sensor and the point, true when absent).
           items: { type: object }
     RoomManifest:
       type: object
@@ -1074,7 +1074,7 @@ components:
     SonarEvaluation:
       type: object
       additionalProperties: false
-      description: With truth points, each matched to its nearest estimate (closest pairs first, each used once).
+      description: With truth points, each matched to its nearest estimate within 30 mm (closest pairs first, each used once); a truth point with none that close is missed (point, estimate_m and error_m null), and an estimate matched to no truth point is extra.
       required: [points, rmse_m, matched, missed, extra]
       properties:
         points:

@@ -201,12 +201,17 @@ fn result_json(
     json!({"features": features, "correspondences": correspondences, "points": points, "evaluation": evaluation})
 }
 
-/// Each truth point matched to its nearest estimate (each estimate used once, closest pairs
-/// first): error per point, RMSE over the matched, and how many were missed or extra.
+/// An estimate farther than this from a truth point does not measure it, metres: about the
+/// paper's worst vertex error (27 mm), a quarter of the prism's 110 mm side.
+const EVALUATION_RADIUS_M: f64 = 0.03;
+
+/// Each truth point matched to its nearest estimate within [`EVALUATION_RADIUS_M`] (each
+/// estimate used once, closest pairs first): error per point, RMSE over the matched, and how
+/// many were missed or extra.
 fn evaluate(truth: &Truth, points: &[TriangulatedPoint]) -> Value {
     let truth_points: Vec<Point3<f64>> = truth.points_m.iter().map(|p| Point3::from(*p)).collect();
     let estimates: Vec<Point3<f64>> = points.iter().map(|p| p.position_m).collect();
-    let truth_used = match_nearest(&truth_points, &estimates);
+    let truth_used = match_nearest(&truth_points, &estimates, EVALUATION_RADIUS_M);
     let rows: Vec<Value> = truth
         .points_m
         .iter()

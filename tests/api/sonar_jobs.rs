@@ -45,6 +45,39 @@ async fn run(app: &TestApp, files: &[(String, Vec<u8>)]) -> (Value, Value, Vec<u
     (job, result, glb)
 }
 
+/// Every measured point lies within 15 mm of a corner of the prism: a top corner (the truth) or
+/// the bottom corner under it (the prism stands on the seabed, z = 0, where the seabed's own
+/// returns blur the outline: these come out 2–10 mm off).
+fn assert_only_prism_corners(result: &Value) {
+    let corners: Vec<[f64; 3]> = result["evaluation"]["points"]
+        .as_array()
+        .expect("evaluation points")
+        .iter()
+        .flat_map(|p| {
+            let t: Vec<f64> = p["truth_m"]
+                .as_array()
+                .expect("truth_m")
+                .iter()
+                .filter_map(Value::as_f64)
+                .collect();
+            [[t[0], t[1], t[2]], [t[0], t[1], 0.0]]
+        })
+        .collect();
+    for p in result["points"].as_array().expect("points") {
+        let x: Vec<f64> = p["position_m"]
+            .as_array()
+            .expect("position")
+            .iter()
+            .filter_map(Value::as_f64)
+            .collect();
+        let nearest = corners
+            .iter()
+            .map(|c| ((x[0] - c[0]).powi(2) + (x[1] - c[1]).powi(2) + (x[2] - c[2]).powi(2)).sqrt())
+            .fold(f64::INFINITY, f64::min);
+        assert!(nearest <= 0.015, "a point {nearest:.3} m from every prism corner: {p}");
+    }
+}
+
 #[tokio::test]
 async fn the_papers_prism_is_measured_from_two_views() {
     let app = TestApp::spawn(0).await;
@@ -54,19 +87,19 @@ async fn the_papers_prism_is_measured_from_two_views() {
         assert!(result["timings_ms"][stage].is_u64(), "stage {stage} timed: {result}");
     }
     assert_eq!(job["progress"], 1.0);
-    // Two views: the measurement runs and is evaluated; its accuracy is not at the issue's
-    // target yet (BENCHMARKS.md: two of the three top corners are mismatched on this seed), so
-    // only one vertex is held, to 5 mm (it comes out at 3.3 mm).
+    // Two views (the example's own noise seed), tolerance the issue's 10 mm: the two top corners
+    // on the outline of both views are measured within it. The third lies behind the face that
+    // view 0 shows square-on (inside that face's image, no corner of it), so it is missed.
     let evaluation = &result["evaluation"];
     eprintln!("prism, 2 views: {evaluation:#}");
-    assert_eq!(evaluation["missed"], 0, "{evaluation}");
-    let close = evaluation["points"]
-        .as_array()
-        .expect("points")
-        .iter()
-        .filter(|p| p["error_m"].as_f64().is_some_and(|e| e <= 0.005))
-        .count();
-    assert!(close >= 1, "vertices within 5 mm: {close}: {evaluation}");
+    assert_eq!(evaluation["matched"], 2, "{evaluation}");
+    assert_eq!(evaluation["points"][0]["point"], Value::Null, "{evaluation}");
+    for p in evaluation["points"].as_array().expect("points").iter().skip(1) {
+        assert!(p["error_m"].as_f64().is_some_and(|e| e <= 0.010), "{p}");
+    }
+    assert!(evaluation["rmse_m"].as_f64().is_some_and(|r| r <= 0.010), "{evaluation}");
+    // The other points are the prism's bottom corners (not in this truth): no spurious point.
+    assert_only_prism_corners(&result);
     // Every point reports its per-view elevations within the aperture and a residual.
     for p in result["points"].as_array().expect("points") {
         let elevations = p["elevations_deg"].as_array().expect("elevations");
@@ -97,16 +130,14 @@ async fn the_papers_prism_from_three_views_is_within_tolerance() {
     let (_, result, _) = run(&app, &example("sonar-prism-3views")).await;
     let evaluation = &result["evaluation"];
     eprintln!("prism, 3 views: {evaluation:#}");
-    // Tolerance: every vertex found within 15 mm and RMSE ≤ 10 mm, with speckle and Rayleigh
-    // noise on (the paper measured 14–27 mm from 2 views; issue 3 asks ≤ 5 mm from 3).
+    // Tolerance: the issue's 5 mm for three views, on every top corner, with speckle and
+    // Rayleigh noise on (the paper measured 14–27 mm from 2 views), and no spurious point.
     assert_eq!(evaluation["missed"], 0, "{evaluation}");
     for p in evaluation["points"].as_array().expect("points") {
-        assert!(p["error_m"].as_f64().is_some_and(|e| e <= 0.015), "{p}");
+        assert!(p["error_m"].as_f64().is_some_and(|e| e <= 0.005), "{p}");
     }
-    assert!(evaluation["rmse_m"].as_f64().is_some_and(|r| r <= 0.010), "{evaluation}");
-    // Spurious points (wrong correspondences) are not gone yet, but fewer than four: pairs that a
-    // third view's dark frame contradicts are dropped.
-    assert!(evaluation["extra"].as_u64().is_some_and(|n| n <= 3), "{evaluation}");
+    assert!(evaluation["rmse_m"].as_f64().is_some_and(|r| r <= 0.005), "{evaluation}");
+    assert_only_prism_corners(&result);
     app.stop().await;
 }
 

@@ -1,17 +1,21 @@
 //! Accuracy of sonar jobs over noise realisations (issue 3 point 7), a bench binary:
 //! `cargo bench --bench sonar_accuracy` (`SONAR_SEEDS`, default 16; `SONAR_VERBOSE=1` prints
 //! every run, `SONAR_VERBOSE=2` also each vertex's nearest feature and its offset in pixels;
-//! `SONAR_SEABED_BAND_PX` sets `FeatureParams::seabed_band_px`).
+//! `SONAR_SCENES` lists other scene files (comma-separated) to measure instead of the two
+//! example scenes; `SONAR_PARAMS` replaces the default `MeasureParams` with JSON, e.g.
+//! `'{"features":{"seabed_band_px":3}}'`).
 //!
 //! The example scenes `examples/sonar-prism-2views` and `examples/sonar-prism-3views`, each
 //! rendered by the simulator with `noise.seed` 1000, 1001, … and once noise-free (speckle and
 //! background off, jitter seed 1), measured as the job measures them
 //! ([`measure`] with the default parameters, on the frames as the PNGs store them). Every feature
 //! is labelled with the prism vertex (top or bottom) whose projection is nearest to it, 6 px at
-//! most; a correspondence is right when all its features carry one label. Printed per scene:
+//! most, among the vertices the view sees (truth `visible`: a vertex behind a face has no
+//! image); a correspondence is right when all its features carry one label. Printed per scene:
 //! the pooled RMSE over the right correspondences of top vertices, the worst run's RMSE,
-//! W = correspondences that are not right, M = top vertices without a right correspondence
-//! (both totals over the runs).
+//! W = correspondences that are not right but hold a vertex's feature, S = spurious ones (no
+//! feature of any vertex: seabed junctions and the like), M of seen = top vertices without a right
+//! correspondence of those that two views or more see (totals over the runs).
 
 use avrecon::core::sonar::evaluate::{correspondence_truth, label_features};
 use avrecon::core::sonar::measure::{MeasureParams, SonarView, measure};
@@ -26,8 +30,13 @@ const LABEL_RADIUS_PX: f64 = 6.0;
 struct Run {
     /// Error of each right correspondence of a top vertex: (vertex, metres).
     errors: Vec<(usize, f64)>,
+    /// Correspondences joining features of two vertices, or of a vertex and of none.
     wrong: usize,
+    /// Correspondences none of whose features is the image of any vertex (seabed junctions…).
+    spurious: usize,
     missed: usize,
+    /// Top vertices two or more views see.
+    seen: usize,
 }
 
 fn run(scene: &SonarScene) -> Run {
@@ -45,34 +54,46 @@ fn run(scene: &SonarScene) -> Run {
             pose: *pose,
         })
         .collect();
-    let mut params = MeasureParams::default();
-    if let Some(band) = std::env::var("SONAR_SEABED_BAND_PX").ok().and_then(|v| v.parse().ok()) {
-        params.features.seabed_band_px = band;
-    }
+    let params: MeasureParams = match std::env::var("SONAR_PARAMS") {
+        Ok(json) => serde_json::from_str(&json).expect("SONAR_PARAMS is MeasureParams JSON"),
+        Err(_) => MeasureParams::default(),
+    };
     let m = measure(&views, &params).expect("the measurement runs");
     let labels: Vec<Vec<Option<usize>>> = m
         .features
         .iter()
         .zip(&truth.views)
         .map(|(f, tv)| {
-            let projections: Vec<(f64, f64)> = tv.points.iter().map(|p| (p.row, p.col)).collect();
+            // A hidden vertex has no image: far away so that no feature takes its label.
+            let projections: Vec<(f64, f64)> = tv
+                .points
+                .iter()
+                .map(|p| if p.visible { (p.row, p.col) } else { (f64::INFINITY, f64::INFINITY) })
+                .collect();
             label_features(&f.features, &projections, LABEL_RADIUS_PX)
         })
         .collect();
     let mut errors = Vec::new();
-    let mut wrong = 0;
+    let (mut wrong, mut spurious) = (0, 0);
     for (c, p) in m.correspondences.iter().zip(&m.points) {
         match correspondence_truth(c, &labels) {
             Some(t) if is_top(t) => {
                 errors.push((t, (p.position_m - Point3::from(truth.points_m[t])).norm()));
             }
             Some(_) => {}
+            None if c.views.iter().all(|&(v, f)| labels[v][f].is_none()) => spurious += 1,
             None => wrong += 1,
         }
     }
-    let missed = (0..truth.points_m.len())
-        .filter(|&t| is_top(t) && !errors.iter().any(|(v, _)| *v == t))
-        .count();
+    // Top vertices that two views or more see (in the fan, nothing in between): the measurable.
+    let seen: Vec<usize> = (0..truth.points_m.len())
+        .filter(|&t| {
+            is_top(t)
+                && truth.views.iter().filter(|v| v.points[t].in_fan && v.points[t].visible).count()
+                    >= 2
+        })
+        .collect();
+    let missed = seen.iter().filter(|&&t| !errors.iter().any(|(v, _)| *v == t)).count();
     if std::env::var_os("SONAR_VERBOSE").is_some_and(|v| v == "2") {
         // Where each vertex landed: the nearest feature's offset from its projection, pixels.
         for (k, (f, tv)) in m.features.iter().zip(&truth.views).enumerate() {
@@ -80,7 +101,7 @@ fn run(scene: &SonarScene) -> Run {
                 .points
                 .iter()
                 .enumerate()
-                .filter(|(_, p)| p.in_fan)
+                .filter(|(_, p)| p.in_fan && p.visible)
                 .filter_map(|(t, p)| {
                     let (d, x) = f
                         .features
@@ -105,13 +126,13 @@ fn run(scene: &SonarScene) -> Run {
     if std::env::var_os("SONAR_VERBOSE").is_some() {
         let e: Vec<String> = errors.iter().map(|(t, e)| format!("v{t} {:.1}", e * 1e3)).collect();
         println!(
-            "  seed {} jitter/noise: errors mm [{}], W {wrong}, M {missed}, {} correspondences",
+            "  seed {} jitter/noise: errors mm [{}], W {wrong}, S {spurious}, M {missed}, {} correspondences",
             scene.noise.seed,
             e.join(", "),
             m.correspondences.len()
         );
     }
-    Run { errors, wrong, missed }
+    Run { errors, wrong, spurious, missed, seen: seen.len() }
 }
 
 fn rms(errors: &[(usize, f64)]) -> f64 {
@@ -120,13 +141,23 @@ fn rms(errors: &[(usize, f64)]) -> f64 {
 
 fn main() {
     let seeds: u64 = std::env::var("SONAR_SEEDS").ok().and_then(|v| v.parse().ok()).unwrap_or(16);
-    println!("| scene | runs | pooled RMSE (worst run) | W | M |");
-    println!("|---|---|---|---|---|");
-    for name in ["sonar-prism-2views", "sonar-prism-3views"] {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("examples")
-            .join(name)
-            .join("scene.json");
+    println!("| scene | runs | pooled RMSE (worst run) | W | S | M of seen |");
+    println!("|---|---|---|---|---|---|");
+    let examples = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples");
+    let paths: Vec<std::path::PathBuf> = match std::env::var("SONAR_SCENES") {
+        Ok(list) => list.split(',').map(std::path::PathBuf::from).collect(),
+        Err(_) => ["sonar-prism-2views", "sonar-prism-3views"]
+            .iter()
+            .map(|name| examples.join(name).join("scene.json"))
+            .collect(),
+    };
+    for path in paths {
+        let name = match path.parent().and_then(|p| p.file_name()) {
+            Some(dir) if path.file_name().is_some_and(|f| f == "scene.json") => {
+                dir.to_string_lossy().into_owned()
+            }
+            _ => path.display().to_string(),
+        };
         let text = std::fs::read_to_string(&path).expect("example scene");
         let mut scene = SonarScene::from_json(&text).expect("scene parses");
         scene.truth.points = TruthPoints::Vertices;
@@ -141,11 +172,13 @@ fn main() {
         let pooled: Vec<(usize, f64)> = runs.iter().flat_map(|r| r.errors.clone()).collect();
         let worst = runs.iter().map(|r| rms(&r.errors)).fold(0.0, f64::max);
         println!(
-            "| {name}, noisy | {seeds} | {:.1} ({:.1}) mm | {} | {} |",
+            "| {name}, noisy | {seeds} | {:.1} ({:.1}) mm | {} | {} | {} of {} |",
             rms(&pooled) * 1e3,
             worst * 1e3,
             runs.iter().map(|r| r.wrong).sum::<usize>(),
+            runs.iter().map(|r| r.spurious).sum::<usize>(),
             runs.iter().map(|r| r.missed).sum::<usize>(),
+            runs.iter().map(|r| r.seen).sum::<usize>(),
         );
 
         let mut clean = scene.clone();
@@ -156,11 +189,13 @@ fn main() {
         let each: Vec<String> =
             r.errors.iter().map(|(t, e)| format!("v{t} {:.1}", e * 1e3)).collect();
         println!(
-            "| {name}, noise-free | 1 | {:.1} mm ({}) | {} | {} |",
+            "| {name}, noise-free | 1 | {:.1} mm ({}) | {} | {} | {} of {} |",
             rms(&r.errors) * 1e3,
             each.join(", "),
             r.wrong,
-            r.missed
+            r.spurious,
+            r.missed,
+            r.seen
         );
     }
 }

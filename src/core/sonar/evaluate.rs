@@ -8,25 +8,30 @@ use nalgebra::Point3;
 use super::associate::Correspondence;
 use super::features::Feature;
 
-/// Each truth point's nearest estimate, each estimate used once, closest pairs first:
-/// per truth point `Some((estimate index, distance in metres))` or `None` when every estimate
-/// went to a nearer truth point.
+/// Each truth point's nearest estimate within `within_m`, each estimate used once, closest pairs
+/// first: per truth point `Some((estimate index, distance in metres))`, or `None` when no free
+/// estimate lies that close (an estimate farther away measures something else).
 ///
 /// ```
 /// use avrecon::core::sonar::evaluate::match_nearest;
 /// use nalgebra::Point3;
 /// let truth = [Point3::new(0.0, 0.0, 0.0), Point3::new(1.0, 0.0, 0.0)];
 /// let found = [Point3::new(1.0, 0.01, 0.0)];
-/// assert_eq!(match_nearest(&truth, &found), vec![None, Some((0, 0.01))]);
+/// assert_eq!(match_nearest(&truth, &found, 0.05), vec![None, Some((0, 0.01))]);
+/// assert_eq!(match_nearest(&truth, &found, 0.005), vec![None, None]);
 /// ```
 pub fn match_nearest(
     truth: &[Point3<f64>],
     estimates: &[Point3<f64>],
+    within_m: f64,
 ) -> Vec<Option<(usize, f64)>> {
     let mut pairs: Vec<(f64, usize, usize)> = Vec::with_capacity(truth.len() * estimates.len());
     for (t, tp) in truth.iter().enumerate() {
         for (e, p) in estimates.iter().enumerate() {
-            pairs.push(((p - tp).norm(), t, e));
+            let d = (p - tp).norm();
+            if d <= within_m {
+                pairs.push((d, t, e));
+            }
         }
     }
     pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -107,9 +112,10 @@ mod tests {
     fn nearest_matching_takes_the_closest_pairs_first() {
         let truth = [Point3::new(0.0, 0.0, 0.0), Point3::new(0.1, 0.0, 0.0)];
         let found = [Point3::new(0.06, 0.0, 0.0), Point3::new(0.09, 0.0, 0.0)];
-        let m = match_nearest(&truth, &found);
+        let m = match_nearest(&truth, &found, 1.0);
         assert_eq!(m[1].map(|x| x.0), Some(1));
         assert_eq!(m[0].map(|x| x.0), Some(0));
-        assert!(match_nearest(&truth, &[]).iter().all(Option::is_none));
+        assert!(match_nearest(&truth, &[], 1.0).iter().all(Option::is_none));
+        assert_eq!(match_nearest(&truth, &found, 0.02)[0], None, "0.06 m is beyond 0.02 m");
     }
 }

@@ -144,13 +144,19 @@ pub struct FeatureParams {
     /// so lines fitted in pixels cross early; in the fan plane it is straight to within its
     /// elevation's `1 / cos φ` stretch.
     pub fan_plane_corners: bool,
-    /// Features within this many rows of the seabed's near edge are dropped (0, the default:
-    /// off; see BENCHMARKS.md for what 2–3 rows do to the prism's accuracy). A
+    /// Features within this many rows of the seabed's near edge are dropped (0: off; see
+    /// BENCHMARKS.md for what 2–3 rows do to the prism's accuracy). A
     /// downward-looking sonar sees the seabed begin at a range that varies slowly across the
     /// beams; where that step crosses an object's image, the outline's contrast changes and
     /// its segments break there, and their ends become corners of nothing. The near edge is
     /// found in the beams beside the object (see [`seabed_front`]).
     pub seabed_band_px: f64,
+    /// The edge points a corner's lines are fitted to are first moved onto the strongest
+    /// intensity step within 1.5 px across their segment, found on the image blurred only this
+    /// much (σ, pixels) and averaged along the segment (see [`relocate_on_profile`]); `None`
+    /// keeps Canny's positions. Canny's wider blur merges steps a pixel or two apart — a face
+    /// seen nearly edge-on beside a bright one — into one edge between them.
+    pub edge_profile_sigma_px: Option<f32>,
 }
 
 impl Default for FeatureParams {
@@ -177,7 +183,8 @@ impl Default for FeatureParams {
             corner_clearance_sigmas: 2.5,
             fan_plane_corners: true,
             max_features: 64,
-            seabed_band_px: 0.0,
+            seabed_band_px: 3.0,
+            edge_profile_sigma_px: Some(0.5),
         }
     }
 }
@@ -285,6 +292,10 @@ pub fn extract_features(
         Some(sigma) => sigma.max(0.0),
         None => (0.5 + speckle_contrast(rows, cols, &clean, &found.roi_mask)).clamp(0.5, 2.0),
     };
+    let profile_image = params
+        .edge_profile_sigma_px
+        .filter(|s| s.is_finite() && *s >= 0.0)
+        .map(|s| gaussian(rows, cols, clean.clone(), s));
     let for_edges = gaussian(rows, cols, clean, edge_sigma);
     let region = edge_region(
         rows,
@@ -305,6 +316,7 @@ pub fn extract_features(
         blur_px: f64::from(blur_px),
         aspect: metric_aspect(geometry, &found.roi_mask, cols),
         geometry: params.fan_plane_corners.then_some(geometry),
+        profile: profile_image.as_deref().map(|data| Profile { rows, cols, data }),
     };
     let front = (params.seabed_band_px > 0.0)
         .then(|| seabed_front(rows, cols, &smoothed, &found.roi_mask))
@@ -744,6 +756,98 @@ struct Lines<'a> {
     /// The image's geometry, to fit corner lines in the fan plane (see [`fan_point`]); `None`
     /// fits them in pixels.
     geometry: Option<&'a SonarGeometry>,
+    /// The lightly blurred image edge points are moved on before a corner's lines are fitted
+    /// (see [`relocate_on_profile`]); `None` fits Canny's positions.
+    profile: Option<Profile<'a>>,
+}
+
+/// A row-major image to sample intensity profiles on.
+#[derive(Clone, Copy)]
+struct Profile<'a> {
+    rows: usize,
+    cols: usize,
+    data: &'a [f32],
+}
+
+/// Half-length of the stretch of a segment, either side of an edge point, its intensity profile is
+/// averaged over, pixels.
+const PROFILE_HALF_LENGTH_PX: i32 = 3;
+/// How far across its segment an edge point may move onto a step, pixels.
+const PROFILE_MAX_SHIFT_PX: f64 = 1.5;
+/// Step of the profile samples across the segment, pixels.
+const PROFILE_STEP_PX: f64 = 0.25;
+
+/// `p` moved across its segment (unit direction `dir`, pixels) onto the strongest intensity step
+/// there. The profile across the segment is sampled every [`PROFILE_STEP_PX`] over
+/// ±([`PROFILE_MAX_SHIFT_PX`] + 1) px and averaged over ±[`PROFILE_HALF_LENGTH_PX`] px along it;
+/// its fall (bright to dark, the side decided by the whole window) splits into lobes — where it
+/// exceeds a third of its peak, widened down both flanks to the minima beside — and the lobe of
+/// most mass whose centroid lies within
+/// [`PROFILE_MAX_SHIFT_PX`] gives the new position: the centroid of the fall is where an
+/// area-sampled step lies, whatever blur spreads it. `p` itself when no lobe qualifies.
+fn relocate_on_profile(profile: &Profile, p: &PixelPoint, dir: (f64, f64)) -> PixelPoint {
+    let normal = (-dir.1, dir.0);
+    let reach = PROFILE_MAX_SHIFT_PX + 1.0;
+    let n = (2.0 * reach / PROFILE_STEP_PX).round() as usize + 1;
+    let t_of = |j: usize| -reach + j as f64 * PROFILE_STEP_PX;
+    let values: Vec<f64> = (0..n)
+        .map(|j| {
+            let t = t_of(j);
+            let sum: f64 = (-PROFILE_HALF_LENGTH_PX..=PROFILE_HALF_LENGTH_PX)
+                .map(|u| {
+                    let u = f64::from(u);
+                    bilinear(
+                        profile.rows,
+                        profile.cols,
+                        profile.data,
+                        p.row + t * normal.0 + u * dir.0,
+                        p.col + t * normal.1 + u * dir.1,
+                    )
+                })
+                .sum();
+            sum / f64::from(2 * PROFILE_HALF_LENGTH_PX + 1)
+        })
+        .collect();
+    // The fall between consecutive samples, at their midpoints, oriented bright to dark.
+    let mut fall: Vec<f64> = values.windows(2).map(|w| w[0] - w[1]).collect();
+    if fall.iter().sum::<f64>() < 0.0 {
+        fall.iter_mut().for_each(|f| *f = -*f);
+    }
+    let peak = fall.iter().copied().fold(0.0f64, f64::max);
+    if peak <= 0.0 {
+        return *p;
+    }
+    let mut best: Option<(f64, f64)> = None; // (mass, centroid)
+    let mut j = 0;
+    while j < fall.len() {
+        if fall[j] <= peak / 3.0 {
+            j += 1;
+            continue;
+        }
+        // The core above a third of the peak, widened down its flanks to the minima either side:
+        // the whole fall of one step, however the samples straddle it.
+        let (mut lo, mut hi) = (j, j);
+        while hi + 1 < fall.len() && fall[hi + 1] > peak / 3.0 {
+            hi += 1;
+        }
+        j = hi + 1;
+        while lo > 0 && fall[lo - 1] > 0.0 && fall[lo - 1] <= fall[lo] {
+            lo -= 1;
+        }
+        while hi + 1 < fall.len() && fall[hi + 1] > 0.0 && fall[hi + 1] <= fall[hi] {
+            hi += 1;
+        }
+        let (mut mass, mut moment) = (0.0, 0.0);
+        for (k, f) in fall.iter().enumerate().take(hi + 1).skip(lo) {
+            mass += f;
+            moment += f * (t_of(k) + 0.5 * PROFILE_STEP_PX);
+        }
+        let centroid = moment / mass;
+        if centroid.abs() <= PROFILE_MAX_SHIFT_PX && best.is_none_or(|(m, _)| mass > m) {
+            best = Some((mass, centroid));
+        }
+    }
+    best.map_or(*p, |(_, t)| PixelPoint::new(p.row + t * normal.0, p.col + t * normal.1))
 }
 
 /// The point of the fan plane (metres, `row` = `r cos θ` along the boresight, `col` = `r sin θ`
@@ -924,6 +1028,20 @@ fn refine_corner(
             (a, if n > 0.0 { (dr / n, dc / n) } else { (0.0, 0.0) })
         })
         .collect();
+    // Each edge point where it is fitted: moved onto its step when a profile image is given.
+    let moved: std::collections::HashMap<usize, Vec<PixelPoint>> = segs
+        .iter()
+        .map(|&s| {
+            let dir = lines.segments[s].direction();
+            let points = lines.support[s]
+                .iter()
+                .map(|p| {
+                    lines.profile.as_ref().map_or(*p, |image| relocate_on_profile(image, p, dir))
+                })
+                .collect();
+            (s, points)
+        })
+        .collect();
     for _ in 0..3 {
         let refitted: Vec<Line> = segs
             .iter()
@@ -948,8 +1066,11 @@ fn refine_corner(
                 };
                 let pts: Vec<PixelPoint> = lines.support[s]
                     .iter()
-                    .filter(|p| p.distance(&corner) > clear && p.distance(&far) > clear.min(3.0))
-                    .map(to_plane)
+                    .zip(&moved[&s])
+                    .filter(|(p, _)| {
+                        p.distance(&corner) > clear && p.distance(&far) > clear.min(3.0)
+                    })
+                    .map(|(_, q)| to_plane(q))
                     .collect();
                 fit_points(&pts.iter().collect::<Vec<_>>()).unwrap_or(*plane_line)
             })
@@ -1328,6 +1449,47 @@ pub(crate) mod tests {
             extract_features(&tiny, &geometry(4, 4), &FeatureParams::default()),
             Err(FeatureError::TooSmall { .. })
         ));
+    }
+
+    /// A 40 × 30 image whose columns hold `value(col)`.
+    fn columns(value: impl Fn(usize) -> f32) -> (usize, usize, Vec<f32>) {
+        let (rows, cols) = (40, 30);
+        (rows, cols, (0..rows * cols).map(|i| value(i % cols)).collect())
+    }
+
+    #[test]
+    fn an_edge_point_moves_onto_the_area_sampled_step_across_its_segment() {
+        // Bright up to col 10.3 (pixel c spans c ± 0.5): pixel 10 is 80 % bright.
+        let (rows, cols, data) = columns(|c| match c {
+            0..=9 => 1.0,
+            10 => 0.8 * 1.0 + 0.2 * 0.1,
+            _ => 0.1,
+        });
+        let profile = Profile { rows, cols, data: &data };
+        for start in [9.6, 10.3, 11.2] {
+            let moved = relocate_on_profile(&profile, &PixelPoint::new(20.0, start), (1.0, 0.0));
+            assert!((moved.col - 10.3).abs() < 0.02, "from {start}: {moved:?}");
+            assert!((moved.row - 20.0).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn of_two_steps_within_reach_the_strongest_is_taken() {
+        // A bright face, a dim one two beams wide (a face seen nearly edge-on), then nothing:
+        // steps at 9.5 (1 → 0.3) and 11.5 (0.3 → 0). Canny's blur puts one edge between them.
+        let (rows, cols, data) = columns(|c| match c {
+            0..=9 => 1.0,
+            10 | 11 => 0.3,
+            _ => 0.0,
+        });
+        let profile = Profile { rows, cols, data: &data };
+        let moved = relocate_on_profile(&profile, &PixelPoint::new(20.0, 10.3), (1.0, 0.0));
+        assert!((moved.col - 9.5).abs() < 0.02, "{moved:?}");
+        // A flat image leaves the point where it was.
+        let (rows, cols, flat) = columns(|_| 0.5);
+        let profile = Profile { rows, cols, data: &flat };
+        let p = PixelPoint::new(20.0, 10.3);
+        assert_eq!(relocate_on_profile(&profile, &p, (1.0, 0.0)), p);
     }
 
     #[test]

@@ -166,6 +166,13 @@ pub struct TruthProjection {
     pub azimuth_deg: f64,
     pub elevation_deg: f64,
     pub in_fan: bool,
+    /// No surface lies between the sensor and the point (true when absent).
+    #[serde(default = "visible_by_default")]
+    pub visible: bool,
+}
+
+fn visible_by_default() -> bool {
+    true
 }
 
 /// Collects field errors so a client sees all of them at once.

@@ -74,9 +74,10 @@
 //! azimuth), `manifest.json` (a sonar job manifest, SPEC §3, whose `truth` is the truth) and
 //! `truth.json`: `{"points_m": [[x, y, z], …], "edges": [[i, j], …], "objects": [{"object",
 //! "type", "points"}], "views": [{"frame", "points": [{"row", "col", "range_m",
-//! "azimuth_deg", "elevation_deg", "in_fan"}]}]}` — the corners a measurement should recover,
-//! the object edges between them, and where each lands in each frame (fractional row and
-//! column per [`SonarGeometry`], without occlusion test).
+//! "azimuth_deg", "elevation_deg", "in_fan", "visible"}]}]}` — the corners a measurement should
+//! recover, the object edges between them, and where each lands in each frame (fractional row
+//! and column per [`SonarGeometry`]; `visible` when no surface lies between the sonar and the
+//! point, so that a feature can be its image).
 
 mod raycast;
 mod scene;
@@ -185,7 +186,8 @@ pub fn render(scene: &SonarScene) -> Result<SonarCapture, SynthError> {
         views.push(json!({ "frame": k, "pose": equivalent }));
     }
 
-    let truth = truth_json(scene, &shapes, &geometry, &world_from_sonar);
+    let unturned = tracer_for(&shapes, 0.0, centre);
+    let truth = truth_json(scene, &shapes, &geometry, &world_from_sonar, &unturned);
     let s = &scene.sensor;
     let mut manifest = json!({
         "kind": "sonar",
@@ -415,12 +417,27 @@ fn finish_frame(
     PolarImage { rows: geometry.rows, cols: geometry.beams(), data }
 }
 
+/// A surface nearer than this to a truth point along the ray from the sonar does not hide it
+/// (the point's own faces meet the ray there), metres.
+const LINE_OF_SIGHT_TOLERANCE_M: f64 = 1e-3;
+
+/// Whether the ray from `origin` to `point` reaches it before any surface of `tracer`.
+fn in_line_of_sight(tracer: &Tracer, origin: &Vector3<f64>, point: &Vector3<f64>) -> bool {
+    let to = point - origin;
+    let distance = to.norm();
+    distance > 0.0
+        && tracer
+            .first_hit(origin, &(to / distance), distance)
+            .is_none_or(|hit| hit.t >= distance - LINE_OF_SIGHT_TOLERANCE_M)
+}
+
 /// Truth points, edges and their projection into every frame (module doc).
 fn truth_json(
     scene: &SonarScene,
     shapes: &[Shape],
     geometry: &SonarGeometry,
     world_from_sonar: &[Pose],
+    unturned: &Tracer,
 ) -> Value {
     let selected: Vec<usize> =
         scene.truth.objects.clone().unwrap_or_else(|| (0..shapes.len()).collect());
@@ -455,6 +472,7 @@ fn truth_json(
                         "azimuth_deg": sph.azimuth_rad.to_degrees(),
                         "elevation_deg": sph.elevation_rad.to_degrees(),
                         "in_fan": geometry.contains(&p_in_sonar),
+                        "visible": in_line_of_sight(unturned, &pose.position_m(), &p.coords),
                     })
                 })
                 .collect();

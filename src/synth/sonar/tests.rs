@@ -251,6 +251,37 @@ fn the_paper_prism_is_bright_where_its_corners_project_and_shadows_the_seabed() 
 }
 
 #[test]
+fn a_corner_behind_the_prism_is_not_visible_in_the_truth() {
+    // Three views of the prism, each with a face square to the sonar: the bottom corner behind
+    // that face is hidden (a different one in each view); the top corners are all in sight over
+    // the top face, and so are the two bottom corners of the front face.
+    let mut sc = SonarScene::from_json(PRISM_3VIEWS).expect("example parses");
+    sc.truth.points = TruthPoints::Vertices;
+    let capture = render(&sc).expect("renders");
+    let mut hidden_per_view = Vec::new();
+    for view in capture.truth["views"].as_array().expect("views") {
+        let hidden: Vec<usize> = view["points"]
+            .as_array()
+            .expect("points")
+            .iter()
+            .enumerate()
+            .filter(|(_, p)| p["visible"] == false)
+            .map(|(i, _)| i)
+            .collect();
+        hidden_per_view.push(hidden);
+    }
+    let z = |i: usize| capture.truth["points_m"][i][2].as_f64().expect("z");
+    for hidden in &hidden_per_view {
+        assert_eq!(hidden.len(), 1, "{hidden_per_view:?}");
+        assert_eq!(z(hidden[0]), 0.0, "a bottom corner: {hidden_per_view:?}");
+    }
+    let mut all: Vec<usize> = hidden_per_view.concat();
+    all.sort_unstable();
+    all.dedup();
+    assert_eq!(all.len(), 3, "{hidden_per_view:?}");
+}
+
+#[test]
 fn the_other_examples_render_with_their_truth_in_view() {
     for (text, views, points) in [(PRISM_3VIEWS, 3, 3), (SHAPES, 2, 5)] {
         let sc = SonarScene::from_json(text).expect("example parses");
