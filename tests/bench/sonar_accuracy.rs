@@ -82,7 +82,21 @@ fn run(scene: &SonarScene) -> Run {
             }
             Some(_) => {}
             None if c.views.iter().all(|&(v, f)| labels[v][f].is_none()) => spurious += 1,
-            None => wrong += 1,
+            None => {
+                wrong += 1;
+                if std::env::var_os("SONAR_VERBOSE").is_some_and(|v| v == "2") {
+                    let members: Vec<String> = c
+                        .views
+                        .iter()
+                        .map(|&(v, f)| {
+                            let x = &m.features[v].features[f];
+                            let label = labels[v][f].map_or("-".to_string(), |t| format!("v{t}"));
+                            format!("view {v} ({:.1},{:.1}) {label}", x.row, x.col)
+                        })
+                        .collect();
+                    println!("    wrong: {}", members.join(" + "));
+                }
+            }
         }
     }
     // Top vertices that two views or more see (in the fan, nothing in between): the measurable.

@@ -144,12 +144,13 @@ pub struct FeatureParams {
     /// so lines fitted in pixels cross early; in the fan plane it is straight to within its
     /// elevation's `1 / cos φ` stretch.
     pub fan_plane_corners: bool,
-    /// Features within this many rows of the seabed's near edge are dropped (0: off; see
-    /// BENCHMARKS.md for what 2–3 rows do to the prism's accuracy). A
-    /// downward-looking sonar sees the seabed begin at a range that varies slowly across the
-    /// beams; where that step crosses an object's image, the outline's contrast changes and
-    /// its segments break there, and their ends become corners of nothing. The near edge is
-    /// found in the beams beside the object (see [`seabed_front`]).
+    /// Features within this many rows of the seabed's near edge are dropped unless two segments
+    /// cross there at a corner (0: off; see BENCHMARKS.md for what 2–3 rows do to the prism's
+    /// accuracy). A downward-looking sonar sees the seabed begin at a range that varies slowly
+    /// across the beams; where that step crosses an object's image, the outline's contrast
+    /// changes and its segments break there, and their ends become corners of nothing; a true
+    /// corner of the object may lie on the front too. The near edge is found in the beams
+    /// beside the object (see [`seabed_front`]).
     pub seabed_band_px: f64,
     /// The edge points a corner's lines are fitted to are first moved onto the strongest
     /// intensity step within 1.5 px across their segment, found on the image blurred only this
@@ -936,7 +937,6 @@ fn merge_endpoints(
             && p.col >= margin
             && p.row <= (rows - 1) as f64 - margin
             && p.col <= (cols - 1) as f64 - margin
-            && !on_seabed_front(p)
     };
     let mut kept: Vec<(PixelPoint, f64, usize)> = Vec::new();
     for (k, (members, support)) in clusters.iter().enumerate() {
@@ -952,7 +952,9 @@ fn merge_endpoints(
         let at = refine_corner(lines, &segs, min_sin, params.corner_clearance_sigmas)
             .filter(|x| x.distance(&mean) <= 2.0 * reach);
         let p = at.unwrap_or(mean);
-        if inside(&p) {
+        // On the seabed's front only a corner is kept: a lone end there is where the front broke
+        // the outline's segment, a corner of the object may sit on the front too.
+        if inside(&p) && !(at.is_none() && on_seabed_front(&p)) {
             kept.push((p, *support, k));
         }
     }
