@@ -12,8 +12,9 @@
 //!    feature of every other view that sees the point within σ; tracks whose every member fits
 //!    within σ are accepted greedily, longest and best-fitting first, a track that lost members to
 //!    an accepted one being re-fitted and re-queued;
-//! 2. the features left are paired view by view with an optimal assignment (Hungarian method)
-//!    that maximises the number of pairs, then minimises their summed score.
+//! 2. the features left are paired: from two views with an optimal assignment (Hungarian
+//!    method) that maximises the number of pairs, then minimises their summed score; from three
+//!    or more, best-scoring candidate first across all view pairs at once.
 //!
 //! The 3D measurement of a correspondence lives in [`super::triangulate`].
 
@@ -161,20 +162,24 @@ pub fn associate(
             out.push(Correspondence { views: track });
         }
     }
-    for cands in &candidates {
-        let cands = match params.ambiguity_margin {
+    let live: Vec<Candidate> = candidates
+        .iter()
+        .flat_map(|cands| match params.ambiguity_margin {
             Some(margin) => unambiguous(cands, &used, margin),
             None => cands.clone(),
-        };
-        for (a, b) in assign_pairs(&cands, &used) {
-            if views.len() >= 3 && params.pairs_must_be_unseen_elsewhere && ctx.seen_elsewhere(a, b)
-            {
-                continue;
-            }
-            used[a.0][a.1] = true;
-            used[b.0][b.1] = true;
-            out.push(Correspondence { views: vec![a, b] });
-        }
+        })
+        .filter(|c| {
+            !(views.len() >= 3
+                && params.pairs_must_be_unseen_elsewhere
+                && ctx.seen_elsewhere(c.a, c.b))
+        })
+        .collect();
+    let found =
+        if views.len() >= 3 { best_pairs_first(&live, &used) } else { assign_pairs(&live, &used) };
+    for (a, b) in found {
+        used[a.0][a.1] = true;
+        used[b.0][b.1] = true;
+        out.push(Correspondence { views: vec![a, b] });
     }
     out.sort_by(|x, y| x.views.cmp(&y.views));
     Ok(out)
@@ -547,6 +552,30 @@ fn unambiguous(candidates: &[Candidate], used: &[Vec<bool>], margin: f64) -> Vec
         })
         .map(|c| **c)
         .collect()
+}
+
+/// Pairs among the unused features of three or more views, the best-scoring candidate
+/// (`arc_distance / σ`) first, across all view pairs at once: a feature's true partner may be in
+/// any other view, and an assignment made view pair by view pair gave the feature to the first
+/// pair processed (a top corner of one view to the bottom corner in the same beam of the next).
+fn best_pairs_first(
+    candidates: &[Candidate],
+    used: &[Vec<bool>],
+) -> Vec<((usize, usize), (usize, usize))> {
+    let score = |c: &Candidate| (c.arc_distance_m / c.sigma_m.max(1e-12)).min(1.0);
+    let mut order: Vec<&Candidate> = candidates.iter().collect();
+    order.sort_by(|x, y| score(x).total_cmp(&score(y)));
+    let mut taken: HashSet<(usize, usize)> = HashSet::new();
+    let mut out = Vec::new();
+    for c in order {
+        let free = |f: (usize, usize)| !used[f.0][f.1] && !taken.contains(&f);
+        if free(c.a) && free(c.b) {
+            taken.insert(c.a);
+            taken.insert(c.b);
+            out.push((c.a, c.b));
+        }
+    }
+    out
 }
 
 /// Optimal pairs among the unused features of one view pair: as many pairs as possible, then the
