@@ -783,9 +783,9 @@ const PROFILE_STEP_PX: f64 = 0.25;
 /// ±([`PROFILE_MAX_SHIFT_PX`] + 1) px and averaged over ±[`PROFILE_HALF_LENGTH_PX`] px along it;
 /// its fall (bright to dark, the side decided by the whole window) splits into lobes — where it
 /// exceeds a third of its peak, widened down both flanks to the minima beside — and the lobe of
-/// most mass whose centroid lies within
-/// [`PROFILE_MAX_SHIFT_PX`] gives the new position: the centroid of the fall is where an
-/// area-sampled step lies, whatever blur spreads it. `p` itself when no lobe qualifies.
+/// most mass whose centroid lies within [`PROFILE_MAX_SHIFT_PX`] gives the new position: the
+/// centroid of the fall is where an area-sampled step lies, whatever blur spreads it. `p`
+/// itself when no lobe qualifies.
 fn relocate_on_profile(profile: &Profile, p: &PixelPoint, dir: (f64, f64)) -> PixelPoint {
     let normal = (-dir.1, dir.0);
     let reach = PROFILE_MAX_SHIFT_PX + 1.0;
