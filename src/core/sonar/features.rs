@@ -309,15 +309,31 @@ pub fn extract_features(
     found.edge_mask = edges.points.iter().map(Option::is_some).collect();
     let (segments, support): (Vec<Segment>, Vec<Vec<PixelPoint>>) =
         probabilistic_hough_with_support(&edges, &params.hough).into_iter().unzip();
+    // Each edge point where corner lines are fitted to it: moved onto its step when a profile
+    // image is given (once per segment, though a segment may end in two corners).
+    let fitted: Vec<Vec<PixelPoint>> = match profile_image.as_deref() {
+        Some(data) => {
+            let profile = Profile { rows, cols, data };
+            segments
+                .iter()
+                .zip(&support)
+                .map(|(seg, points)| {
+                    let dir = seg.direction();
+                    points.iter().map(|p| relocate_on_profile(&profile, p, dir)).collect()
+                })
+                .collect()
+        }
+        None => support.clone(),
+    };
     found.segments = segments;
     let blur_px = edge_sigma.hypot(CANNY_SIGMA);
     let lines = Lines {
         segments: &found.segments,
         support: &support,
+        fitted: &fitted,
         blur_px: f64::from(blur_px),
         aspect: metric_aspect(geometry, &found.roi_mask, cols),
         geometry: params.fan_plane_corners.then_some(geometry),
-        profile: profile_image.as_deref().map(|data| Profile { rows, cols, data }),
     };
     let front = (params.seabed_band_px > 0.0)
         .then(|| seabed_front(rows, cols, &smoothed, &found.roi_mask))
@@ -750,6 +766,9 @@ fn bilinear(rows: usize, cols: usize, data: &[f32], r: f64, c: f64) -> f64 {
 struct Lines<'a> {
     segments: &'a [Segment],
     support: &'a [Vec<PixelPoint>],
+    /// `support`, point for point, where a corner's lines are fitted to it (see
+    /// [`relocate_on_profile`]; the same points when no profile image is used).
+    fitted: &'a [Vec<PixelPoint>],
     blur_px: f64,
     /// Metres across a beam per metre along a range bin (see [`metric_aspect`]): corner angles
     /// are measured after stretching columns by it.
@@ -757,9 +776,6 @@ struct Lines<'a> {
     /// The image's geometry, to fit corner lines in the fan plane (see [`fan_point`]); `None`
     /// fits them in pixels.
     geometry: Option<&'a SonarGeometry>,
-    /// The lightly blurred image edge points are moved on before a corner's lines are fitted
-    /// (see [`relocate_on_profile`]); `None` fits Canny's positions.
-    profile: Option<Profile<'a>>,
 }
 
 /// A row-major image to sample intensity profiles on.
@@ -1030,20 +1046,6 @@ fn refine_corner(
             (a, if n > 0.0 { (dr / n, dc / n) } else { (0.0, 0.0) })
         })
         .collect();
-    // Each edge point where it is fitted: moved onto its step when a profile image is given.
-    let moved: std::collections::HashMap<usize, Vec<PixelPoint>> = segs
-        .iter()
-        .map(|&s| {
-            let dir = lines.segments[s].direction();
-            let points = lines.support[s]
-                .iter()
-                .map(|p| {
-                    lines.profile.as_ref().map_or(*p, |image| relocate_on_profile(image, p, dir))
-                })
-                .collect();
-            (s, points)
-        })
-        .collect();
     for _ in 0..3 {
         let refitted: Vec<Line> = segs
             .iter()
@@ -1068,7 +1070,7 @@ fn refine_corner(
                 };
                 let pts: Vec<PixelPoint> = lines.support[s]
                     .iter()
-                    .zip(&moved[&s])
+                    .zip(&lines.fitted[s])
                     .filter(|(p, _)| {
                         p.distance(&corner) > clear && p.distance(&far) > clear.min(3.0)
                     })
