@@ -48,6 +48,12 @@ async fn run(app: &TestApp, files: &[(String, Vec<u8>)]) -> (Value, Value, Vec<u
     (job, result, glb)
 }
 
+/// A JSON `[x, y, z]` of numbers.
+fn vec3(v: &Value) -> [f64; 3] {
+    let at = |i: usize| v[i].as_f64().unwrap_or_else(|| panic!("not [x, y, z]: {v}"));
+    [at(0), at(1), at(2)]
+}
+
 /// Every measured point lies near a corner of the prism: within 15 mm of a top corner (the
 /// truth), or within 25 mm of the bottom corner under it (the prism stands on the seabed, z = 0,
 /// whose own returns blur the outline there: these come out 2–17 mm off). A spurious point (two
@@ -57,26 +63,13 @@ fn assert_only_prism_corners(result: &Value) {
         .as_array()
         .expect("evaluation points")
         .iter()
-        .map(|p| {
-            let t: Vec<f64> = p["truth_m"]
-                .as_array()
-                .expect("truth_m")
-                .iter()
-                .filter_map(Value::as_f64)
-                .collect();
-            [t[0], t[1], t[2]]
-        })
+        .map(|p| vec3(&p["truth_m"]))
         .collect();
-    let distance = |x: &[f64], c: &[f64; 3]| {
+    let distance = |x: &[f64; 3], c: &[f64; 3]| {
         ((x[0] - c[0]).powi(2) + (x[1] - c[1]).powi(2) + (x[2] - c[2]).powi(2)).sqrt()
     };
     for p in result["points"].as_array().expect("points") {
-        let x: Vec<f64> = p["position_m"]
-            .as_array()
-            .expect("position")
-            .iter()
-            .filter_map(Value::as_f64)
-            .collect();
+        let x = vec3(&p["position_m"]);
         let near_top = tops.iter().any(|c| distance(&x, c) <= 0.015);
         let near_bottom = tops.iter().any(|c| distance(&x, &[c[0], c[1], 0.0]) <= 0.025);
         assert!(near_top || near_bottom, "a point far from every prism corner: {p}");
