@@ -54,7 +54,11 @@ pub enum Sigma {
     /// A fixed distance, metres.
     Metres { value: f64 },
     /// `cells` resolution cells `sqrt(Δr² + (r Δθ)²)` of the feature (the larger of the two
-    /// features' cells for a pair).
+    /// features' cells for a pair). The default, 2 cells: on the simulated prism with noise
+    /// on, the arcs of a top corner's true pair pass within 0.5 cells of each other (a bottom
+    /// corner's, blurred by the seabed, within 1.3; a crude speckled triangle's within 1.5),
+    /// while two of the four wrong pairs 3 cells let through passed at 2.5 and 3 (the other two
+    /// came of broken outline segments). Poses known to worse than a few millimetres need more.
     ResolutionCells { cells: f64 },
     /// The paper's rule (§V): the largest distance between two features of a view when both are
     /// given the same elevation, i.e. the object's extent (at least one resolution cell).
@@ -84,7 +88,7 @@ pub struct AssociationParams {
 impl Default for AssociationParams {
     fn default() -> Self {
         Self {
-            sigma: Sigma::ResolutionCells { cells: 3.0 },
+            sigma: Sigma::ResolutionCells { cells: 2.0 },
             arc_samples: 64,
             triangulation: TriangulationParams::default(),
             ambiguity_margin: None,

@@ -8,11 +8,12 @@
 //! inside it (faces adding up in the same range bins) are edges and the seabed's or background's
 //! are not, each moved to its sub-pixel position along the gradient; edges near the border of
 //! the fan (first/last beams and rows) dropped; segments by our probabilistic Hough transform
-//! ([`super::hough`]); segment endpoints merged into features, a corner where two segments meet
-//! (or where one ends on another) placed at the intersection of their lines refitted away from
-//! the blurred corner — fitted and crossed in the fan plane (metres), where the image of a
-//! straight 3D edge is straight, not in range × azimuth pixels, where it bows toward the sonar —
-//! corner angles measured in metres rather than pixels; features near the fan border dropped.
+//! ([`super::hough`]), those along the seabed's near edge dropped; segment endpoints merged
+//! into features, a corner where two segments meet (or where one ends on another) placed at the
+//! intersection of their lines refitted away from the blurred corner — fitted and crossed in the
+//! fan plane (metres), where the image of a straight 3D edge is straight, not in range × azimuth
+//! pixels, where it bows toward the sonar — corner angles measured in metres rather than pixels;
+//! features near the fan border dropped.
 //!
 //! Pixel coordinates are `(row, col)` with integers at pixel centres, as [`SonarGeometry`]
 //! expects. Association and 3D measurement live in [`super::associate`] and
@@ -144,8 +145,9 @@ pub struct FeatureParams {
     /// so lines fitted in pixels cross early; in the fan plane it is straight to within its
     /// elevation's `1 / cos φ` stretch.
     pub fan_plane_corners: bool,
-    /// Features within this many rows of the seabed's near edge are dropped unless two segments
-    /// cross there at a corner (0: off; see BENCHMARKS.md for what 2–3 rows do to the prism's
+    /// Segments lying within this many rows of the seabed's near edge (both ends and middle)
+    /// are the seabed's, and dropped; features within it are dropped unless two segments cross
+    /// there at a corner (0: off; see BENCHMARKS.md for what 2–3 rows do to the prism's
     /// accuracy). A downward-looking sonar sees the seabed begin at a range that varies slowly
     /// across the beams; where that step crosses an object's image, the outline's contrast
     /// changes and its segments break there, and their ends become corners of nothing; a true
@@ -307,8 +309,18 @@ pub fn extract_features(
     );
     let edges = subpixel_edges(rows, cols, &for_edges, &found.roi_mask, &region, params);
     found.edge_mask = edges.points.iter().map(Option::is_some).collect();
+    let front = (params.seabed_band_px > 0.0)
+        .then(|| seabed_front(rows, cols, &smoothed, &found.roi_mask))
+        .flatten();
+    // A segment along the seabed's front is the seabed's edge, not the object's: where it meets
+    // the outline is where the object hides the seabed, a corner of nothing.
     let (segments, support): (Vec<Segment>, Vec<Vec<PixelPoint>>) =
-        probabilistic_hough_with_support(&edges, &params.hough).into_iter().unzip();
+        probabilistic_hough_with_support(&edges, &params.hough)
+            .into_iter()
+            .filter(|(seg, _)| {
+                front.as_deref().is_none_or(|front| !along_front(seg, front, params.seabed_band_px))
+            })
+            .unzip();
     // Each edge point where corner lines are fitted to it: moved onto its step when a profile
     // image is given (once per segment, though a segment may end in two corners).
     let fitted: Vec<Vec<PixelPoint>> = match profile_image.as_deref() {
@@ -335,9 +347,6 @@ pub fn extract_features(
         aspect: metric_aspect(geometry, &found.roi_mask, cols),
         geometry: params.fan_plane_corners.then_some(geometry),
     };
-    let front = (params.seabed_band_px > 0.0)
-        .then(|| seabed_front(rows, cols, &smoothed, &found.roi_mask))
-        .flatten();
     let (points, edges) = merge_endpoints(rows, cols, &lines, front.as_deref(), params);
     found.features =
         points.into_iter().map(|p| Feature::from_pixel(geometry, p.row, p.col)).collect();
@@ -404,6 +413,19 @@ pub fn seabed_front(
         q = fit_quadratic(&kept)?;
     }
     Some((0..cols).map(|c| at(&q, c as f64)).collect())
+}
+
+/// Whether both ends and the middle of `segment` lie within `band_px` rows of the seabed's
+/// near edge `front` (rows per beam).
+fn along_front(segment: &Segment, front: &[f64], band_px: f64) -> bool {
+    let mid = PixelPoint::new(
+        0.5 * (segment.start.row + segment.end.row),
+        0.5 * (segment.start.col + segment.end.col),
+    );
+    [segment.start, mid, segment.end].iter().all(|p| {
+        let c = (p.col.round().max(0.0) as usize).min(front.len().saturating_sub(1));
+        front.get(c).is_some_and(|r| (p.row - r).abs() <= band_px)
+    })
 }
 
 /// Least-squares `r = a + b c + d c²` through `(c, r)` pairs; `None` for fewer than 3 or a
@@ -1205,6 +1227,24 @@ pub(crate) mod tests {
 
     fn geometry(rows: usize, cols: usize) -> SonarGeometry {
         SonarGeometry::uniform(0.5, 3.0, rows, cols, 30f64.to_radians(), 14f64.to_radians())
+    }
+
+    #[test]
+    fn only_a_segment_lying_along_the_seabed_front_is_the_fronts() {
+        // A front rising from row 100 by a row every 4 beams; a band of 3 rows.
+        let front: Vec<f64> = (0..128).map(|c| 100.0 + c as f64 / 4.0).collect();
+        let seg = |(r0, c0): (f64, f64), (r1, c1): (f64, f64)| Segment {
+            start: PixelPoint::new(r0, c0),
+            end: PixelPoint::new(r1, c1),
+            pixels: 10,
+        };
+        assert!(along_front(&seg((101.0, 0.0), (114.5, 60.0)), &front, 3.0));
+        // An outline edge ending on the front, one crossing it, one beside it.
+        assert!(!along_front(&seg((60.0, 40.0), (110.0, 40.0)), &front, 3.0));
+        assert!(!along_front(&seg((90.0, 30.0), (130.0, 50.0)), &front, 3.0));
+        assert!(!along_front(&seg((105.0, 0.0), (119.0, 60.0)), &front, 3.0));
+        // Ends past the last beam are judged by it, not refused.
+        assert!(along_front(&seg((131.0, 120.0), (133.0, 140.0)), &front, 3.0));
     }
 
     #[test]

@@ -90,7 +90,9 @@ pub struct HoughParams {
     pub vote_threshold: u32,
     /// Shortest segment kept, pixels.
     pub min_length_px: f64,
-    /// Longest run of missing pixels bridged while walking a line, pixels.
+    /// Longest run of missing pixels bridged while walking a line, pixels. Speckle breaks a
+    /// straight outline for a few pixels now and then; at 2 px the two pieces ended 4 px apart,
+    /// each end a feature of no vertex that the association could pair with a true corner.
     pub max_gap_px: usize,
     /// Half-width of the corridor around the line in which edge pixels count as on it, pixels.
     pub corridor_px: f64,
@@ -108,7 +110,7 @@ impl Default for HoughParams {
             rho_step_px: 1.0,
             vote_threshold: 10,
             min_length_px: 6.0,
-            max_gap_px: 2,
+            max_gap_px: 4,
             corridor_px: 1.0,
             end_trim_px: 3.0,
             seed: 0x50_4e_41_52,
