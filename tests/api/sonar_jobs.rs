@@ -3,7 +3,11 @@
 
 use serde_json::Value;
 
-use avrecon::synth::sonar::{SonarScene, files, render};
+use avrecon::core::sonar::associate::Correspondence;
+use avrecon::core::sonar::evaluate::{Verdict, judge, label_views};
+use avrecon::core::sonar::features::Feature;
+use avrecon::jobs::manifest::Truth;
+use avrecon::synth::sonar::{SonarScene, TruthPoints, files, render};
 
 use super::support::{TestApp, assert_schema, form, glb_node_names, validate_glb};
 
@@ -136,6 +140,74 @@ async fn the_papers_prism_from_three_views_is_within_tolerance() {
     }
     assert!(evaluation["rmse_m"].as_f64().is_some_and(|r| r <= 0.005), "{evaluation}");
     assert_only_prism_corners(&result);
+    app.stop().await;
+}
+
+/// How many of a job's correspondences are wrong or spurious, judged as the accuracy bench
+/// judges them: each feature labelled with the vertex (of `truth`, all six of the prism) whose
+/// projection in its view is nearest, 6 px at most, among those the view sees.
+fn not_right(result: &Value, truth: &Truth) -> Vec<String> {
+    let mut features: Vec<Vec<Feature>> = vec![Vec::new(); truth.views.len()];
+    for f in result["features"].as_array().expect("features") {
+        let view = f["view"].as_u64().expect("view") as usize;
+        assert_eq!(f["id"].as_u64(), Some(features[view].len() as u64), "ids in order: {f}");
+        let at = |k: &str| f[k].as_f64().expect("number");
+        features[view].push(Feature {
+            row: at("row"),
+            col: at("col"),
+            range_m: at("range_m"),
+            azimuth_rad: at("azimuth_deg").to_radians(),
+        });
+    }
+    let projections: Vec<Vec<Option<(f64, f64)>>> = truth
+        .views
+        .iter()
+        .map(|v| v.points.iter().map(|p| p.visible.then_some((p.row, p.col))).collect())
+        .collect();
+    let slices: Vec<&[Feature]> = features.iter().map(Vec::as_slice).collect();
+    let labels = label_views(&slices, &projections, 6.0);
+    result["correspondences"]
+        .as_array()
+        .expect("correspondences")
+        .iter()
+        .filter_map(|c| {
+            let c: Correspondence = serde_json::from_value(c.clone()).expect("a correspondence");
+            match judge(&c, &labels) {
+                Verdict::Right(_) => None,
+                verdict => Some(format!("{verdict:?}: {:?}", c.views)),
+            }
+        })
+        .collect()
+}
+
+#[tokio::test]
+async fn no_correspondence_on_the_prism_is_wrong_over_twelve_noise_seeds() {
+    // Issue 3 point 7: no wrong correspondence on the prism, with speckle and noise on. Both
+    // examples, noise seeds 1000–1011 (the bench, `cargo bench --bench sonar_accuracy`, runs 96),
+    // every vertex in the truth so that a bottom corner's pair is judged too.
+    let app = TestApp::spawn(0).await;
+    let mut bad = Vec::new();
+    for name in ["sonar-prism-2views", "sonar-prism-3views"] {
+        for seed in 1000..1012 {
+            let mut scene = example_scene(name);
+            scene.noise.seed = seed;
+            scene.truth.points = TruthPoints::Vertices;
+            let capture = files(&render(&scene).expect("renders")).expect("files");
+            let truth: Truth = capture
+                .iter()
+                .find(|(n, _)| n == "truth.json")
+                .map(|(_, b)| serde_json::from_slice(b).expect("truth parses"))
+                .expect("truth.json");
+            let (_, result, _) = run(&app, &capture).await;
+            let found = not_right(&result, &truth);
+            assert!(
+                result["correspondences"].as_array().is_some_and(|c| c.len() >= 3),
+                "{name} seed {seed}: {result}"
+            );
+            bad.extend(found.into_iter().map(|f| format!("{name} seed {seed}: {f}")));
+        }
+    }
+    assert!(bad.is_empty(), "{bad:#?}");
     app.stop().await;
 }
 

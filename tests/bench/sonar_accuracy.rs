@@ -17,7 +17,8 @@
 //! feature of any vertex: seabed junctions and the like), M of seen = top vertices without a right
 //! correspondence of those that two views or more see (totals over the runs).
 
-use avrecon::core::sonar::evaluate::{correspondence_truth, label_features};
+use avrecon::core::sonar::evaluate::{Verdict, judge, label_views};
+use avrecon::core::sonar::features::Feature;
 use avrecon::core::sonar::measure::{MeasureParams, SonarView, measure};
 use avrecon::jobs::manifest::Truth;
 use avrecon::synth::sonar::{SonarScene, TruthPoints, render};
@@ -59,30 +60,23 @@ fn run(scene: &SonarScene) -> Run {
         Err(_) => MeasureParams::default(),
     };
     let m = measure(&views, &params).expect("the measurement runs");
-    let labels: Vec<Vec<Option<usize>>> = m
-        .features
+    let projections: Vec<Vec<Option<(f64, f64)>>> = truth
+        .views
         .iter()
-        .zip(&truth.views)
-        .map(|(f, tv)| {
-            // A hidden vertex has no image: far away so that no feature takes its label.
-            let projections: Vec<(f64, f64)> = tv
-                .points
-                .iter()
-                .map(|p| if p.visible { (p.row, p.col) } else { (f64::INFINITY, f64::INFINITY) })
-                .collect();
-            label_features(&f.features, &projections, LABEL_RADIUS_PX)
-        })
+        .map(|tv| tv.points.iter().map(|p| p.visible.then_some((p.row, p.col))).collect())
         .collect();
+    let slices: Vec<&[Feature]> = m.features.iter().map(|f| f.features.as_slice()).collect();
+    let labels = label_views(&slices, &projections, LABEL_RADIUS_PX);
     let mut errors = Vec::new();
     let (mut wrong, mut spurious) = (0, 0);
     for (c, p) in m.correspondences.iter().zip(&m.points) {
-        match correspondence_truth(c, &labels) {
-            Some(t) if is_top(t) => {
+        match judge(c, &labels) {
+            Verdict::Right(t) if is_top(t) => {
                 errors.push((t, (p.position_m - Point3::from(truth.points_m[t])).norm()));
             }
-            Some(_) => {}
-            None if c.views.iter().all(|&(v, f)| labels[v][f].is_none()) => spurious += 1,
-            None => {
+            Verdict::Right(_) => {}
+            Verdict::Spurious => spurious += 1,
+            Verdict::Wrong => {
                 wrong += 1;
                 if std::env::var_os("SONAR_VERBOSE").is_some_and(|v| v == "2") {
                     let members: Vec<String> = c
@@ -94,7 +88,12 @@ fn run(scene: &SonarScene) -> Run {
                             format!("view {v} ({:.1},{:.1}) {label}", x.row, x.col)
                         })
                         .collect();
-                    println!("    wrong: {}", members.join(" + "));
+                    println!(
+                        "    wrong: {}; arcs {:.2} mm apart, residual {:.2} mm",
+                        members.join(" + "),
+                        p.arc_distance_m * 1e3,
+                        p.residual_m * 1e3
+                    );
                 }
             }
         }

@@ -66,6 +66,51 @@ pub fn label_features(
         .collect()
 }
 
+/// [`label_features`] for every view: `projections[view]` holds each truth point's `(row, col)`
+/// there, `None` where the view has no image of it (hidden behind a face, outside the fan).
+pub fn label_views(
+    features: &[&[Feature]],
+    projections: &[Vec<Option<(f64, f64)>>],
+    radius_px: f64,
+) -> Vec<Vec<Option<usize>>> {
+    features
+        .iter()
+        .zip(projections)
+        .map(|(f, p)| {
+            // No image: so far away that no feature takes its label.
+            let at: Vec<(f64, f64)> =
+                p.iter().map(|x| x.unwrap_or((f64::INFINITY, f64::INFINITY))).collect();
+            label_features(f, &at, radius_px)
+        })
+        .collect()
+}
+
+/// What a correspondence is, judged by its features' labels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verdict {
+    /// Every feature is the image of this truth point.
+    Right(usize),
+    /// Features of two truth points, or of one and of none.
+    Wrong,
+    /// No feature is the image of any truth point (a junction of the seabed and the like).
+    Spurious,
+}
+
+/// [`correspondence_truth`], with a wrong correspondence told from a spurious one.
+pub fn judge(c: &Correspondence, labels: &[Vec<Option<usize>>]) -> Verdict {
+    match correspondence_truth(c, labels) {
+        Some(t) => Verdict::Right(t),
+        None if c
+            .views
+            .iter()
+            .all(|&(v, f)| labels.get(v).and_then(|l| l.get(f)).copied().flatten().is_none()) =>
+        {
+            Verdict::Spurious
+        }
+        None => Verdict::Wrong,
+    }
+}
+
 /// The truth point a correspondence measures: `Some(t)` when every one of its features is
 /// labelled `t` (`labels[view][feature]`, from [`label_features`]), `None` when any feature has
 /// no label, another label, or names a feature that does not exist (a wrong correspondence).
@@ -106,6 +151,20 @@ mod tests {
         assert_eq!(correspondence_truth(&c(&[(0, 0), (1, 1)]), &labels), None);
         assert_eq!(correspondence_truth(&c(&[(0, 0), (2, 0)]), &labels), Some(0));
         assert_eq!(correspondence_truth(&c(&[(0, 0), (2, 5)]), &labels), None);
+    }
+
+    #[test]
+    fn a_hidden_point_labels_nothing_and_junk_pairs_are_spurious_not_wrong() {
+        let features = [vec![at(10.0, 10.0), at(40.0, 40.0)], vec![at(20.0, 20.0)]];
+        let slices: Vec<&[Feature]> = features.iter().map(Vec::as_slice).collect();
+        let projections = vec![vec![Some((10.5, 10.0)), None], vec![Some((20.0, 21.0)), None]];
+        let labels = label_views(&slices, &projections, 6.0);
+        assert_eq!(labels, vec![vec![Some(0), None], vec![Some(0)]]);
+        let c = |views: &[(usize, usize)]| Correspondence { views: views.to_vec() };
+        assert_eq!(judge(&c(&[(0, 0), (1, 0)]), &labels), Verdict::Right(0));
+        assert_eq!(judge(&c(&[(0, 1), (1, 0)]), &labels), Verdict::Wrong);
+        let junk = vec![vec![None, None], vec![None]];
+        assert_eq!(judge(&c(&[(0, 1), (1, 0)]), &junk), Verdict::Spurious);
     }
 
     #[test]
