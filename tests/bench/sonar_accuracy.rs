@@ -3,7 +3,8 @@
 //! every run, `SONAR_VERBOSE=2` also each vertex's nearest feature and its offset in pixels;
 //! `SONAR_SCENES` lists other scene files (comma-separated) to measure instead of the two
 //! example scenes; `SONAR_PARAMS` replaces the default `MeasureParams` with JSON, e.g.
-//! `'{"features":{"seabed_band_px":3}}'`).
+//! `'{"features":{"seabed_band_px":3}}'`; `SONAR_POSE_ERROR_DEG` measures with poses turned by
+//! that much in yaw and pitch, the sign alternating from view to view).
 //!
 //! The example scenes `examples/sonar-prism-2views` and `examples/sonar-prism-3views`, each
 //! rendered by the simulator with `noise.seed` 1000, 1001, … and once noise-free (speckle and
@@ -17,6 +18,8 @@
 //! feature of any vertex: seabed junctions and the like), M of seen = top vertices without a right
 //! correspondence of those that two views or more see (totals over the runs).
 
+use avrecon::core::geometry::Pose;
+use avrecon::core::geometry::pose::rotation_from_ypr_deg;
 use avrecon::core::sonar::evaluate::{Verdict, judge, label_views};
 use avrecon::core::sonar::features::Feature;
 use avrecon::core::sonar::measure::{MeasureParams, SonarView, measure};
@@ -45,14 +48,23 @@ fn run(scene: &SonarScene) -> Run {
     let truth: Truth = serde_json::from_value(capture.truth.clone()).expect("truth parses");
     let top_z = truth.points_m.iter().map(|p| p[2]).fold(f64::NEG_INFINITY, f64::max);
     let is_top = |t: usize| truth.points_m[t][2] > top_z - 1e-6;
+    // The poses the measurement is given: the rendered ones, each turned by ±e° in yaw and ∓e°
+    // in pitch (the sign alternating from view to view) at SONAR_POSE_ERROR_DEG=e.
+    let pose_error_deg: f64 = std::env::var("SONAR_POSE_ERROR_DEG")
+        .map_or(0.0, |e| e.parse().expect("SONAR_POSE_ERROR_DEG is degrees"));
     let views: Vec<SonarView> = capture
         .frames
         .iter()
         .zip(&capture.world_from_sonar)
-        .map(|(image, pose)| SonarView {
-            image: image.clone(),
-            geometry: capture.geometry.clone(),
-            pose: *pose,
+        .enumerate()
+        .map(|(k, (image, pose))| {
+            let e = if k % 2 == 0 { pose_error_deg } else { -pose_error_deg };
+            let turned = pose.rotation() * rotation_from_ypr_deg([e, -e, 0.0]);
+            SonarView {
+                image: image.clone(),
+                geometry: capture.geometry.clone(),
+                pose: Pose::new(pose.position_m(), turned),
+            }
         })
         .collect();
     let params: MeasureParams = match std::env::var("SONAR_PARAMS") {
