@@ -747,7 +747,11 @@ components:
               aris_frame_index: { type: integer, minimum: 0, description: 'For an .aris part: which ping.' }
               pose: { $ref: '#/components/schemas/Pose' }
         truth: { oneOf: [ { type: 'null' }, { $ref: '#/components/schemas/Truth' } ] }
-        options: { type: object, additionalProperties: false, description: No options are accepted yet. }
+        options:
+          type: object
+          additionalProperties: false
+          properties:
+            sigma_m: { type: number, exclusiveMinimum: 0, maximum: 1, description: 'Association threshold σ, metres: how far apart the elevation arcs of one point seen from two views may pass (paper §IV.B). Default: 2 resolution cells sqrt(Δr² + (r·Δθ)²) of the feature (about 12 mm at 1.35 m for an ARIS Explorer 3000), right for poses known to a few millimetres; poses known less well need more, at the risk of pairing features of different points.' }
     RoomResult:
       type: object
       description: |

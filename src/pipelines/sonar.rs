@@ -12,7 +12,7 @@ use serde_json::{Value, json};
 use crate::core::export::glb::{NodeId, Rgba, SceneBuilder, Shape};
 use crate::core::formats::{ARIS_MEDIA_TYPE, image_header};
 use crate::core::sonar::aris::ArisRecording;
-use crate::core::sonar::associate::{Correspondence, associate};
+use crate::core::sonar::associate::{Correspondence, Sigma, associate};
 use crate::core::sonar::evaluate::match_nearest;
 use crate::core::sonar::features::{Features, draw_features, extract_features};
 use crate::core::sonar::measure::{MeasureParams, SonarView, drop_dark_pairs, observations};
@@ -36,7 +36,10 @@ impl Pipeline for SonarPipeline {
 
     fn run(&self, inputs: &JobInputs, ctx: &JobContext<'_>) -> Result<(), PipelineError> {
         let m: SonarManifest = parse_typed(&inputs.manifest).map_err(PipelineError::Failed)?;
-        let params = MeasureParams::default();
+        let mut params = MeasureParams::default();
+        if let Some(value) = m.options.sigma_m {
+            params.association.sigma = Sigma::Metres { value };
+        }
         ctx.plan(&[
             ("decode", 1.0),
             ("features", 4.0),

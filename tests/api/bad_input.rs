@@ -307,6 +307,11 @@ async fn malformed_requests_are_refused_and_other_jobs_survive() {
     let mut m = sonar_manifest(2);
     m["views"][0]["aris_frame_index"] = json!(0);
     expect(&app, &m, &two, 422, "/views/0/aris_frame_index").await;
+    for sigma in [json!(0.0), json!(-0.01), json!(5.0), json!("wide")] {
+        let mut m = sonar_manifest(2);
+        m["options"] = json!({ "sigma_m": sigma });
+        expect(&app, &m, &two, 422, "/options/sigma_m").await;
+    }
     let ok = app.post_job(form(&sonar_manifest(2).to_string(), &two)).await;
     assert_eq!(ok.status(), 202);
 

@@ -212,6 +212,34 @@ async fn no_correspondence_on_the_prism_is_wrong_over_twelve_noise_seeds() {
 }
 
 #[tokio::test]
+async fn the_association_threshold_is_the_jobs_option_sigma_m() {
+    // The 3-view example with σ given: 12 mm (about the default's 2 cells) measures the three
+    // top corners as the default does; 0.1 mm, far below the arcs' noise, pairs almost nothing.
+    let app = TestApp::spawn(0).await;
+    let capture = example("sonar-prism-3views");
+    let with_sigma = |sigma: f64| -> Vec<(String, Vec<u8>)> {
+        capture
+            .iter()
+            .map(|(name, bytes)| {
+                if name != "manifest.json" {
+                    return (name.clone(), bytes.clone());
+                }
+                let mut m: Value = serde_json::from_slice(bytes).expect("manifest");
+                m["options"] = serde_json::json!({ "sigma_m": sigma });
+                (name.clone(), m.to_string().into_bytes())
+            })
+            .collect()
+    };
+    let (_, wide, _) = run(&app, &with_sigma(0.012)).await;
+    assert_eq!(wide["evaluation"]["missed"], 0, "{}", wide["evaluation"]);
+    let (_, narrow, _) = run(&app, &with_sigma(0.0001)).await;
+    let count = |r: &Value| r["correspondences"].as_array().map_or(0, Vec::len);
+    assert!(count(&narrow) < count(&wide), "{} vs {}", count(&narrow), count(&wide));
+    assert_ne!(narrow["evaluation"]["missed"], 0, "{}", narrow["evaluation"]);
+    app.stop().await;
+}
+
+#[tokio::test]
 async fn noise_free_views_of_the_prism_measure_it_below_a_millimetre() {
     // The noise-free target, < 1 mm, from both examples with speckle and background off
     // (the simulator's ray jitter stays: seed 1).

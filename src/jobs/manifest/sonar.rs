@@ -54,10 +54,20 @@ pub struct ViewSpec {
     pub pose: PoseSpec,
 }
 
-/// Tunables of a sonar job; none are accepted yet, so any field is refused by name.
+/// Tunables of a sonar job; an unknown field is refused by name.
 #[derive(Debug, Clone, Default, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct SonarOptions {}
+pub struct SonarOptions {
+    /// The association threshold σ in metres: how far apart the elevation arcs of one point
+    /// seen from two views may pass. Default: 2 resolution cells of the feature (about 12 mm at
+    /// 1.35 m for an ARIS Explorer 3000), right for poses known to a few millimetres; poses
+    /// known less well need more, at the risk of pairing features of different points.
+    #[serde(default)]
+    pub sigma_m: Option<f64>,
+}
+
+/// The largest [`SonarOptions::sigma_m`] accepted, metres.
+pub const MAX_SIGMA_M: f64 = 1.0;
 
 /// What validation learnt about each uploaded frame part.
 enum FrameFile {
@@ -85,6 +95,15 @@ pub fn validate(upload: &Upload<'_>) -> Result<SonarManifest, Problem> {
         errors.add(
             "/views",
             format!("at least 2 views are needed for 3D; got {}", manifest.views.len()),
+        );
+    }
+    if let Some(sigma) = manifest.options.sigma_m {
+        check_number(
+            &mut errors,
+            "/options/sigma_m",
+            sigma,
+            |v| v > 0.0 && v <= MAX_SIGMA_M,
+            "metres, > 0 and ≤ 1",
         );
     }
     let images = files.iter().any(|f| matches!(f, Some(FrameFile::Image { .. })));
