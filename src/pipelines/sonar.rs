@@ -12,11 +12,13 @@ use serde_json::{Value, json};
 use crate::core::export::glb::{NodeId, Rgba, SceneBuilder, Shape};
 use crate::core::formats::{ARIS_MEDIA_TYPE, image_header};
 use crate::core::sonar::aris::ArisRecording;
-use crate::core::sonar::associate::{Correspondence, Sigma, associate};
+use crate::core::sonar::associate::{Correspondence, Sigma};
 use crate::core::sonar::evaluate::match_nearest;
-use crate::core::sonar::features::{Features, draw_features, extract_features};
-use crate::core::sonar::measure::{MeasureParams, SonarView, drop_dark_pairs, observations};
-use crate::core::sonar::triangulate::{TriangulatedPoint, triangulate};
+use crate::core::sonar::features::{Features, draw_features};
+use crate::core::sonar::measure::{
+    MeasureError, MeasureObserver, MeasureParams, Measurement, SonarView, measure_observed,
+};
+use crate::core::sonar::triangulate::TriangulatedPoint;
 use crate::core::sonar::{PolarImage, SonarGeometry, Spherical};
 use crate::jobs::manifest::sonar::{self as manifest, SonarManifest};
 use crate::jobs::manifest::{Truth, parse_typed};
@@ -51,38 +53,8 @@ impl Pipeline for SonarPipeline {
         ctx.stage("decode")?;
         let views = decode_views(&m, inputs)?;
 
-        ctx.stage("features")?;
-        let mut features: Vec<Features> = Vec::with_capacity(views.len());
-        for (k, v) in views.iter().enumerate() {
-            let found = extract_features(&v.image, &v.geometry, &params.features)
-                .map_err(|e| PipelineError::failed("features", format!("view {k}: {e}")))?;
-            let overlay = draw_features(&v.image, &found, overlay_scale(&v.image));
-            ctx.artifact(
-                &format!("features_view{k}.png"),
-                "image/png",
-                png(&overlay, "features")?,
-            )?;
-            features.push(found);
-            ctx.progress((k + 1) as f64 / views.len() as f64)?;
-        }
-
-        ctx.stage("associate")?;
-        let observations = observations(&views, &features);
-        let mut correspondences = associate(&observations, &params.association)
-            .map_err(|e| PipelineError::failed("associate", e.to_string()))?;
-        drop_dark_pairs(&views, &features, &observations, &mut correspondences, &params);
-
-        ctx.stage("triangulate")?;
-        let mut points = Vec::with_capacity(correspondences.len());
-        for (i, c) in correspondences.iter().enumerate() {
-            let p = triangulate(&observations, c, &params.triangulation).map_err(|e| {
-                PipelineError::failed("triangulate", format!("correspondence {i}: {e}"))
-            })?;
-            points.push(p);
-            if i % 16 == 0 {
-                ctx.progress(i as f64 / correspondences.len().max(1) as f64)?;
-            }
-        }
+        let Measurement { features, correspondences, points, .. } =
+            measure_observed(&views, &params, &mut JobObserver { ctx })?;
 
         ctx.stage("export")?;
         let evaluation =
@@ -91,6 +63,47 @@ impl Pipeline for SonarPipeline {
             .map_err(|e| PipelineError::failed("export", e))?;
         ctx.write_model(model)?;
         ctx.write_result(result_json(&features, &correspondences, &points, evaluation))
+    }
+}
+
+/// Reports the measurement's stages to the job, and writes each view's features overlay as
+/// soon as it is found.
+struct JobObserver<'a, 'b> {
+    ctx: &'a JobContext<'b>,
+}
+
+impl MeasureObserver for JobObserver<'_, '_> {
+    type Error = PipelineError;
+
+    fn stage(&mut self, name: &'static str) -> Result<(), PipelineError> {
+        self.ctx.stage(name)
+    }
+
+    fn features(
+        &mut self,
+        index: usize,
+        of: usize,
+        view: &SonarView,
+        found: &Features,
+    ) -> Result<(), PipelineError> {
+        let overlay = draw_features(&view.image, found, overlay_scale(&view.image));
+        self.ctx.artifact(
+            &format!("features_view{index}.png"),
+            "image/png",
+            png(&overlay, "features")?,
+        )?;
+        self.ctx.progress((index + 1) as f64 / of.max(1) as f64)
+    }
+}
+
+impl From<MeasureError> for PipelineError {
+    fn from(e: MeasureError) -> Self {
+        let stage = match e {
+            MeasureError::Features { .. } => "features",
+            MeasureError::Association(_) => "associate",
+            MeasureError::Triangulation { .. } => "triangulate",
+        };
+        PipelineError::failed(stage, e.to_string())
     }
 }
 

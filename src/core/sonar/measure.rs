@@ -1,8 +1,8 @@
 //! The whole sonar measurement on decoded frames: features of every view, association across
 //! views (two-view pairs that a third view's dark frame contradicts dropped), one triangulated
-//! 3D point per correspondence. Pure; the job pipeline calls it (or the
-//! three stages separately, to report progress between them) and turns the result into JSON, the
-//! `.glb` and the `features_view{k}.png` artifacts.
+//! 3D point per correspondence. Pure; the job pipeline calls it with an observer (its stages,
+//! progress and the `features_view{k}.png` artifacts) and turns the result into JSON and the
+//! `.glb`; the accuracy bench calls it as it is.
 
 use std::time::Instant;
 
@@ -87,6 +87,33 @@ pub fn observations(views: &[SonarView], features: &[Features]) -> Vec<ViewObser
         .collect()
 }
 
+/// What [`measure_observed`] tells its caller as it goes (the job pipeline: stage, progress,
+/// the `features_view{k}.png` artifacts); an `Err` from either hook stops the measurement.
+pub trait MeasureObserver {
+    type Error: From<MeasureError>;
+    /// A stage begins: `features`, `associate`, then `triangulate`.
+    fn stage(&mut self, _name: &'static str) -> Result<(), Self::Error> {
+        Ok(())
+    }
+    /// The features of view `index` (of `of`) are found; called in view order.
+    fn features(
+        &mut self,
+        _index: usize,
+        _of: usize,
+        _view: &SonarView,
+        _found: &Features,
+    ) -> Result<(), Self::Error> {
+        Ok(())
+    }
+}
+
+/// Observes nothing.
+struct Unobserved;
+
+impl MeasureObserver for Unobserved {
+    type Error = MeasureError;
+}
+
 /// Features, correspondences and 3D points from two or more views.
 ///
 /// # Errors
@@ -94,7 +121,20 @@ pub fn observations(views: &[SonarView], features: &[Features]) -> Vec<ViewObser
 /// [`MeasureError::Association`] for fewer than two views or an unusable view,
 /// [`MeasureError::Triangulation`] for non-finite measurements.
 pub fn measure(views: &[SonarView], params: &MeasureParams) -> Result<Measurement, MeasureError> {
+    measure_observed(views, params, &mut Unobserved)
+}
+
+/// [`measure`], telling `observer` of each stage and each view's features.
+///
+/// # Errors
+/// As [`measure`], converted, or the observer's own.
+pub fn measure_observed<O: MeasureObserver>(
+    views: &[SonarView],
+    params: &MeasureParams,
+    observer: &mut O,
+) -> Result<Measurement, O::Error> {
     let mut timings_ms = Vec::new();
+    observer.stage("features")?;
     let clock = Instant::now();
     let features: Vec<Features> = views
         .par_iter()
@@ -105,13 +145,19 @@ pub fn measure(views: &[SonarView], params: &MeasureParams) -> Result<Measuremen
         })
         .collect::<Result<_, _>>()?;
     timings_ms.push(("features", clock.elapsed().as_secs_f64() * 1e3));
+    for (k, (v, f)) in views.iter().zip(&features).enumerate() {
+        observer.features(k, views.len(), v, f)?;
+    }
 
+    observer.stage("associate")?;
     let clock = Instant::now();
     let observations = observations(views, &features);
-    let mut correspondences = associate(&observations, &params.association)?;
+    let mut correspondences =
+        associate(&observations, &params.association).map_err(MeasureError::from)?;
     drop_dark_pairs(views, &features, &observations, &mut correspondences, params);
     timings_ms.push(("associate", clock.elapsed().as_secs_f64() * 1e3));
 
+    observer.stage("triangulate")?;
     let clock = Instant::now();
     let points = correspondences
         .iter()
