@@ -35,8 +35,10 @@ pub struct MeasureParams {
     /// With three or more views, a two-view correspondence is dropped when its point projects
     /// into another view's fan where that frame is dark: the mean of the 5 × 3 pixels (range ×
     /// beams) around it below this fraction of the view's ROI threshold. That view would have
-    /// seen a surface there; a point hidden behind the object's own faces projects into its
-    /// image and is kept, and so is one on a face lit at grazing incidence. `None`: kept always.
+    /// seen a surface there. A point hidden behind the object's own faces projects into its
+    /// image, or behind it into its acoustic shadow — dark, but a nearer return in the same
+    /// beams (ROI pixels at a smaller range) explains it — and is kept, and so is one on a face
+    /// lit at grazing incidence. `None`: kept always.
     pub dark_pair_fraction: Option<f32>,
 }
 
@@ -196,7 +198,8 @@ pub fn drop_dark_pairs(
 }
 
 /// Whether `p_in_world` lies inside `view`'s fan where its frame is darker than `fraction` of
-/// the ROI threshold (mean over 5 range bins × 3 beams around it).
+/// the ROI threshold (mean over 5 range bins × 3 beams around it) and not in the shadow of a
+/// nearer return (no ROI pixel in those beams more than 2 range bins nearer).
 fn is_dark_at(
     view: &SonarView,
     found: &Features,
@@ -220,7 +223,14 @@ fn is_dark_at(
             n += 1.0;
         }
     }
-    n > 0.0 && sum / n < fraction * found.roi_threshold
+    if n == 0.0 || sum / n >= fraction * found.roi_threshold {
+        return false;
+    }
+    let shadowed = (col - 1..=col + 1).filter(|&c| c >= 0 && (c as usize) < image.cols).any(|c| {
+        (0..(row - 2).clamp(0, image.rows as isize))
+            .any(|r| found.roi_mask.get(r as usize * image.cols + c as usize) == Some(&true))
+    });
+    !shadowed
 }
 
 #[cfg(test)]
@@ -317,7 +327,7 @@ mod tests {
     }
 
     #[test]
-    fn a_point_is_dark_only_inside_the_fan_and_off_the_lit_image() {
+    fn a_point_is_dark_only_inside_the_fan_off_the_lit_image_and_out_of_its_shadow() {
         let (views, truth) = scene(3, None);
         let v = &views[2];
         let found =
@@ -330,6 +340,17 @@ mod tests {
         assert!(is_dark_at(v, &found, &v.pose.to_world(&beside), 0.3));
         let behind = v.pose.to_world(&Point3::new(0.0, -1.0, 0.0));
         assert!(!is_dark_at(v, &found, &behind, 0.3));
+        // In the vertex's beam but 0.3 m farther: dark, but in the triangle's shadow, so no
+        // evidence against a point there.
+        let s = Spherical::from_point(&v.pose.to_sensor(&truth[0]));
+        let shadowed = Spherical { range_m: s.range_m + 0.3, ..s }.to_point();
+        assert!(
+            v.image.get(
+                v.geometry.row_of_range(s.range_m + 0.3).round() as usize,
+                v.geometry.col_of_azimuth(s.azimuth_rad).round() as usize
+            ) < 0.3 * found.roi_threshold
+        );
+        assert!(!is_dark_at(v, &found, &v.pose.to_world(&shadowed), 0.3));
     }
 
     #[test]
