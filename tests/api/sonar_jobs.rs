@@ -6,7 +6,7 @@ use serde_json::Value;
 use avrecon::core::sonar::associate::Correspondence;
 use avrecon::core::sonar::evaluate::{Verdict, judge, label_views};
 use avrecon::core::sonar::features::Feature;
-use avrecon::jobs::manifest::Truth;
+use avrecon::jobs::manifest::{Truth, TruthView};
 use avrecon::synth::sonar::{SonarScene, TruthPoints, files, render};
 
 use super::support::{TestApp, assert_schema, form, glb_node_names, validate_glb};
@@ -159,11 +159,8 @@ fn not_right(result: &Value, truth: &Truth) -> Vec<String> {
             azimuth_rad: at("azimuth_deg").to_radians(),
         });
     }
-    let projections: Vec<Vec<Option<(f64, f64)>>> = truth
-        .views
-        .iter()
-        .map(|v| v.points.iter().map(|p| p.visible.then_some((p.row, p.col))).collect())
-        .collect();
+    let projections: Vec<Vec<Option<(f64, f64)>>> =
+        truth.views.iter().map(TruthView::image_points).collect();
     let slices: Vec<&[Feature]> = features.iter().map(Vec::as_slice).collect();
     let labels = label_views(&slices, &projections, 6.0);
     result["correspondences"]

@@ -23,7 +23,7 @@ use avrecon::core::geometry::pose::rotation_from_ypr_deg;
 use avrecon::core::sonar::evaluate::{Verdict, judge, label_views};
 use avrecon::core::sonar::features::Feature;
 use avrecon::core::sonar::measure::{MeasureParams, SonarView, measure};
-use avrecon::jobs::manifest::Truth;
+use avrecon::jobs::manifest::{Truth, TruthView};
 use avrecon::synth::sonar::{SonarScene, TruthPoints, render};
 use nalgebra::Point3;
 
@@ -72,11 +72,8 @@ fn run(scene: &SonarScene) -> Run {
         Err(_) => MeasureParams::default(),
     };
     let m = measure(&views, &params).expect("the measurement runs");
-    let projections: Vec<Vec<Option<(f64, f64)>>> = truth
-        .views
-        .iter()
-        .map(|tv| tv.points.iter().map(|p| p.visible.then_some((p.row, p.col))).collect())
-        .collect();
+    let projections: Vec<Vec<Option<(f64, f64)>>> =
+        truth.views.iter().map(TruthView::image_points).collect();
     let slices: Vec<&[Feature]> = m.features.iter().map(|f| f.features.as_slice()).collect();
     let labels = label_views(&slices, &projections, LABEL_RADIUS_PX);
     let mut errors = Vec::new();

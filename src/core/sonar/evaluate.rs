@@ -100,11 +100,7 @@ pub enum Verdict {
 pub fn judge(c: &Correspondence, labels: &[Vec<Option<usize>>]) -> Verdict {
     match correspondence_truth(c, labels) {
         Some(t) => Verdict::Right(t),
-        None if c
-            .views
-            .iter()
-            .all(|&(v, f)| labels.get(v).and_then(|l| l.get(f)).copied().flatten().is_none()) =>
-        {
+        None if c.views.iter().all(|&member| label_of(labels, member).is_none()) => {
             Verdict::Spurious
         }
         None => Verdict::Wrong,
@@ -117,13 +113,18 @@ pub fn judge(c: &Correspondence, labels: &[Vec<Option<usize>>]) -> Verdict {
 pub fn correspondence_truth(c: &Correspondence, labels: &[Vec<Option<usize>>]) -> Option<usize> {
     let mut found = None;
     for &(view, feature) in &c.views {
-        let label = labels.get(view).and_then(|l| l.get(feature)).copied().flatten()?;
+        let label = label_of(labels, (view, feature))?;
         if found.is_some_and(|t| t != label) {
             return None;
         }
         found = Some(label);
     }
     found
+}
+
+/// The label of feature `(view, feature)`; `None` also for a feature that does not exist.
+fn label_of(labels: &[Vec<Option<usize>>], (view, feature): (usize, usize)) -> Option<usize> {
+    labels.get(view).and_then(|l| l.get(feature)).copied().flatten()
 }
 
 #[cfg(test)]

@@ -156,6 +156,14 @@ pub struct TruthView {
     pub points: Vec<TruthProjection>,
 }
 
+impl TruthView {
+    /// Each point's `(row, col)` in this view, `None` where the view has no image of it (a
+    /// surface in between): what `core::sonar::evaluate::label_views` takes per view.
+    pub fn image_points(&self) -> Vec<Option<(f64, f64)>> {
+        self.points.iter().map(|p| p.visible.then_some((p.row, p.col))).collect()
+    }
+}
+
 /// A truth point as one view sees it.
 #[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
