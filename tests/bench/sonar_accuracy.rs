@@ -84,9 +84,14 @@ fn run(scene: &SonarScene) -> Run {
                 errors.push((t, (p.position_m - Point3::from(truth.points_m[t])).norm()));
             }
             Verdict::Right(_) => {}
-            Verdict::Spurious => spurious += 1,
-            Verdict::Wrong => {
-                wrong += 1;
+            verdict @ (Verdict::Spurious | Verdict::Wrong) => {
+                let kind = if verdict == Verdict::Wrong {
+                    wrong += 1;
+                    "wrong"
+                } else {
+                    spurious += 1;
+                    "spurious"
+                };
                 if std::env::var_os("SONAR_VERBOSE").is_some_and(|v| v == "2") {
                     let members: Vec<String> = c
                         .views
@@ -98,7 +103,7 @@ fn run(scene: &SonarScene) -> Run {
                         })
                         .collect();
                     println!(
-                        "    wrong: {}; arcs {:.2} mm apart, residual {:.2} mm",
+                        "    {kind}: {}; arcs {:.2} mm apart, residual {:.2} mm",
                         members.join(" + "),
                         p.arc_distance_m * 1e3,
                         p.residual_m * 1e3

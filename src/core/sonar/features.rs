@@ -102,11 +102,10 @@ pub struct FeatureParams {
     /// Dilation of the edge region (see `edge_region_fraction`) within which Canny edges are
     /// kept, so the true intensity edge at its border stays inside, pixels (at most 32).
     pub roi_margin_px: usize,
-    /// Subtract, row by row (one range), the median across beams of the smoothed image before
-    /// anything else: the seabed and the background are returns spread over the whole fan at a
-    /// range, an object covers a few beams, so the seabed arc leaves no edge and a face standing
-    /// on the seabed keeps only its own contrast.
-    pub subtract_range_background: bool,
+    /// When a band of the ROI spans half the beams or more (the seabed, lit as brightly as the
+    /// object by a sonar looking steeply down), subtract the seabed's return (see
+    /// [`seabed_background`]) and take the ROI again; needs `seabed_band_px` > 0 and a front.
+    pub subtract_lit_seabed: bool,
     /// Edges are searched on the unmasked image, and kept where their bright side lies in the
     /// edge region: the pixels at least this fraction of the ROI threshold connected to the ROI
     /// (1 = the ROI itself). Steps inside the region (two faces adding up in the same range bins)
@@ -173,7 +172,7 @@ impl Default for FeatureParams {
             roi_min_area_px: 16,
             roi_min_relative_area: 0.05,
             roi_margin_px: 3,
-            subtract_range_background: false,
+            subtract_lit_seabed: true,
             edge_region_fraction: 0.6,
             canny_low: 0.15,
             canny_high: 0.35,
@@ -268,15 +267,32 @@ pub fn extract_features(
     let mut clean: Vec<f32> =
         image.data.iter().map(|&v| if v.is_finite() { v.clamp(0.0, 1.0) } else { 0.0 }).collect();
     let mut smoothed = gaussian(rows, cols, clean.clone(), params.roi_smoothing_sigma_px);
-    if params.subtract_range_background {
-        let background = range_background(rows, cols, &smoothed);
-        for (i, (v, s)) in clean.iter_mut().zip(smoothed.iter_mut()).enumerate() {
-            *v = (*v - background[i / cols]).max(0.0);
-            *s = (*s - background[i / cols]).max(0.0);
+    let (mut roi_mask, mut roi_threshold) = region_of_interest(rows, cols, &smoothed, params);
+    let mut front = None;
+    if params.seabed_band_px > 0.0 {
+        let (objects, bands) = without_seabed_bands(rows, cols, &roi_mask);
+        // A band is the seabed's only when the seabed's front is seen beside it too: a large
+        // object in open water spans many beams as well, but no front continues past its sides.
+        // A band across the whole fan leaves nothing beside it to look at.
+        let beside = |f: &SeabedFront| {
+            let outside = |c: &usize| {
+                bands.iter().all(|&(lo, hi)| c + BESIDE_BAND_GAP < lo || *c > hi + BESIDE_BAND_GAP)
+            };
+            let free = (0..cols).filter(outside).count();
+            f.beams.iter().filter(|c| outside(c)).count() >= MIN_BEAMS_BESIDE_BAND.min(free)
+        };
+        let found = seabed_front(rows, cols, &smoothed, &objects).filter(beside);
+        if let Some(f) = found.as_ref().filter(|_| params.subtract_lit_seabed && !bands.is_empty())
+        {
+            let background = seabed_background(rows, cols, &smoothed, &f.rows);
+            for ((v, s), b) in clean.iter_mut().zip(smoothed.iter_mut()).zip(&background) {
+                *v = (*v - b).max(0.0);
+                *s = (*s - b).max(0.0);
+            }
+            (roi_mask, roi_threshold) = region_of_interest(rows, cols, &smoothed, params);
         }
+        front = found.map(|f| f.rows);
     }
-
-    let (roi_mask, roi_threshold) = region_of_interest(rows, cols, &smoothed, params);
     let mut found = Features {
         rows,
         cols,
@@ -309,9 +325,6 @@ pub fn extract_features(
     );
     let edges = subpixel_edges(rows, cols, &for_edges, &found.roi_mask, &region, params);
     found.edge_mask = edges.points.iter().map(Option::is_some).collect();
-    let front = (params.seabed_band_px > 0.0)
-        .then(|| seabed_front(rows, cols, &smoothed, &found.roi_mask))
-        .flatten();
     // A segment along the seabed's front is the seabed's edge, not the object's: where it meets
     // the outline is where the object hides the seabed, a corner of nothing.
     let (segments, support): (Vec<Segment>, Vec<Vec<PixelPoint>>) =
@@ -354,7 +367,23 @@ pub fn extract_features(
     Ok(found)
 }
 
-/// Rows of the seabed's near edge per beam, when the image shows one: in every beam whose
+/// Beams beside every band of the ROI (see [`without_seabed_bands`]), more than
+/// [`BESIDE_BAND_GAP`] beams from it, whose own rise must lie on the seabed's front for the band
+/// to count as the seabed (all of them when there are fewer).
+const MIN_BEAMS_BESIDE_BAND: usize = 3;
+/// Beams next to a band that the blur of its own near edge reaches (see [`MIN_BEAMS_BESIDE_BAND`]).
+const BESIDE_BAND_GAP: usize = 4;
+
+/// Where the seabed begins (see [`seabed_front`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SeabedFront {
+    /// Row of the near edge in every beam, interpolated where it is hidden.
+    pub rows: Vec<f64>,
+    /// The beams that show the rise themselves, within 2 rows of the fit.
+    pub beams: Vec<usize>,
+}
+
+/// The seabed's near edge, when the image shows one: in every beam whose
 /// pixels lie outside the (dilated) `object` region over a window, the row of the largest
 /// rise of the mean intensity over 6 rows; beams where that rise is weak (below half the mean
 /// after it, or 3 standard deviations of the pixels before it) give none. A quadratic in the
@@ -366,7 +395,7 @@ pub fn seabed_front(
     cols: usize,
     smoothed: &[f32],
     object: &[bool],
-) -> Option<Vec<f64>> {
+) -> Option<SeabedFront> {
     const W: usize = 6;
     let blocked = dilate(rows, cols, object, 3);
     let mut found: Vec<(f64, f64)> = Vec::new();
@@ -412,7 +441,12 @@ pub fn seabed_front(
         }
         q = fit_quadratic(&kept)?;
     }
-    Some((0..cols).map(|c| at(&q, c as f64)).collect())
+    let beams = found
+        .iter()
+        .filter(|&&(c, r)| (r - at(&q, c)).abs() <= 2.0)
+        .map(|&(c, _)| c as usize)
+        .collect();
+    Some(SeabedFront { rows: (0..cols).map(|c| at(&q, c as f64)).collect(), beams })
 }
 
 /// Whether both ends and the middle of `segment` lie within `band_px` rows of the seabed's
@@ -456,9 +490,50 @@ fn gaussian(rows: usize, cols: usize, data: Vec<f32>, sigma: f32) -> Vec<f32> {
     }
 }
 
-/// Per row (range), the median over beams of `smoothed`: the seabed and background level there.
-fn range_background(rows: usize, cols: usize, smoothed: &[f32]) -> Vec<f32> {
-    (0..rows).map(|r| quantile(&smoothed[r * cols..(r + 1) * cols], 0.5)).collect()
+/// The ROI without its components that span half the beams or more, and the beam span of each
+/// of those: such a band may be the seabed's near range, lit as brightly as an object when the
+/// sonar looks steeply down, where an object covers a few beams.
+fn without_seabed_bands(
+    rows: usize,
+    cols: usize,
+    roi: &[bool],
+) -> (Vec<bool>, Vec<(usize, usize)>) {
+    let mut objects = roi.to_vec();
+    let mut bands = Vec::new();
+    for c in components(rows, cols, roi) {
+        let (lo, hi) =
+            c.iter().fold((cols, 0), |(lo, hi), &i| (lo.min(i % cols), hi.max(i % cols)));
+        if 2 * (hi + 1 - lo) >= cols {
+            bands.push((lo, hi));
+            for i in c {
+                objects[i] = false;
+            }
+        }
+    }
+    (objects, bands)
+}
+
+/// The seabed's return under every pixel: in each beam it depends on how far past the beam's
+/// front (`front`, rows per beam) the range lies, so at each such offset it is the median over
+/// the beams (an object's few beams do not move it).
+fn seabed_background(rows: usize, cols: usize, smoothed: &[f32], front: &[f64]) -> Vec<f32> {
+    let start: Vec<isize> = front.iter().map(|r| r.round() as isize).collect();
+    let offsets = |r: usize, c: usize| r as isize - start[c];
+    let (lo, hi) = (0..cols).fold((isize::MAX, isize::MIN), |(lo, hi), c| {
+        (lo.min(offsets(0, c)), hi.max(offsets(rows - 1, c)))
+    });
+    let profile: Vec<f32> = (lo..=hi)
+        .map(|k| {
+            let at: Vec<f32> = (0..cols)
+                .filter_map(|c| {
+                    let r = start[c] + k;
+                    (0..rows as isize).contains(&r).then(|| smoothed[r as usize * cols + c])
+                })
+                .collect();
+            if at.is_empty() { 0.0 } else { quantile(&at, 0.5) }
+        })
+        .collect();
+    (0..rows * cols).map(|i| profile[(offsets(i / cols, i % cols) - lo) as usize]).collect()
 }
 
 /// Width of a beam over the depth of a range bin at the ROI's mean range: how much longer a
@@ -1271,12 +1346,51 @@ pub(crate) mod tests {
         let object: Vec<bool> = data.iter().map(|&v| v > 0.5).collect();
         let found = seabed_front(rows, cols, &smoothed, &object).expect("a seabed");
         for c in [0, 30, 64, 100, 127] {
-            assert!((found[c] - (front(c).ceil() - 0.5)).abs() < 0.75, "beam {c}: {}", found[c]);
+            let row = found.rows[c];
+            assert!((row - (front(c).ceil() - 0.5)).abs() < 0.75, "beam {c}: {row}");
         }
+        assert!(found.beams.len() >= 90 && found.beams.iter().all(|c| !(50..80).contains(c)));
         // The same object in open water: no front (the object's own top is blocked).
         let open: Vec<f32> = data.iter().map(|&v| if v > 0.5 { v } else { 0.0 }).collect();
         let smoothed = gaussian(rows, cols, open, 1.5);
         assert!(seabed_front(rows, cols, &smoothed, &object).is_none());
+    }
+
+    #[test]
+    fn a_seabed_lit_as_brightly_as_the_object_yields_no_features() {
+        // A rectangle in open water, and beyond it a seabed whose near edge (row 150 +
+        // (c − 64)² / 200) is as bright as the rectangle in the middle beams, fading with range
+        // and towards the sides of the fan (where its front is farther): a sonar looking steeply
+        // down. Its bright band spans most beams and the front continues beside it, so it is
+        // the seabed: subtracted, not taken for an object.
+        let (rows, cols) = (400, 128);
+        let v = [(60.5, 40.25), (60.5, 70.75), (110.0, 70.75), (110.0, 40.25)];
+        let mut img = polygon_image(rows, cols, &v, 0.7);
+        for r in 0..rows {
+            for c in 0..cols {
+                let x = (c as f64 - 64.0) / 64.0;
+                let past = r as f64 - (150.0 + 64.0 * 64.0 * x * x / 200.0);
+                if past >= 0.0 {
+                    img.set(r, c, (0.7 * (1.0 - 0.8 * x * x) * (-past / 40.0).exp()) as f32);
+                }
+            }
+        }
+        let geometry = geometry(rows, cols);
+        let found =
+            extract_features(&img, &geometry, &FeatureParams::default()).expect("valid image");
+        assert_eq!(found.features.len(), 4, "{:?}", found.features);
+        for p in v {
+            assert!(nearest(&found.features, p) < 1.0, "{p:?}: {:?}", found.features);
+        }
+        let beyond_front = |found: &Features| {
+            (0..rows * cols).filter(|&i| found.roi_mask[i] && i / cols >= 150).count()
+        };
+        assert_eq!(beyond_front(&found), 0);
+        // Left in, the seabed's band is one more bright region of the ROI.
+        let kept = FeatureParams { subtract_lit_seabed: false, ..FeatureParams::default() };
+        assert!(
+            beyond_front(&extract_features(&img, &geometry, &kept).expect("valid image")) > 1000
+        );
     }
 
     /// A filled polygon, anti-aliased by 8×8 supersampling, intensity `value` on black.
