@@ -89,14 +89,17 @@ async fn the_papers_prism_is_measured_from_two_views() {
         assert!(result["timings_ms"][stage].is_u64(), "stage {stage} timed: {result}");
     }
     assert_eq!(job["progress"], 1.0);
-    // Two views (the example's own noise seed), tolerance the 10 mm: the two top corners
-    // on the outline of both views are measured within it. The third lies behind the face that
-    // view 0 shows square-on (inside that face's image, no corner of it), so it is missed.
+    // Two views (the example's own noise seed), tolerance the 10 mm on each of the three
+    // top corners, as the paper measured them: looking 54° and 60° down, each is a corner of
+    // what both views show.
     let evaluation = &result["evaluation"];
     eprintln!("prism, 2 views: {evaluation:#}");
-    assert_eq!(evaluation["matched"], 2, "{evaluation}");
-    assert_eq!(evaluation["points"][0]["point"], Value::Null, "{evaluation}");
-    for p in evaluation["points"].as_array().expect("points").iter().skip(1) {
+    assert_eq!(
+        (&evaluation["matched"], &evaluation["missed"]),
+        (&3.into(), &0.into()),
+        "{evaluation}"
+    );
+    for p in evaluation["points"].as_array().expect("points") {
         assert!(p["error_m"].as_f64().is_some_and(|e| e <= 0.010), "{p}");
     }
     assert!(evaluation["rmse_m"].as_f64().is_some_and(|r| r <= 0.010), "{evaluation}");
@@ -241,7 +244,7 @@ async fn noise_free_views_of_the_prism_measure_it_below_a_millimetre() {
     // The noise-free target, < 1 mm, from both examples with speckle and background off
     // (the simulator's ray jitter stays: seed 1).
     let app = TestApp::spawn(0).await;
-    for (name, measured) in [("sonar-prism-3views", 3), ("sonar-prism-2views", 2)] {
+    for name in ["sonar-prism-3views", "sonar-prism-2views"] {
         let mut scene = example_scene(name);
         scene.noise.seed = 1;
         scene.noise.speckle = false;
@@ -250,7 +253,7 @@ async fn noise_free_views_of_the_prism_measure_it_below_a_millimetre() {
             run(&app, &files(&render(&scene).expect("renders")).expect("files")).await;
         let evaluation = &result["evaluation"];
         eprintln!("{name}, noise-free: {evaluation:#}");
-        assert_eq!(evaluation["matched"], measured, "{name}: {evaluation}");
+        assert_eq!(evaluation["matched"], 3, "{name}: {evaluation}");
         assert!(evaluation["rmse_m"].as_f64().is_some_and(|r| r < 0.001), "{name}: {evaluation}");
         assert_only_prism_corners(&result);
     }

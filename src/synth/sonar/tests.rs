@@ -240,9 +240,10 @@ fn the_paper_prism_is_bright_where_its_corners_project_and_shadows_the_seabed() 
         assert!(prism_max > 0.6, "view {k}: brightest prism pixel {prism_max}");
         assert!(prism_mean > 4.0 * median, "view {k}: prism {prism_mean} vs median {median}");
         // Behind the prism (longer range, same beams) the seabed is in its shadow; the same
-        // ranges in beams well to the side show the seabed.
+        // ranges in beams well to the side show the seabed. Looking 54–60° down, the side faces
+        // image up to ~60 rows (0.12 m) past the top corners, the shadow after them.
         let centre_col = ((c0 + c1) / 2.0) as usize;
-        let shadow_rows = r1 as usize + 40..r1 as usize + 90;
+        let shadow_rows = r1 as usize + 75..r1 as usize + 115;
         let side = if centre_col > f.cols / 2 { centre_col - 40 } else { centre_col + 40 };
         let (behind, _) = window(shadow_rows.clone(), centre_col - 2..centre_col + 3);
         let (beside, _) = window(shadow_rows, side - 2..side + 3);
