@@ -102,9 +102,11 @@ pub struct FeatureParams {
     /// Dilation of the edge region (see `edge_region_fraction`) within which Canny edges are
     /// kept, so the true intensity edge at its border stays inside, pixels (at most 32).
     pub roi_margin_px: usize,
-    /// When a band of the ROI spans half the beams or more (the seabed, lit as brightly as the
-    /// object by a sonar looking steeply down), subtract the seabed's return (see
-    /// [`seabed_background`]) and take the ROI again; needs `seabed_band_px` > 0 and a front.
+    /// When a band of the ROI spans half the beams or more and the seabed's front is seen beside
+    /// it (or it fills the fan), it is the seabed, lit as brightly as the object by a sonar
+    /// looking steeply down: subtract the seabed's return (see [`seabed_background`]) and take
+    /// the ROI again. Needs `seabed_band_px` > 0. A large object in open water is left alone: no
+    /// front continues past its sides.
     pub subtract_lit_seabed: bool,
     /// Edges are searched on the unmasked image, and kept where their bright side lies in the
     /// edge region: the pixels at least this fraction of the ROI threshold connected to the ROI
@@ -1391,6 +1393,21 @@ pub(crate) mod tests {
         assert!(
             beyond_front(&extract_features(&img, &geometry, &kept).expect("valid image")) > 1000
         );
+    }
+
+    #[test]
+    fn an_object_across_most_of_the_fan_in_open_water_is_not_the_seabed() {
+        // 105 of 128 beams: a band by its width, but no seabed front continues beside it. (Its
+        // corners are fitted in pixels: edges of constant range over 0.4 rad are arcs in the fan
+        // plane, no straight 3D edge.)
+        let v = [(60.5, 10.25), (60.5, 115.75), (110.0, 115.75), (110.0, 10.25)];
+        let img = polygon_image(400, 128, &v, 0.7);
+        let params = FeatureParams { fan_plane_corners: false, ..FeatureParams::default() };
+        let found = extract_features(&img, &geometry(400, 128), &params).expect("valid image");
+        assert_eq!(found.features.len(), 4, "{:?}", found.features);
+        for p in v {
+            assert!(nearest(&found.features, p) < 1.0, "{p:?}: {:?}", found.features);
+        }
     }
 
     /// A filled polygon, anti-aliased by 8×8 supersampling, intensity `value` on black.
