@@ -7,7 +7,6 @@ use clap::Parser;
 
 use avrecon::cli::{Cli, Command, reconstruct};
 use avrecon::config::{Config, Limits};
-use avrecon::jobs::Registry;
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
@@ -23,7 +22,7 @@ fn main() -> ExitCode {
         None => serve(cli.serve),
         Some(Command::Serve(args)) => serve(args),
         Some(Command::Reconstruct(args)) => {
-            reconstruct::run(&args, &Registry::shipped(), &Limits::default())
+            reconstruct::run(&args, &avrecon::kinds::shipped(), &Limits::default())
                 .map(|written| {
                     println!("wrote {} files to {}", written.len(), args.out.display());
                 })
@@ -61,7 +60,7 @@ fn serve(args: avrecon::config::ServeArgs) -> anyhow::Result<()> {
         .build()
         .context("starting the runtime")?;
     runtime.block_on(async {
-        let app = avrecon::app::build(config.clone(), Registry::shipped()).await?;
+        let app = avrecon::app::build(config.clone(), avrecon::kinds::shipped()).await?;
         tracing::info!(addr = %app.local_addr(), data_dir = %config.data_dir.display(), workers = config.workers, "avrecon listening");
         app.run_until_stopped(avrecon::app::shutdown_signal()).await
     })

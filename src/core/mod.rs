@@ -4,6 +4,7 @@
 pub mod audio;
 pub mod export;
 pub mod formats;
+pub mod fusion;
 pub mod geometry;
 pub mod sonar;
 pub mod vision;

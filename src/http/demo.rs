@@ -76,7 +76,7 @@ fn render(example: &Example) -> Capture {
         Synth::RoomAudio => {
             let scene: RoomAudioScene =
                 serde_json::from_str(example.scene_json).map_err(|e| e.to_string())?;
-            crate::cli::synth::room_files(&scene)
+            crate::synth::room_files(&scene)
         }
     }
 }

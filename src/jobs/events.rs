@@ -3,7 +3,7 @@
 
 use tokio::sync::broadcast;
 
-use super::model::JobRecord;
+use crate::domain::JobRecord;
 
 /// A broadcast of job snapshots; cheap to clone.
 #[derive(Debug, Clone)]

@@ -42,17 +42,18 @@ pub fn accept(
     let kind = match object.get("kind") {
         Some(serde_json::Value::String(kind)) => kind.clone(),
         Some(_) => return Err(Problem::invalid("/kind", "kind must be a string")),
-        None => return Err(Problem::invalid("/kind", "kind is required (room or sonar)")),
+        None => {
+            let kinds = list_or_none(&registry.kinds());
+            return Err(Problem::invalid("/kind", format!("kind is required (one of: {kinds})")));
+        }
     };
     let Some(pipeline) = registry.get(&kind) else {
-        let known = if ["room", "sonar"].contains(&kind.as_str()) {
-            format!("kind {kind:?} is not available in this build")
-        } else {
-            format!("unknown kind {kind:?}")
-        };
         return Err(Problem::invalid(
             "/kind",
-            format!("{known}; this service runs: {}", list_or_none(&registry.kinds())),
+            format!(
+                "unknown kind {kind:?}; this service runs: {}",
+                list_or_none(&registry.kinds())
+            ),
         ));
     };
     let name = match object.get("name") {

@@ -133,14 +133,6 @@ impl std::fmt::Debug for Registry {
 }
 
 impl Registry {
-    /// The pipelines this build ships: only real reconstructions.
-    pub fn shipped() -> Self {
-        let mut registry = Self::default();
-        registry.register(Arc::new(crate::pipelines::room::RoomPipeline));
-        registry.register(Arc::new(crate::pipelines::sonar::SonarPipeline));
-        registry
-    }
-
     pub fn register(&mut self, pipeline: Arc<dyn Pipeline>) -> &mut Self {
         self.pipelines.insert(pipeline.kind(), pipeline);
         self

@@ -9,9 +9,9 @@ use tokio::sync::Notify;
 
 use super::events::EventHub;
 use super::intake;
-use super::model::{JobId, JobRecord};
 use super::pipeline::{Registry, UploadedPart};
 use crate::config::Limits;
+use crate::domain::{JobId, JobRecord};
 use crate::metrics::Metrics;
 use crate::problem::Problem;
 use crate::storage::{CancelOutcome, CreateOutcome, NewJob, StorageError, Store};

@@ -12,9 +12,9 @@ use std::time::Duration;
 
 use tokio::runtime::Handle;
 
-use super::model::{JobId, JobRecord, JobStatus, now_ms};
 use super::pipeline::{Artifact, InputFile, JobContext, JobInputs, JobSink, PipelineError};
 use super::service::JobService;
+use crate::domain::{JobId, JobRecord, JobStatus, now_ms};
 use crate::problem::Problem;
 use crate::storage::NewArtifact;
 

@@ -2,7 +2,7 @@
 //! `model.glb`, each row written with its bytes in one statement.
 
 use super::{StorageError, Store, sha256_hex};
-use crate::jobs::model::{JobId, now_ms};
+use crate::domain::{JobId, now_ms};
 
 /// An artifact to store.
 #[derive(Debug, Clone)]

@@ -3,7 +3,7 @@
 use sqlx::{Sqlite, Transaction};
 
 use super::{StorageError, Store, sha256_hex};
-use crate::jobs::model::JobId;
+use crate::domain::JobId;
 
 /// One uploaded file to store: the multipart part name, its position among parts of that name,
 /// the sniffed media type and the bytes.

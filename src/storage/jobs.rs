@@ -6,7 +6,7 @@ use sqlx::Row;
 use sqlx::sqlite::SqliteRow;
 
 use super::{NewInput, StorageError, Store};
-use crate::jobs::model::{JobId, JobRecord, JobStatus, now_ms};
+use crate::domain::{JobId, JobRecord, JobStatus, now_ms};
 use crate::problem::Problem;
 
 /// The columns every job query returns, in the order [`job_from_row`] reads them.

@@ -3,5 +3,8 @@
 
 pub mod rng;
 pub mod room_audio;
+mod room_files;
 pub mod room_vision;
 pub mod sonar;
+
+pub use room_files::room_files;

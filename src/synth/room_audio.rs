@@ -61,18 +61,17 @@
 //! `sample_rate_hz` (48 000), `length_s` (0.5), `speed_of_sound_mps` (343), `noise` (none) and
 //! `render` (see [`RenderParams`]) may be left out.
 
-use nalgebra::{Rotation3, Vector3};
+use nalgebra::Vector3;
 use rayon::prelude::*;
 use rustfft::{FftPlanner, num_complex::Complex};
 use serde::{Deserialize, Serialize};
 
 use crate::core::audio::deconvolve::{self, DeconvolveError, SweepParams};
-use crate::core::geometry::{Pose, PoseError};
+use crate::core::geometry::PoseError;
+pub use crate::spec::RotationSpec;
 use crate::synth::rng::Rng;
-use crate::synth::room_vision::{
-    Lighting, Material, SensorNoise, SideMaterials, StereoCamera, VisionBox, VisionRenderParams,
-    VisionRoom, VisionScene,
-};
+pub use crate::synth::room_vision::{ARRAY_PLATE_M, LOUDSPEAKER_M, StereoRig};
+use crate::synth::room_vision::{Material, SideMaterials, VisionBox, VisionRoom, VisionScene};
 
 const PI: f64 = std::f64::consts::PI;
 
@@ -107,33 +106,8 @@ pub struct RoomAudioScene {
     pub render: RenderParams,
     /// The stereo cameras; present, `synth room` renders `top.png` and `bottom.png` too.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub vision: Option<SceneVision>,
+    pub vision: Option<StereoRig>,
 }
-
-/// The vision half of a room scene: the stereo rig (top camera position and rotation in the
-/// room frame, baseline, image size), sensor noise, lights and the ray tracer's tunables (see
-/// [`crate::synth::room_vision`]).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SceneVision {
-    pub camera: StereoCamera,
-    #[serde(default)]
-    pub noise: SensorNoise,
-    #[serde(default)]
-    pub lighting: Lighting,
-    #[serde(default)]
-    pub render: VisionRenderParams,
-    /// Draw the sensors for the cameras (sound passes them): the array as a textured plate
-    /// [`ARRAY_PLATE_M`] across and 2 cm thick, the loudspeaker as a [`LOUDSPEAKER_M`] cube,
-    /// each centred on its position — so that `array_pixel` and `source_pixel` can be tried.
-    #[serde(default)]
-    pub draw_sensors: bool,
-}
-
-/// Side of the plate that stands for the array when the sensors are drawn (m).
-pub const ARRAY_PLATE_M: f64 = 0.22;
-/// Side of the cube that stands for the loudspeaker when the sensors are drawn (m).
-pub const LOUDSPEAKER_M: f64 = 0.15;
 
 impl RoomAudioScene {
     /// The scene as the stereo renderer takes it, when it has a `vision` block: room sides and
@@ -166,10 +140,7 @@ impl RoomAudioScene {
             name: self.name.clone(),
             room: VisionRoom { min_m: self.room.min_m, max_m: self.room.max_m, materials },
             boxes,
-            camera: vision.camera,
-            noise: vision.noise,
-            lighting: vision.lighting.clone(),
-            render: vision.render,
+            rig: vision.clone(),
         })
     }
 }
@@ -258,35 +229,6 @@ pub struct ArrayPlacement {
     pub rotation: RotationSpec,
     /// Microphone positions in the array frame, in channel order.
     pub mics_m: Vec<[f64; 3]>,
-}
-
-/// A rotation in either spelling of SPEC §1.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum RotationSpec {
-    /// `[yaw, pitch, roll]` in degrees, `R = Rz(yaw) · Rx(pitch) · Ry(roll)`.
-    YprDeg([f64; 3]),
-    /// `[w, x, y, z]`, normalised on use.
-    QuaternionWxyz([f64; 4]),
-}
-
-impl Default for RotationSpec {
-    fn default() -> Self {
-        Self::YprDeg([0.0; 3])
-    }
-}
-
-impl RotationSpec {
-    /// The rotation matrix, or why the numbers cannot be one.
-    ///
-    /// # Errors
-    /// [`PoseError`] for non-finite numbers or a zero quaternion.
-    pub fn rotation(&self) -> Result<Rotation3<f64>, PoseError> {
-        Ok(match self {
-            Self::YprDeg(ypr) => Pose::from_ypr_deg([0.0; 3], *ypr)?.rotation(),
-            Self::QuaternionWxyz(q) => Pose::from_quaternion_wxyz([0.0; 3], *q)?.rotation(),
-        })
-    }
 }
 
 /// Randomness, sensor noise and the diffuse tail.

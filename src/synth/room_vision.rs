@@ -28,17 +28,18 @@
 //! every pixel is supersampled on an `n × n` grid, so the two views see the same band-limited
 //! signal rather than aliasing differently.
 //!
-//! Scene JSON (every field documented on its type; `name`, `boxes`, `camera.ypr_deg`, `noise`,
-//! `lighting` and `render` may be left out):
+//! Scene JSON (every field documented on its type; `name`, `boxes`, `camera.ypr_deg`, and the
+//! rig's `noise`, `lighting` and `render` may be left out). The `rig` is the `vision` block of a
+//! room scene ([`StereoRig`]):
 //! ```json
 //! { "room": { "min_m": [-2, -2.5, -1.4], "max_m": [2, 2.5, 1.4],
 //!             "materials": { "-x": "textured", "+x": "featureless", "-y": "textured",
 //!                            "+y": "glass", "-z": "textured", "+z": "absorbent" } },
 //!   "boxes": [ { "min_m": [0.5, 1, -1.4], "max_m": [1.5, 2, -0.7], "material": "textured",
 //!                "label": "table" } ],
-//!   "camera": { "position_m": [0.3, -0.4, 0.1], "ypr_deg": [20, 2, -1], "baseline_m": 0.2,
-//!               "width": 512, "height": 256 },
-//!   "noise": { "seed": 7, "sigma_dn": 1.0 } }
+//!   "rig": { "camera": { "position_m": [0.3, -0.4, 0.1], "ypr_deg": [20, 2, -1],
+//!                        "baseline_m": 0.2, "width": 512, "height": 256 },
+//!            "noise": { "seed": 7, "sigma_dn": 1.0 } } }
 //! ```
 
 use image::RgbImage;
@@ -67,6 +68,16 @@ pub struct VisionScene {
     /// Axis-aligned boxes inside the room (furniture, glass cabinets, mirrors).
     #[serde(default)]
     pub boxes: Vec<VisionBox>,
+    /// The cameras and how the renderer sees through them.
+    pub rig: StereoRig,
+}
+
+/// The stereo rig of a scene (top camera position and rotation in the room frame, baseline,
+/// image size), sensor noise, lights and the ray tracer's tunables: the `vision` block of a
+/// room scene (SPEC §5).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StereoRig {
     pub camera: StereoCamera,
     #[serde(default)]
     pub noise: SensorNoise,
@@ -74,7 +85,18 @@ pub struct VisionScene {
     pub lighting: Lighting,
     #[serde(default)]
     pub render: VisionRenderParams,
+    /// Draw the sensors for the cameras (sound passes them): the array as a textured plate
+    /// [`ARRAY_PLATE_M`] across and 2 cm thick, the loudspeaker as a [`LOUDSPEAKER_M`] cube,
+    /// each centred on its position — so that `array_pixel` and `source_pixel` can be tried.
+    /// The room scene adds them to the boxes; the renderer itself draws only boxes.
+    #[serde(default)]
+    pub draw_sensors: bool,
 }
+
+/// Side of the plate that stands for the array when the sensors are drawn (m).
+pub const ARRAY_PLATE_M: f64 = 0.22;
+/// Side of the cube that stands for the loudspeaker when the sensors are drawn (m).
+pub const LOUDSPEAKER_M: f64 = 0.15;
 
 /// The shoebox in the room frame and the material of each of its six sides.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -328,7 +350,7 @@ fn validate(scene: &VisionScene) -> Result<(), RoomVisionError> {
     for (i, b) in scene.boxes.iter().enumerate() {
         check_box(&format!("boxes[{i}]"), b.min_m, b.max_m)?;
     }
-    let cam = &scene.camera;
+    let cam = &scene.rig.camera;
     if cam.position_m.iter().chain(cam.ypr_deg.iter()).any(|v| !v.is_finite()) {
         return Err(invalid("camera", "position and angles must be finite numbers"));
     }
@@ -351,11 +373,11 @@ fn validate(scene: &VisionScene) -> Result<(), RoomVisionError> {
             return Err(invalid("camera", format!("the {name} camera is inside boxes[{i}]")));
         }
     }
-    let noise = &scene.noise;
+    let noise = &scene.rig.noise;
     if !(0.0..=64.0).contains(&noise.sigma_dn) {
         return Err(invalid("noise.sigma_dn", "must be within 0..=64"));
     }
-    let light = &scene.lighting;
+    let light = &scene.rig.lighting;
     if !(light.ambient >= 0.0 && light.ambient.is_finite()) {
         return Err(invalid("lighting.ambient", "must be a non-negative number"));
     }
@@ -371,7 +393,7 @@ fn validate(scene: &VisionScene) -> Result<(), RoomVisionError> {
             return Err(invalid(format!("lighting.lights[{i}]"), "must be inside the room"));
         }
     }
-    let r = &scene.render;
+    let r = &scene.rig.render;
     if !(1..=4).contains(&r.samples_per_axis) {
         return Err(invalid("render.samples_per_axis", "must be within 1..=4"));
     }
@@ -522,7 +544,7 @@ fn fbm(seed: u64, s: f64, t: f64, coarse_m: f64, octaves: usize, gain: f64, foot
 impl<'a> Tracer<'a> {
     fn new(scene: &'a VisionScene) -> Self {
         let room = &scene.room;
-        let lights = scene.lighting.lights.clone().unwrap_or_else(|| {
+        let lights = scene.rig.lighting.lights.clone().unwrap_or_else(|| {
             let c = [
                 0.5 * (room.min_m[0] + room.max_m[0]),
                 0.5 * (room.min_m[1] + room.max_m[1]),
@@ -540,7 +562,7 @@ impl<'a> Tracer<'a> {
             [0.55, 0.42, 0.30],
             [0.78, 0.68, 0.50],
         ];
-        let seed = scene.render.texture_seed;
+        let seed = scene.rig.render.texture_seed;
         // Six sides, the boxes, and the outdoors.
         let looks = (0..7 + scene.boxes.len())
             .map(|k| {
@@ -641,7 +663,7 @@ impl<'a> Tracer<'a> {
 
     /// Irradiance at `p` with normal `n`: ambient plus the visible point lights.
     fn irradiance(&self, p: &Vector3<f64>, n: &Vector3<f64>) -> f64 {
-        let mut e = self.scene.lighting.ambient;
+        let mut e = self.scene.rig.lighting.ambient;
         for l in &self.lights {
             let lp = Vector3::from(l.position_m);
             let to = lp - p;
@@ -756,7 +778,7 @@ impl<'a> Tracer<'a> {
     /// Range along the unfolded ray to the first opaque surface (through glass, via mirrors).
     fn apparent_range(&self, o: &Vector3<f64>, d: &Vector3<f64>) -> f64 {
         let (mut o, mut d, mut path) = (*o, *d, 0.0);
-        for _ in 0..=self.scene.render.max_bounces {
+        for _ in 0..=self.scene.rig.render.max_bounces {
             let Some(hit) = self.intersect(&o, &d) else { return f64::NAN };
             path += hit.t;
             let p = o + d * hit.t;
@@ -783,14 +805,14 @@ fn encode(linear: f64, exposure: f64) -> f64 {
 /// Render one camera's image (rows in parallel).
 fn render_view(tracer: &Tracer, origin: &Vector3<f64>, camera_index: u64) -> RgbImage {
     let scene = tracer.scene;
-    let (w, h) = (scene.camera.width, scene.camera.height);
+    let (w, h) = (scene.rig.camera.width, scene.rig.camera.height);
     let image = Equirect::new(w, h);
-    let room_from_camera = scene.camera.rotation();
-    let n = scene.render.samples_per_axis;
+    let room_from_camera = scene.rig.camera.rotation();
+    let n = scene.rig.render.samples_per_axis;
     let pixel_rad = std::f64::consts::PI / h as f64 / n as f64;
-    let (sigma, seed) = (scene.noise.sigma_dn, scene.noise.seed);
-    let exposure = scene.lighting.exposure;
-    let bounces = scene.render.max_bounces;
+    let (sigma, seed) = (scene.rig.noise.sigma_dn, scene.rig.noise.seed);
+    let exposure = scene.rig.lighting.exposure;
+    let bounces = scene.rig.render.max_bounces;
     let mut data = vec![0u8; w * h * 3];
     data.par_chunks_mut(w * 3).enumerate().for_each(|(v, row)| {
         let mut rng = Rng::stream(seed, &[0x5E45, camera_index, v as u64]);
@@ -830,16 +852,19 @@ fn render_view(tracer: &Tracer, origin: &Vector3<f64>, camera_index: u64) -> Rgb
 ///         materials: SideMaterials::uniform(Material::Textured),
 ///     },
 ///     boxes: vec![],
-///     camera: StereoCamera {
-///         position_m: [0.2, -0.3, 0.1],
-///         ypr_deg: [0.0; 3],
-///         baseline_m: 0.2,
-///         width: 32,
-///         height: 16,
+///     rig: StereoRig {
+///         camera: StereoCamera {
+///             position_m: [0.2, -0.3, 0.1],
+///             ypr_deg: [0.0; 3],
+///             baseline_m: 0.2,
+///             width: 32,
+///             height: 16,
+///         },
+///         noise: SensorNoise::default(),
+///         lighting: Lighting::default(),
+///         render: VisionRenderParams::default(),
+///         draw_sensors: false,
 ///     },
-///     noise: SensorNoise::default(),
-///     lighting: Lighting::default(),
-///     render: VisionRenderParams::default(),
 /// };
 /// let pair = render_stereo_pair(&scene).unwrap();
 /// assert_eq!(pair.top.dimensions(), (32, 16));
@@ -854,7 +879,7 @@ fn render_view(tracer: &Tracer, origin: &Vector3<f64>, camera_index: u64) -> Rgb
 pub fn render_stereo_pair(scene: &VisionScene) -> Result<StereoRender, RoomVisionError> {
     validate(scene)?;
     let tracer = Tracer::new(scene);
-    let cam = &scene.camera;
+    let cam = &scene.rig.camera;
     let top_m = Vector3::from(cam.position_m);
     let bottom_m = cam.bottom_position_m();
     let top = render_view(&tracer, &top_m, 0);
@@ -878,7 +903,7 @@ pub fn apparent_range_image(
 ) -> Result<Vec<f32>, RoomVisionError> {
     validate(scene)?;
     let tracer = Tracer::new(scene);
-    let cam = &scene.camera;
+    let cam = &scene.rig.camera;
     let (w, h) = (cam.width, cam.height);
     let image = Equirect::new(w, h);
     let top_m = Vector3::from(cam.position_m);
@@ -894,7 +919,7 @@ pub fn apparent_range_image(
 type TruthPixel = (f32, f32, Material, HitSurface, bool);
 
 fn render_truth(tracer: &Tracer, top_m: &Vector3<f64>, bottom_m: &Vector3<f64>) -> VisionTruth {
-    let cam = &tracer.scene.camera;
+    let cam = &tracer.scene.rig.camera;
     let (w, h) = (cam.width, cam.height);
     let image = Equirect::new(w, h);
     let room_from_camera = cam.rotation();
@@ -961,23 +986,26 @@ pub fn demo_scene(width: usize, baseline_m: f64) -> VisionScene {
                 label: Some("mirror".into()),
             },
         ],
-        camera: StereoCamera {
-            position_m: [0.3, -0.2, 0.05],
-            ypr_deg: [0.0; 3],
-            baseline_m,
-            width,
-            height: width / 2,
+        rig: StereoRig {
+            camera: StereoCamera {
+                position_m: [0.3, -0.2, 0.05],
+                ypr_deg: [0.0; 3],
+                baseline_m,
+                width,
+                height: width / 2,
+            },
+            noise: SensorNoise { seed: 3, sigma_dn: 1.0 },
+            lighting: Lighting {
+                ambient: 0.25,
+                lights: Some(vec![
+                    PointLight { position_m: [0.5, 0.3, 0.4], intensity: 1.8 },
+                    PointLight { position_m: [-1.0, -1.5, 0.3], intensity: 1.0 },
+                ]),
+                exposure: 1.0,
+            },
+            render: VisionRenderParams::default(),
+            draw_sensors: false,
         },
-        noise: SensorNoise { seed: 3, sigma_dn: 1.0 },
-        lighting: Lighting {
-            ambient: 0.25,
-            lights: Some(vec![
-                PointLight { position_m: [0.5, 0.3, 0.4], intensity: 1.8 },
-                PointLight { position_m: [-1.0, -1.5, 0.3], intensity: 1.0 },
-            ]),
-            exposure: 1.0,
-        },
-        render: VisionRenderParams::default(),
     }
 }
 
@@ -996,7 +1024,7 @@ mod tests {
         let minimal = r#"{"room": {"min_m": [-2,-2,-1], "max_m": [2,2,1.5],
             "materials": {"-x": "textured", "+x": "glass", "-y": "mirror", "+y": "absorbent",
                           "-z": "featureless", "+z": "textured"}},
-            "camera": {"position_m": [0,0,0], "baseline_m": 0.2, "width": 16, "height": 8}}"#;
+            "rig": {"camera": {"position_m": [0,0,0], "baseline_m": 0.2, "width": 16, "height": 8}}}"#;
         let s: VisionScene = serde_json::from_str(minimal).expect("minimal scene");
         assert!(render_stereo_pair(&s).is_ok());
     }
@@ -1004,11 +1032,11 @@ mod tests {
     #[test]
     fn bad_scenes_name_the_field() {
         let mut s = demo_scene(64, 0.2);
-        s.camera.position_m = [0.3, -0.2, -1.4];
+        s.rig.camera.position_m = [0.3, -0.2, -1.4];
         let err = render_stereo_pair(&s).expect_err("bottom camera below the floor");
         assert!(err.to_string().contains("bottom camera"), "{err}");
         let mut s = demo_scene(64, 0.2);
-        s.camera.height = 31;
+        s.rig.camera.height = 31;
         assert!(render_stereo_pair(&s).is_err());
         let mut s = demo_scene(64, 0.2);
         s.boxes[0].max_m[2] = s.boxes[0].min_m[2];
@@ -1021,7 +1049,7 @@ mod tests {
         let pair = render_stereo_pair(&s).expect("renders");
         let t = &pair.truth;
         let image = Equirect::new(128, 64);
-        let cam = Vector3::from(s.camera.position_m);
+        let cam = Vector3::from(s.rig.camera.position_m);
         let mut checked = 0;
         for v in (2..62).step_by(5) {
             for u in (0..128).step_by(7) {
@@ -1053,7 +1081,7 @@ mod tests {
         // Yaw 45°, pitch 5°, roll −4°: every truth range puts its point on the surface it
         // names, and the bottom camera sits along the rotated rig axis.
         let mut s = demo_scene(96, 0.2);
-        s.camera.ypr_deg = [45.0, 5.0, -4.0];
+        s.rig.camera.ypr_deg = [45.0, 5.0, -4.0];
         let pair = render_stereo_pair(&s).expect("renders");
         let t = &pair.truth;
         let axis = t.room_from_camera * Vector3::z();
@@ -1084,7 +1112,7 @@ mod tests {
     #[test]
     fn apparent_range_image_follows_the_given_rotation() {
         let mut s = demo_scene(96, 0.2);
-        s.camera.ypr_deg = [30.0, 3.0, -2.0];
+        s.rig.camera.ypr_deg = [30.0, 3.0, -2.0];
         let t = render_stereo_pair(&s).expect("renders").truth;
         let same = apparent_range_image(&s, &t.room_from_camera).expect("ray-casts");
         let equal = |a: f32, b: f32| a == b || (a.is_nan() && b.is_nan());
@@ -1094,7 +1122,7 @@ mod tests {
         let level = apparent_range_image(&s, &Rotation3::identity()).expect("ray-casts");
         assert!(!level.iter().zip(&same).all(|(&a, &b)| equal(a, b)));
         let image = Equirect::new(96, 48);
-        let cam = Vector3::from(s.camera.position_m);
+        let cam = Vector3::from(s.rig.camera.position_m);
         // Straight down (bottom row, any column) and straight up meet floor and ceiling.
         let down = level[47 * 96 + 5] as f64 * image.ray(5.0, 47.0);
         assert!((cam.z + down.z - s.room.min_m[2]).abs() < 1e-3, "{down}");

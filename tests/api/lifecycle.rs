@@ -405,12 +405,8 @@ async fn a_job_whose_lease_expires_is_requeued_and_finishes() {
     let created = app.submit(form(&test_manifest(1, 0, json!({})), &[])).await;
     let id = created["id"].as_str().expect("id").to_owned();
     // A worker of a dead process claims the job and is never heard of again.
-    let ghost = app
-        .service
-        .store
-        .claim_next("ghost/0", avrecon::jobs::model::now_ms() + 200)
-        .await
-        .expect("db");
+    let ghost =
+        app.service.store.claim_next("ghost/0", avrecon::domain::now_ms() + 200).await.expect("db");
     assert_eq!(ghost.map(|j| j.attempts), Some(1));
     let requeued = app.wait_for(&id, |s| s == avrecon::jobs::JobStatus::Queued).await;
     assert_eq!(requeued["attempts"], 1);
@@ -438,12 +434,8 @@ async fn a_job_whose_workers_keep_dying_fails_with_worker_lost() {
     .await;
     let created = app.submit(form(&test_manifest(1, 0, json!({})), &[])).await;
     let id = created["id"].as_str().expect("id").to_owned();
-    let ghost = app
-        .service
-        .store
-        .claim_next("ghost/0", avrecon::jobs::model::now_ms() + 100)
-        .await
-        .expect("db");
+    let ghost =
+        app.service.store.claim_next("ghost/0", avrecon::domain::now_ms() + 100).await.expect("db");
     assert!(ghost.is_some());
     let done = app.wait_final(&id).await;
     assert_eq!(done["status"], "failed", "{done}");
@@ -454,7 +446,7 @@ async fn a_job_whose_workers_keep_dying_fails_with_worker_lost() {
 
 #[tokio::test]
 async fn the_shipped_build_refuses_kinds_it_cannot_run() {
-    let registry = avrecon::jobs::Registry::shipped();
+    let registry = avrecon::kinds::shipped();
     assert!(registry.kinds().contains(&"sonar"));
     let limits = avrecon::config::Limits::default();
     assert!(registry.kinds().contains(&"room"));

@@ -7,8 +7,10 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use avrecon::core::export::glb::{NodeId, Rgba, SceneBuilder, Shape};
-use avrecon::jobs::manifest::{parse_typed, room, sonar};
 use avrecon::jobs::pipeline::{JobContext, JobInputs, Pipeline, PipelineError, Registry, Upload};
+use avrecon::kinds::room::manifest as room;
+use avrecon::kinds::sonar::manifest as sonar;
+use avrecon::kinds::validate::parse_typed;
 use avrecon::problem::Problem;
 use serde::Deserialize;
 use sha2::Digest;

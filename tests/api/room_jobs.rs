@@ -4,8 +4,8 @@
 
 use serde_json::{Value, json};
 
-use avrecon::cli::synth::room_files;
 use avrecon::synth::room_audio::RoomAudioScene;
+use avrecon::synth::room_files;
 
 use super::support::{TestApp, form, glb_node_names, validate_glb};
 
@@ -162,7 +162,7 @@ async fn a_turned_array_with_its_rotation_gives_the_room_in_the_rooms_axes() {
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/room-audio-lr/scene.json");
     let mut scene: RoomAudioScene =
         serde_json::from_str(&std::fs::read_to_string(path).expect("scene")).expect("parses");
-    scene.array.rotation = RotationSpec::YprDeg([30.0, 0.0, 0.0]);
+    scene.array.rotation = RotationSpec::from_ypr_deg([30.0, 0.0, 0.0]);
     let files = room_files(&scene).expect("renders");
     let manifest = String::from_utf8_lossy(file(&files, "manifest.json")).into_owned();
     assert!(manifest.contains("array_rotation"), "{manifest}");
@@ -190,8 +190,8 @@ async fn a_turned_array_with_its_rotation_gives_the_room_in_the_rooms_axes() {
 /// The paper's dual circle with its two rings 6 cm apart in height (inner at +3 cm, outer at
 /// −3 cm): the same 48 channels, but a 3D array that tells up from down.
 fn split_dual_circle() -> Vec<[f64; 3]> {
-    let preset = avrecon::jobs::manifest::room::ArraySpec {
-        preset: Some(avrecon::jobs::manifest::room::ArrayPreset::DualCircle48),
+    let preset = avrecon::kinds::room::manifest::ArraySpec {
+        preset: Some(avrecon::kinds::room::manifest::ArrayPreset::DualCircle48),
         positions_m: None,
     };
     preset
@@ -214,8 +214,8 @@ fn split_dual_circle() -> Vec<[f64; 3]> {
 async fn the_papers_four_rooms_are_found_within_2_cm_by_a_planar_and_a_3d_array() {
     use avrecon::synth::room_audio::{PaperRoom, paper_scene};
     let app = TestApp::spawn(0).await;
-    let planar = avrecon::jobs::manifest::room::ArraySpec {
-        preset: Some(avrecon::jobs::manifest::room::ArrayPreset::DualCircle48),
+    let planar = avrecon::kinds::room::manifest::ArraySpec {
+        preset: Some(avrecon::kinds::room::manifest::ArrayPreset::DualCircle48),
         positions_m: None,
     }
     .positions_m();

@@ -5,8 +5,8 @@
 
 use serde_json::Value;
 
-use avrecon::cli::synth::room_files;
 use avrecon::synth::room_audio::RoomAudioScene;
+use avrecon::synth::room_files;
 
 use super::support::{TestApp, form, glb_node_names, validate_glb};
 

@@ -6,7 +6,7 @@ use serde_json::Value;
 use avrecon::core::sonar::associate::Correspondence;
 use avrecon::core::sonar::evaluate::{Verdict, judge, label_views};
 use avrecon::core::sonar::features::Feature;
-use avrecon::jobs::manifest::{Truth, TruthView};
+use avrecon::spec::{Truth, TruthView};
 use avrecon::synth::sonar::{SonarScene, TruthPoints, files, render};
 
 use super::support::{TestApp, assert_schema, form, glb_node_names, validate_glb};

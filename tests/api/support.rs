@@ -23,7 +23,7 @@ pub struct TestApp {
 
 /// The registry of the tests: the shipped pipelines plus the test ones.
 pub fn test_registry() -> Registry {
-    let mut registry = Registry::shipped();
+    let mut registry = avrecon::kinds::shipped();
     pipelines::register(&mut registry);
     registry
 }

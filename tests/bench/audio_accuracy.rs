@@ -9,11 +9,10 @@
 //! job and the worst boundary error, phantom count and azimuth error per room and array.
 
 use avrecon::cli::reconstruct::{ReconstructArgs, run};
-use avrecon::cli::synth::room_files;
 use avrecon::config::Limits;
-use avrecon::jobs::Registry;
-use avrecon::jobs::manifest::room::{ArrayPreset, ArraySpec};
+use avrecon::kinds::room::manifest::{ArrayPreset, ArraySpec};
 use avrecon::synth::room_audio::{PaperRoom, paper_scene};
+use avrecon::synth::room_files;
 use serde_json::Value;
 
 fn main() {
@@ -26,7 +25,7 @@ fn main() {
         .map(|(i, m)| [m[0], m[1], if i < 24 { 0.03 } else { -0.03 }])
         .collect();
     let dir = std::env::temp_dir().join(format!("avrecon-audio-accuracy-{}", std::process::id()));
-    let registry = Registry::shipped();
+    let registry = avrecon::kinds::shipped();
     println!(
         "| room | array | seeds | found (min) | worst boundary error | phantoms | worst azimuth error |"
     );

@@ -16,7 +16,7 @@ use avrecon::core::audio::filter::{HighPassParams, high_pass_zero_phase};
 use avrecon::core::audio::peaks::{PeakParams, TimeZero, pick_peaks};
 use avrecon::core::audio::reflectors::{ReflectorParams, Setup, audio_room, locate_reflectors};
 use avrecon::core::audio::rir::Rir;
-use avrecon::jobs::manifest::room::{ArrayPreset, ArraySpec};
+use avrecon::kinds::room::manifest::{ArrayPreset, ArraySpec};
 use avrecon::synth::room_audio::{PaperRoom, paper_scene, render_room_audio};
 
 const C: f64 = 343.0;
@@ -93,7 +93,7 @@ fn main() {
         .map(|(k, n)| report(n, times.iter().map(|t| t[k]).collect()))
         .collect();
     report("audio stage", times.iter().map(|t| t.iter().sum()).collect());
-    // The service designs a beamformer once per array and keeps it (pipelines::room).
+    // The service designs a beamformer once per array and keeps it (kinds::room).
     report("… design kept", times.iter().map(|t| t.iter().sum::<f64>() - t[1]).collect());
 
     let (frames, bins) = (map.n_frames(), bf.band_hz().len());

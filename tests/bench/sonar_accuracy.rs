@@ -23,7 +23,7 @@ use avrecon::core::geometry::pose::rotation_from_ypr_deg;
 use avrecon::core::sonar::evaluate::{Verdict, judge, label_views};
 use avrecon::core::sonar::features::Feature;
 use avrecon::core::sonar::measure::{MeasureParams, SonarView, measure};
-use avrecon::jobs::manifest::{Truth, TruthView};
+use avrecon::spec::{Truth, TruthView};
 use avrecon::synth::sonar::{SonarScene, TruthPoints, render};
 use nalgebra::Point3;
 

@@ -431,7 +431,7 @@ fn prepare(scene: &RoomAudioScene, dir: &Path) -> BenchResult<Pair> {
         });
     }
     let started = Instant::now();
-    let files = avrecon::cli::synth::room_files(scene)?;
+    let files = avrecon::synth::room_files(scene)?;
     println!("render (pair, truth, audio): {:.1} s", started.elapsed().as_secs_f64());
     let file = |name: &str| -> BenchResult<Vec<u8>> {
         Ok(files.iter().find(|(n, _)| n == name).ok_or(format!("no {name}"))?.1.clone())
@@ -449,7 +449,7 @@ fn prepare(scene: &RoomAudioScene, dir: &Path) -> BenchResult<Pair> {
     let inputs = JobInputs { manifest, files: vec![input("top")?, input("bottom")?] };
 
     // The whole vision stage, as a job runs it.
-    let registry = Registry::shipped();
+    let registry = avrecon::kinds::shipped();
     let pipeline = registry.get("room").ok_or("no room pipeline")?;
     let sink = MemorySink::default();
     let ctx = JobContext::new(&sink);
@@ -470,7 +470,8 @@ fn prepare(scene: &RoomAudioScene, dir: &Path) -> BenchResult<Pair> {
     std::fs::write(&top_png, &top)?;
     std::fs::write(&bottom_png, &bottom)?;
     let vision_scene = scene.vision_scene().ok_or("no vision scene")?;
-    let scene_from_image = vision_scene.camera.rotation() * room_from_camera(&result)?.inverse();
+    let scene_from_image =
+        vision_scene.rig.camera.rotation() * room_from_camera(&result)?.inverse();
     let truth = apparent_range_image(&vision_scene, &scene_from_image)?;
     let bytes: Vec<u8> = truth.iter().flat_map(|t| t.to_le_bytes()).collect();
     std::fs::write(&truth_f32, bytes)?;

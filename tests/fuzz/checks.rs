@@ -92,7 +92,7 @@ fn fixture() -> &'static Fixture {
         add("bottom", 0, png(rgb));
         let samples = vec![vec![0.0f64; 4800], vec![0.5f64; 4800]];
         add("rir", 0, wav::encode(&samples, 48_000, wav::SampleFormat::I16, false).expect("wav"));
-        Fixture { _dir: dir, parts, registry: Registry::shipped() }
+        Fixture { _dir: dir, parts, registry: avrecon::kinds::shipped() }
     })
 }
 

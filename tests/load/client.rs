@@ -16,7 +16,6 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use avrecon::config::Config;
-use avrecon::jobs::Registry;
 use serde_json::Value;
 
 const CLIENTS: usize = 50;
@@ -41,7 +40,7 @@ fn capture(kind: &str, scene: &str) -> Files {
         .expect("example scene");
     let mut files = if kind == "room" {
         let scene = serde_json::from_str(&text).expect("room scene");
-        avrecon::cli::synth::room_files(&scene).expect("room synth")
+        avrecon::synth::room_files(&scene).expect("room synth")
     } else {
         let scene = avrecon::synth::sonar::SonarScene::from_json(&text).expect("scene");
         let capture = avrecon::synth::sonar::render(&scene).expect("sonar synth");
@@ -106,7 +105,8 @@ fn main() {
         .enable_all()
         .build()
         .expect("server runtime");
-    let app = server_rt.block_on(avrecon::app::build(config, Registry::shipped())).expect("app");
+    let app =
+        server_rt.block_on(avrecon::app::build(config, avrecon::kinds::shipped())).expect("app");
     let base = format!("http://127.0.0.1:{}", app.port());
     let (stop_server, stopped) = tokio::sync::oneshot::channel::<()>();
     let server = server_rt.spawn(async move {

@@ -1283,7 +1283,7 @@ pub(crate) mod test_support {
 
     use super::{direction_vector, dot3};
 
-    /// The `dual-circle-48` preset (SPEC §3), as in `jobs::manifest::room`.
+    /// The `dual-circle-48` preset (SPEC §3), as in `kinds::room::manifest`.
     pub fn dual_circle_48() -> Vec<[f64; 3]> {
         let ring = |radius: f64, offset: f64| {
             (0..24).map(move |k| {

@@ -16,6 +16,8 @@ pub enum PoseError {
     NotFinite,
     #[error("the quaternion has length {0:.3e}; it must be non-zero (it is normalised)")]
     DegenerateQuaternion(f64),
+    #[error("give exactly one of quaternion_wxyz or ypr_deg")]
+    RotationSpelling,
 }
 
 impl Pose {

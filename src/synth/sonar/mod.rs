@@ -181,7 +181,7 @@ pub fn render(scene: &SonarScene) -> Result<SonarCapture, SynthError> {
         let tracer = tracer_for(&shapes, view.turntable_yaw_deg, centre);
         let echo = echo_intensity(scene, &geometry, &widths, &tracer, &pose, k);
         frames.push(finish_frame(scene, &geometry, &echo, k));
-        let equivalent = view.pose.after_target_turn(view.turntable_yaw_deg, centre);
+        let equivalent = scene::after_target_turn(&view.pose, view.turntable_yaw_deg, centre);
         world_from_sonar.push(equivalent.pose().map_err(invalid)?);
         views.push(json!({ "frame": k, "pose": equivalent }));
     }

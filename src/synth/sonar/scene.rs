@@ -2,12 +2,13 @@
 //! described in the parent module's doc; here live only the types and the checks that every
 //! number is usable before anything is rendered. Nothing here casts rays or draws pixels.
 
-use nalgebra::{Rotation3, UnitQuaternion, Vector3};
+use nalgebra::{UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::SynthError;
-use crate::core::geometry::{Pose, pose::rotation_from_ypr_deg};
+use crate::core::geometry::pose::rotation_from_ypr_deg;
 use crate::core::sonar::SonarGeometry;
+pub use crate::spec::{PoseSpec, RotationSpec};
 
 /// Largest image a scene may ask for (rows × beams), so a typo cannot exhaust memory.
 pub const MAX_PIXELS_PER_FRAME: usize = 1 << 24;
@@ -133,59 +134,24 @@ impl SensorParams {
     }
 }
 
-/// A rotation in either spelling of SPEC §1.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum RotationSpec {
-    /// `[yaw, pitch, roll]` in degrees, `R = Rz(yaw) · Rx(pitch) · Ry(roll)`.
-    YprDeg([f64; 3]),
-    /// `[w, x, y, z]`, normalised on use.
-    QuaternionWxyz([f64; 4]),
-}
-
-impl RotationSpec {
-    /// The rotation matrix, or why the numbers cannot be one.
-    pub fn rotation(&self) -> Result<Rotation3<f64>, crate::core::geometry::PoseError> {
-        Ok(match self {
-            Self::YprDeg(ypr) => Pose::from_ypr_deg([0.0; 3], *ypr)?.rotation(),
-            Self::QuaternionWxyz(q) => Pose::from_quaternion_wxyz([0.0; 3], *q)?.rotation(),
-        })
-    }
-}
-
-/// A sonar pose `world_from_sensor` (SPEC §1).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct PoseSpec {
-    pub position_m: [f64; 3],
-    pub rotation: RotationSpec,
-}
-
-impl PoseSpec {
-    pub fn pose(&self) -> Result<Pose, crate::core::geometry::PoseError> {
-        match self.rotation {
-            RotationSpec::YprDeg(ypr) => Pose::from_ypr_deg(self.position_m, ypr),
-            RotationSpec::QuaternionWxyz(q) => Pose::from_quaternion_wxyz(self.position_m, q),
+/// The same sonar seen from the target's frame after the target turned by `yaw_deg` about the
+/// vertical axis through `centre_m`: turning the target by ψ equals turning the sonar by −ψ
+/// about that axis. Keeps the spelling of the rotation (ypr stays ypr); a rotation given in
+/// neither or both spellings is left as it is (its pose is refused where it is read).
+pub fn after_target_turn(pose: &PoseSpec, yaw_deg: f64, centre_m: [f64; 2]) -> PoseSpec {
+    let back = rotation_from_ypr_deg([-yaw_deg, 0.0, 0.0]);
+    let c = Vector3::new(centre_m[0], centre_m[1], 0.0);
+    let p = c + back * (Vector3::from(pose.position_m) - c);
+    let rotation = match (pose.rotation.ypr_deg, pose.rotation.quaternion_wxyz) {
+        (Some([y, pi, r]), None) => RotationSpec::from_ypr_deg([y - yaw_deg, pi, r]),
+        (None, Some([w, x, y, z])) => {
+            let q = nalgebra::Quaternion::new(w, x, y, z);
+            let turned = UnitQuaternion::from_rotation_matrix(&back).into_inner() * q;
+            RotationSpec::from_quaternion_wxyz([turned.w, turned.i, turned.j, turned.k])
         }
-    }
-
-    /// The same sonar seen from the target's frame after the target turned by `yaw_deg` about
-    /// the vertical axis through `centre_m`: turning the target by ψ equals turning the sonar
-    /// by −ψ about that axis. Keeps the spelling of the rotation (ypr stays ypr).
-    pub fn after_target_turn(&self, yaw_deg: f64, centre_m: [f64; 2]) -> PoseSpec {
-        let back = rotation_from_ypr_deg([-yaw_deg, 0.0, 0.0]);
-        let c = Vector3::new(centre_m[0], centre_m[1], 0.0);
-        let p = c + back * (Vector3::from(self.position_m) - c);
-        let rotation = match self.rotation {
-            RotationSpec::YprDeg([y, pi, r]) => RotationSpec::YprDeg([y - yaw_deg, pi, r]),
-            RotationSpec::QuaternionWxyz([w, x, y, z]) => {
-                let q = nalgebra::Quaternion::new(w, x, y, z);
-                let turned = UnitQuaternion::from_rotation_matrix(&back).into_inner() * q;
-                RotationSpec::QuaternionWxyz([turned.w, turned.i, turned.j, turned.k])
-            }
-        };
-        PoseSpec { position_m: [p.x, p.y, p.z], rotation }
-    }
+        _ => pose.rotation,
+    };
+    PoseSpec { position_m: [p.x, p.y, p.z], rotation }
 }
 
 /// One frame to render: where the sonar is and how far the target is turned.
@@ -712,11 +678,11 @@ mod tests {
     fn turning_the_target_equals_turning_the_sonar_back() {
         let pose = PoseSpec {
             position_m: [0.3, -1.0, 0.8],
-            rotation: RotationSpec::YprDeg([-40.0, -25.0, 3.0]),
+            rotation: RotationSpec::from_ypr_deg([-40.0, -25.0, 3.0]),
         };
         let q = pose.pose().expect("pose").world_from_sensor.rotation.into_inner();
         let as_quat =
-            PoseSpec { rotation: RotationSpec::QuaternionWxyz([q.w, q.i, q.j, q.k]), ..pose };
+            PoseSpec { rotation: RotationSpec::from_quaternion_wxyz([q.w, q.i, q.j, q.k]), ..pose };
         let (psi, c) = (35.0, [0.5, 0.2]);
         let turn = rotation_from_ypr_deg([psi, 0.0, 0.0]);
         let cv = Vector3::new(c[0], c[1], 0.0);
@@ -725,7 +691,7 @@ mod tests {
         let p_turned = nalgebra::Point3::from(cv + turn * (p.coords - cv));
         let seen = pose.pose().expect("pose").to_sensor(&p_turned);
         for spec in [pose, as_quat] {
-            let eq = spec.after_target_turn(psi, c).pose().expect("pose");
+            let eq = after_target_turn(&spec, psi, c).pose().expect("pose");
             assert!((eq.to_sensor(&p) - seen).norm() < 1e-12);
         }
     }

@@ -243,7 +243,7 @@ mod tests {
 
     #[test]
     fn cube_and_tetrahedron_are_closed_with_outward_faces() {
-        let rotation = Some(RotationSpec::YprDeg([20.0, 10.0, 5.0]));
+        let rotation = Some(RotationSpec::from_ypr_deg([20.0, 10.0, 5.0]));
         let cube = solid(ObjectSpec::Cube(CubeSpec {
             position_m: [0.3, 1.0, -0.2],
             size_m: 0.2,

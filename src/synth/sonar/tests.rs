@@ -27,7 +27,7 @@ fn sensor(rows: usize, beams: usize) -> SensorParams {
 }
 
 fn ypr(position_m: [f64; 3], ypr_deg: [f64; 3]) -> PoseSpec {
-    PoseSpec { position_m, rotation: RotationSpec::YprDeg(ypr_deg) }
+    PoseSpec { position_m, rotation: RotationSpec::from_ypr_deg(ypr_deg) }
 }
 
 fn scene(sensor: SensorParams, objects: Vec<ObjectSpec>, poses: &[PoseSpec]) -> SonarScene {

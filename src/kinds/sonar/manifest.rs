@@ -3,13 +3,13 @@
 
 use serde::Deserialize;
 
-use super::{Errors, PoseSpec, Truth, check_number, parse_typed};
 use crate::core::formats::image_header::ImageKind;
 use crate::core::geometry::Pose;
 use crate::core::sonar::aris;
-use crate::jobs::manifest::room::read_image_header;
 use crate::jobs::pipeline::{Upload, UploadedPart};
+use crate::kinds::validate::{Errors, check_number, parse_typed, read_image_header};
 use crate::problem::Problem;
+use crate::spec::{PoseSpec, Truth};
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -30,15 +30,13 @@
 //! `array_height_m` (that is the manifest, not a measurement: it is used only when nothing else
 //! found the floor).
 //!
-//! Planes (the paper's §3.5; [`AudioPoint`], done by `VisionModel::fuse`): each accepted
+//! Planes (the paper's §3.5; [`super::planes`]): each accepted
 //! reflection point is projected onto the segmentation; when its segment's points fit a plane
 //! within `segment_max_axis_angle_rad` of the reflector's axis, the plane at sound's offset over
 //! that segment's pixels is sound's, otherwise a `patch_m` square at the point. Sound's planes
 //! merge with vision's parallel ones within `tolerance` (keeping sound's offset, as the sides
 //! do), and the block world is built again from the merged planes in the fused room, so an
 //! object only sound found (a glass table) becomes a cuboid.
-
-use nalgebra::Vector3;
 
 use crate::core::geometry::Side;
 
@@ -76,17 +74,6 @@ impl FusionParams {
     pub fn tolerance(&self, distance_m: f64) -> f64 {
         self.tolerance_m.max(self.tolerance_fraction * distance_m.abs())
     }
-}
-
-/// An accepted reflection point of sound, in the room frame (top camera at the origin), with
-/// the reflector's plane normal and confidence.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct AudioPoint {
-    /// Index of the reflector in the result's `reflectors`.
-    pub reflector: usize,
-    pub point_m: Vector3<f64>,
-    pub normal: Vector3<f64>,
-    pub confidence: f64,
 }
 
 impl Default for FusionParams {

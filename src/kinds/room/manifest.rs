@@ -1,15 +1,14 @@
 //! The `room` manifest (SPEC §3 "Room job") and its checks against the uploaded parts: images
 //! by their headers, impulse responses by their WAV headers, all before the job is queued.
 
-use std::io::BufReader;
-
 use serde::Deserialize;
 
-use super::{Errors, RotationSpec, Truth, check_number, parse_typed, to_pose};
-use crate::core::formats::image_header::{self, ImageHeader, ImageKind};
+use crate::core::formats::image_header::{ImageHeader, ImageKind};
 use crate::core::formats::wav;
 use crate::jobs::pipeline::{Upload, UploadedPart};
+use crate::kinds::validate::{Errors, check_number, parse_typed, read_image_header, read_wav_info};
 use crate::problem::Problem;
+use crate::spec::{RotationSpec, Truth, to_pose};
 
 /// Parts a room job may carry.
 pub const ROOM_PARTS: [&str; 5] = ["top", "bottom", "rir", "recording", "sweep"];
@@ -260,20 +259,6 @@ fn check_vision(upload: &Upload<'_>, vision: &VisionSpec, errors: &mut Errors) {
             ),
         );
     }
-}
-
-/// Read an uploaded image's header, as a message naming what is wrong.
-pub fn read_image_header(part: &UploadedPart, max_pixels: u64) -> Result<ImageHeader, String> {
-    let file =
-        std::fs::File::open(&part.path).map_err(|e| format!("cannot read the upload: {e}"))?;
-    image_header::read_header(BufReader::new(file), max_pixels).map_err(|e| e.to_string())
-}
-
-/// Read an uploaded WAV's header, as a message naming what is wrong.
-pub fn read_wav_info(part: &UploadedPart) -> Result<wav::WavInfo, String> {
-    let file =
-        std::fs::File::open(&part.path).map_err(|e| format!("cannot read the upload: {e}"))?;
-    wav::read_info(&mut BufReader::new(file)).map_err(|e| e.to_string())
 }
 
 fn check_audio(

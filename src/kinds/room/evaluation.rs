@@ -1,0 +1,312 @@
+//! A room result against a synthetic scene's truth (the `evaluation` block): per boundary the
+//! truth, the estimate and the error, the room size, per truth box its best cuboid, each
+//! reflector matched to the true surface whose first-order image it found (or a phantom), and
+//! for a fused job the paper's Table 3.
+
+use nalgebra::Vector3;
+use serde_json::{Value, json};
+
+use super::audio::norm;
+use super::vision::{AXES, VisionModel};
+use crate::core::audio::reflectors::{AudioRoom, Reflector};
+use crate::core::fusion::sides::FusedSide;
+use crate::core::geometry::Side;
+use crate::spec::Truth;
+
+/// Per boundary: truth, estimate and error; per axis the room-size error. `None` without a
+/// truth room.
+pub(super) fn audio(
+    truth: &Truth,
+    room: &AudioRoom,
+    reflectors: &[Reflector],
+    source_m: [f64; 3],
+) -> Option<Value> {
+    let t = truth.room.as_ref()?;
+    let truth_of =
+        |side: Side| if side.sign() < 0.0 { t.min_m[side.axis()] } else { t.max_m[side.axis()] };
+    let mut boundaries = serde_json::Map::new();
+    let mut errors = Vec::new();
+    for side in Side::ALL {
+        let estimate = room.boundary(side).map(|b| b.offset_m);
+        let error = estimate.map(|e| (e - truth_of(side)).abs());
+        errors.extend(error);
+        boundaries.insert(
+            side.as_str().to_owned(),
+            json!({"truth_m": truth_of(side), "estimate_m": estimate, "error_m": error}),
+        );
+    }
+    let size_error: Vec<Option<f64>> = (0..3)
+        .map(|a| {
+            let lo = room.boundary(Side::ALL[2 * a])?.offset_m;
+            let hi = room.boundary(Side::ALL[2 * a + 1])?.offset_m;
+            Some(((hi - lo) - (t.max_m[a] - t.min_m[a])).abs())
+        })
+        .collect();
+    let (matches, phantoms, max_azimuth_error_deg) =
+        evaluate_reflectors(truth, reflectors, source_m);
+    Some(json!({
+        "boundaries": boundaries,
+        "found": errors.len(),
+        "max_error_m": errors.iter().copied().reduce(f64::max),
+        "size_error_m": size_error,
+        "reflectors": matches,
+        "phantoms": phantoms,
+        "max_azimuth_error_deg": max_azimuth_error_deg,
+    }))
+}
+
+/// An accepted reflector whose image source lies farther than this from every true first-order
+/// image is a phantom, metres.
+const PHANTOM_IMAGE_DISTANCE_M: f64 = 0.10;
+
+/// Each accepted reflector matched to the true surface (room side or box face) whose
+/// first-order image of the loudspeaker lies nearest its image source: the surface, the image
+/// distance and the direction errors. Returns the matches, the number of phantoms (no true image
+/// within [`PHANTOM_IMAGE_DISTANCE_M`]) and the largest azimuth error of the matched reflectors
+/// whose true elevation is within 60° of the horizon (azimuth means little nearer the poles).
+fn evaluate_reflectors(
+    truth: &Truth,
+    reflectors: &[Reflector],
+    source_m: [f64; 3],
+) -> (Vec<Value>, usize, Option<f64>) {
+    use crate::core::audio::beamformer::direction_angles;
+    use crate::core::audio::reflectors::{Plane, mirror};
+    let source = truth.source_m.unwrap_or(source_m);
+    let faces = |prefix: String, min_m: [f64; 3], max_m: [f64; 3]| {
+        Side::ALL.map(|side| {
+            let mut normal = [0.0; 3];
+            normal[side.axis()] = side.sign();
+            let at = if side.sign() < 0.0 { min_m[side.axis()] } else { max_m[side.axis()] };
+            (format!("{prefix}{}", side.as_str()), Plane { normal, offset_m: side.sign() * at })
+        })
+    };
+    let mut surfaces: Vec<(String, Plane)> = Vec::new();
+    if let Some(r) = &truth.room {
+        surfaces.extend(faces(String::new(), r.min_m, r.max_m));
+    }
+    for (k, b) in truth.boxes.iter().enumerate() {
+        surfaces.extend(faces(format!("box:{k}:"), b.min_m, b.max_m));
+    }
+    let images: Vec<(String, [f64; 3])> =
+        surfaces.into_iter().map(|(name, plane)| (name, mirror(&plane, source))).collect();
+    let mut matches = Vec::new();
+    let mut phantoms = 0;
+    let mut worst_azimuth: Option<f64> = None;
+    for (i, r) in reflectors.iter().enumerate().filter(|(_, r)| r.accepted) {
+        let distance = |p: &[f64; 3]| {
+            let d = [
+                p[0] - r.image_source_m[0],
+                p[1] - r.image_source_m[1],
+                p[2] - r.image_source_m[2],
+            ];
+            norm(d)
+        };
+        let Some((name, image)) =
+            images.iter().min_by(|a, b| distance(&a.1).total_cmp(&distance(&b.1)))
+        else {
+            continue;
+        };
+        let (azimuth, elevation) = direction_angles(*image);
+        let d_az = (r.azimuth_rad - azimuth + std::f64::consts::PI)
+            .rem_euclid(2.0 * std::f64::consts::PI)
+            - std::f64::consts::PI;
+        let image_error_m = distance(image);
+        let phantom = image_error_m > PHANTOM_IMAGE_DISTANCE_M;
+        phantoms += usize::from(phantom);
+        if !phantom && elevation.abs() <= 60.0_f64.to_radians() {
+            worst_azimuth = Some(worst_azimuth.unwrap_or(0.0).max(d_az.abs().to_degrees()));
+        }
+        matches.push(json!({
+            "reflector": i,
+            "surface": if phantom { Value::Null } else { json!(name) },
+            "image_error_m": image_error_m,
+            "azimuth_error_deg": d_az.to_degrees(),
+            "elevation_error_deg": (r.elevation_rad - elevation).to_degrees(),
+        }));
+    }
+    (matches, phantoms, worst_azimuth)
+}
+
+/// The evaluation laid out like Table 3 of the audio-visual paper: per boundary what sound
+/// (`A`) and vision (`V`) measured and the fused value (its source the sensors behind it), the
+/// truth, the estimate and the error.
+pub(super) fn sources_table(fused: &[FusedSide; 6], t: &crate::spec::TruthBox) -> Vec<Value> {
+    let name = |f: &FusedSide| match f.side.as_str() {
+        "-z" => "floor".to_owned(),
+        "+z" => "ceiling".to_owned(),
+        s => format!("wall {s}"),
+    };
+    let mut rows = Vec::new();
+    for f in fused {
+        let a = f.side.axis();
+        let truth_m = if f.side.sign() < 0.0 { t.min_m[a] } else { t.max_m[a] };
+        let fused_by = source_code(&f.sources);
+        let estimates = [
+            ("audio", "A", f.audio_m),
+            ("vision", "V", f.vision_m),
+            ("fused", fused_by, Some(f.offset_m)),
+        ];
+        for (row, source, estimate) in estimates {
+            if let Some(e) = estimate {
+                rows.push(json!({"object": name(f), "axis": AXES[a], "row": row, "source": source,
+                                 "truth_m": truth_m, "estimate_m": e, "error_m": (e - truth_m).abs()}));
+            }
+        }
+    }
+    rows
+}
+
+/// Least overlap of a cuboid with a truth box for the evaluation table to compare their faces.
+const TABLE_MIN_IOU: f64 = 0.1;
+
+/// The paper's source column: `A`, `V`, `A+V`, or `none`.
+pub(super) fn source_code(sources: &[&str]) -> &'static str {
+    match (sources.contains(&"audio"), sources.contains(&"vision")) {
+        (true, true) => "A+V",
+        (true, false) => "A",
+        (false, true) => "V",
+        (false, false) => "none",
+    }
+}
+
+pub(super) fn iou(
+    amin: &Vector3<f64>,
+    amax: &Vector3<f64>,
+    bmin: &Vector3<f64>,
+    bmax: &Vector3<f64>,
+) -> f64 {
+    let vol = |lo: &Vector3<f64>, hi: &Vector3<f64>| {
+        let d = hi - lo;
+        d.x.max(0.0) * d.y.max(0.0) * d.z.max(0.0)
+    };
+    let inter = vol(&amin.sup(bmin), &amax.inf(bmax));
+    let union = vol(amin, amax) + vol(bmin, bmax) - inter;
+    if union > 0.0 { inter / union } else { 0.0 }
+}
+
+pub(super) fn face_error(
+    c: &crate::core::vision::cuboids::Cuboid,
+    tmin: &Vector3<f64>,
+    tmax: &Vector3<f64>,
+) -> f64 {
+    (c.min_m - tmin).abs().max().max((c.max_m - tmax).abs().max())
+}
+
+impl VisionModel {
+    /// Errors against the truth: per boundary, room size, per truth box its best cuboid.
+    /// `None` without a truth room.
+    pub(super) fn evaluate(&self, truth: &Truth) -> Option<Value> {
+        let t = truth.room.as_ref()?;
+        let room = &self.world.room;
+        let mut boundaries = serde_json::Map::new();
+        let mut worst: Option<f64> = None;
+        for side in &room.sides {
+            let a = side.axis.index();
+            let truth_m = if side.name.starts_with('-') { t.min_m[a] } else { t.max_m[a] };
+            let error = (side.offset_m - truth_m).abs();
+            worst = Some(worst.map_or(error, |w| w.max(error)));
+            boundaries.insert(
+                side.name.to_owned(),
+                json!({"truth_m": truth_m, "estimate_m": side.offset_m, "error_m": error,
+                       "distance_m": truth_m.abs(), "relative_error": error / truth_m.abs().max(1e-9)}),
+            );
+        }
+        let size_error: Vec<f64> = (0..3)
+            .map(|a| ((room.max_m[a] - room.min_m[a]) - (t.max_m[a] - t.min_m[a])).abs())
+            .collect();
+        let size_relative: Vec<f64> =
+            (0..3).map(|a| size_error[a] / (t.max_m[a] - t.min_m[a]).abs().max(1e-9)).collect();
+        // Per truth box its best-overlapping cuboid: (index, IoU, worst face error).
+        let matches: Vec<Option<(usize, f64, f64)>> = truth
+            .boxes
+            .iter()
+            .map(|b| {
+                let (tmin, tmax) = (Vector3::from(b.min_m), Vector3::from(b.max_m));
+                self.world
+                    .cuboids
+                    .iter()
+                    .enumerate()
+                    .map(|(k, c)| {
+                        (k, iou(&c.min_m, &c.max_m, &tmin, &tmax), face_error(c, &tmin, &tmax))
+                    })
+                    .filter(|(_, iou, _)| *iou > 0.0)
+                    .max_by(|a, b| a.1.total_cmp(&b.1))
+            })
+            .collect();
+        let cuboids: Vec<Value> = truth
+            .boxes
+            .iter()
+            .zip(&matches)
+            .map(|(b, best)| {
+                let best = best.map(|(k, iou, error)| (self.world.cuboids[k].id, iou, error));
+                json!({"truth_min_m": b.min_m, "truth_max_m": b.max_m, "label": b.label,
+                       "material": b.material, "cuboid": best.map(|b| b.0),
+                       "iou": best.map_or(0.0, |b| b.1), "max_face_error_m": best.map(|b| b.2)})
+            })
+            .collect();
+        let table = self.fusion.as_ref().map(|f| {
+            let mut rows = sources_table(&f.sides, t);
+            rows.extend(self.object_rows(truth, t, &matches));
+            rows
+        });
+        let found = match &self.fusion {
+            Some(f) => f.sides.iter().filter(|f| !f.sources.is_empty()).count(),
+            None => room.sides.iter().filter(|s| s.plane.is_some()).count(),
+        };
+        Some(json!({
+            "boundaries": boundaries,
+            "table": table,
+            "found": found,
+            "max_error_m": worst,
+            "size_error_m": size_error,
+            "size_relative_error": size_relative,
+            "cuboids": cuboids,
+        }))
+    }
+
+    /// Table 3 rows of the truth boxes: every face not on a room boundary, against the face of
+    /// the box's best cuboid (overlapping it by at least [`TABLE_MIN_IOU`]), with that cuboid's
+    /// sources. A box thinner than 5 cm against a wall (a mirror or a picture on it) is part of
+    /// the wall and gets no rows.
+    fn object_rows(
+        &self,
+        truth: &Truth,
+        room: &crate::spec::TruthBox,
+        matches: &[Option<(usize, f64, f64)>],
+    ) -> Vec<Value> {
+        let on_boundary_m = 0.05;
+        let mut rows = Vec::new();
+        for (i, (b, best)) in truth.boxes.iter().zip(matches).enumerate() {
+            let on_wall = (0..3).any(|a| {
+                let near = |wall: f64| {
+                    (b.min_m[a] - wall).abs() < on_boundary_m
+                        && (b.max_m[a] - wall).abs() < on_boundary_m
+                };
+                near(room.min_m[a]) || near(room.max_m[a])
+            });
+            if on_wall {
+                continue;
+            }
+            let name = b.label.as_deref().unwrap_or("box");
+            let cuboid = best
+                .filter(|(_, iou, _)| *iou >= TABLE_MIN_IOU)
+                .map(|(k, _, _)| (&self.world.cuboids[k], &self.cuboid_faces[k]));
+            for (a, axis) in AXES.iter().enumerate() {
+                for (sign, truth_m, wall_m) in
+                    [("-", b.min_m[a], room.min_m[a]), ("+", b.max_m[a], room.max_m[a])]
+                {
+                    if (truth_m - wall_m).abs() < on_boundary_m {
+                        continue;
+                    }
+                    let estimate =
+                        cuboid.map(|(c, _)| if sign == "-" { c.min_m[a] } else { c.max_m[a] });
+                    let source = cuboid.map_or("none", |(_, f)| source_code(&f.sources));
+                    rows.push(json!({"object": format!("{name} {i} {sign}{axis}"), "axis": axis, "row": "object",
+                                     "source": source, "truth_m": truth_m, "estimate_m": estimate,
+                                     "error_m": estimate.map(|e| (e - truth_m).abs())}));
+                }
+            }
+        }
+        rows
+    }
+}
