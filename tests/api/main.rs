@@ -3,6 +3,7 @@
 mod bad_input;
 mod browser;
 mod cli;
+mod docs_snippets;
 mod examples;
 mod fuzz_regressions;
 mod lifecycle;
