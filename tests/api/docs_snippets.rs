@@ -108,8 +108,10 @@ async fn run_doc(doc: &str, min_blocks: usize) {
 
     let bin = Path::new(env!("CARGO_BIN_EXE_avrecon")).parent().expect("bin dir");
     let path = std::env::var_os("PATH").unwrap_or_default();
-    let path = std::env::join_paths(std::iter::once(bin.to_path_buf()).chain(std::env::split_paths(&path)))
-        .expect("PATH");
+    let path = std::env::join_paths(
+        std::iter::once(bin.to_path_buf()).chain(std::env::split_paths(&path)),
+    )
+    .expect("PATH");
     let run = tokio::process::Command::new("bash")
         .arg("driver.sh")
         .current_dir(dir.path())
