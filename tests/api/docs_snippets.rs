@@ -57,7 +57,8 @@ fn shell_blocks(markdown: &str) -> Vec<Block> {
     blocks
 }
 
-/// `block-K.sh:LINE` frames of the failure marker, as `doc:line` of the Markdown file.
+/// The `./block-K.sh:LINE` frames of the failure marker (innermost first), as `doc:line` of the
+/// Markdown file.
 fn failing_lines(doc: &str, blocks: &[Block], stderr: &str) -> Vec<String> {
     let Some(marker) = stderr.lines().rev().find_map(|l| l.strip_prefix("docs-snippet-failed"))
     else {
@@ -67,6 +68,7 @@ fn failing_lines(doc: &str, blocks: &[Block], stderr: &str) -> Vec<String> {
         .split_whitespace()
         .filter_map(|frame| {
             let (file, line) = frame.rsplit_once(':')?;
+            let file = file.trim_start_matches("./");
             let k: usize = file.strip_prefix("block-")?.strip_suffix(".sh")?.parse().ok()?;
             let line: usize = line.parse().ok()?;
             Some(format!("{doc}:{}", blocks.get(k)?.line + line.max(1) - 1))
@@ -178,6 +180,6 @@ fn shell_blocks_are_taken_with_their_lines_and_marked_ones_skipped() {
         ]
     );
     let blocks = shell_blocks(markdown);
-    let stderr = "### x\ndocs-snippet-failed block-0.sh:3 block-1.sh:1 driver.sh:9\n";
+    let stderr = "### x\ndocs-snippet-failed ./block-0.sh:3 ./block-1.sh:1 driver.sh:9\n";
     assert_eq!(failing_lines("t.md", &blocks, stderr), ["t.md:6", "t.md:17"]);
 }
