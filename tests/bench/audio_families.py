@@ -157,6 +157,26 @@ def score_poly(truth: dict, result: dict) -> dict:
             "phantoms": phantoms}
 
 
+def score_furniture(truth: dict, result: dict) -> dict:
+    """Furniture faces whose first-order echo reaches the array centre, found as a result plane
+    within 2 cm and 2° (any role), and object planes matching no furniture face within 10 cm."""
+    zero = {w: 0.0 for w in rooms_pra.SHOEBOX_WALLS}
+    surfaces = rooms_pra.box_surfaces(truth["room"]["min_m"], truth["room"]["max_m"], zero, zero)
+    n_room = len(surfaces)
+    for b in truth["boxes"]:
+        surfaces += rooms_pra.furniture_faces(b["min_m"], b["max_m"], b["label"], 0.0, 0.0)
+    src, centre = np.array(truth["source_m"], float), np.zeros(3)
+    faces = [s.truth(centre) for k, s in enumerate(surfaces) if k >= n_room
+             and rooms_pra.first_order_point(k, surfaces, src, centre) is not None]
+    planes = [p for p in result.get("planes", []) if p.get("reflector") is not None]
+    found = sum(any(plane_match(p["normal"], p["offset_m"], f, 0.02, 2.0) for p in planes) for f in faces)
+    objects = [p for p in planes if p.get("role") == "object"]
+    all_faces = [s.truth(centre) for s in surfaces[n_room:]]
+    stray = sum(not any(plane_match(p["normal"], p["offset_m"], f, 0.10, 5.0) for f in all_faces) for p in objects)
+    return {"faces_heard": len(faces), "faces_found": found, "object_planes": len(objects),
+            "object_planes_on_no_face": stray}
+
+
 def explain(folder: Path, truth: dict, result: dict, sides: dict, c: float) -> list[str]:
     lines = []
     images = box_images(truth)
@@ -167,8 +187,9 @@ def explain(folder: Path, truth: dict, result: dict, sides: dict, c: float) -> l
         true_img = first_order_image(truth, side)
         head = (f"  {folder.name} {side}: truth {e['truth_m']:+.3f} m, reported "
                 f"{'null' if e['estimate_m'] is None else format(e['estimate_m'], '+.3f') + ' m'}; "
-                f"true first-order echo at {1e3 * np.linalg.norm(true_img) / c:.2f} ms, "
-                f"az {azimuth_deg(true_img):.0f}°")
+                f"true first-order echo at {1e3 * np.linalg.norm(true_img) / c:.2f} ms "
+                f"({1e3 * (np.linalg.norm(true_img) - np.linalg.norm(truth['source_m'])) / c:.1f} ms after the "
+                f"direct sound), az {azimuth_deg(true_img):.0f}°")
         r = reflectors[e["reflector"]] if e["reflector"] is not None else None
         if r is None:
             # Was the true echo picked at all? The reflector nearest in time to it.
@@ -209,7 +230,7 @@ def main(argv=None) -> int:
         for array in args.arrays.split(","):
             stats = {k: 0 for k in ("rooms", "failed", "sides", "2cm", "5cm", "10cm", "phantom", "missing",
                                     "placed", "rooms_all_2cm")}
-            az, poly = [], {"first": 0, "found": 0, "planes": 0, "phantoms": 0}
+            az, poly, furn = [], {"first": 0, "found": 0, "planes": 0, "phantoms": 0}, {}
             t_gen = t_run = 0.0
             for seed in seeds:
                 t0 = time.monotonic()
@@ -230,6 +251,11 @@ def main(argv=None) -> int:
                 elif "room" in truth:
                     sides = score_box(truth, result, c)
                     rec["sides"] = sides
+                    if truth.get("boxes"):
+                        f = score_furniture(truth, result)
+                        rec["furniture"] = f
+                        for k in f:
+                            furn[k] = furn.get(k, 0) + f[k]
                     for e in sides.values():
                         stats["sides"] += 1
                         stats["2cm" if e["status"] == "2cm" else e["status"]] += 1
@@ -252,7 +278,7 @@ def main(argv=None) -> int:
                     poly["phantoms"] += s["phantoms"]
                     print(f"{folder.name}: {s}", flush=True)
                 records.append(rec)
-            row = {"family": family, "array": array, **stats, "poly": poly,
+            row = {"family": family, "array": array, **stats, "poly": poly, "furniture": furn,
                    "az_median": float(np.median(az)) if az else None, "az_max": max(az) if az else None,
                    "gen_s": t_gen, "run_s": t_run}
             rows.append(row)
@@ -271,6 +297,11 @@ def main(argv=None) -> int:
             p = r["poly"]
             print(f"| {r['family']} | {r['array']} | {r['rooms']} ({r['failed']} failed) | {p['first']} first-order surfaces |"
                   f" {p['found']} (2 cm, 2°) | | {p['phantoms']} of {p['planes']} planes | | | | |")
+    for r in rows:
+        if r["furniture"]:
+            f = r["furniture"]
+            print(f"furniture {r['array']}: {f['faces_found']} of {f['faces_heard']} furniture faces with a first-order "
+                  f"echo found within 2 cm and 2°; {f['object_planes']} object planes, {f['object_planes_on_no_face']} on no face")
     if args.json:
         args.json.write_text(json.dumps({"rows": rows, "rooms": records}, indent=1))
     return 0
