@@ -166,6 +166,10 @@ def main(argv=None):
         ("range < 2 m", lambda r: r["range_m"] < 2),
         ("range ≥ 2 m", lambda r: r["range_m"] >= 2),
     ]
+    for kind in ("prism", "box", "cylinder", "pyramid"):
+        groups.append((f"with a {kind}", lambda r, kind=kind: kind in r["objects"].split("+")))
+    groups.append(("1 object", lambda r: "+" not in r["objects"]))
+    groups.append(("2–3 objects", lambda r: "+" in r["objects"]))
     for key in ("sensor", "seabed", "display"):
         for value in sorted({r[key] for r in rows}):
             groups.append((f"{key} {value}", lambda r, key=key, value=value: r[key] == value))

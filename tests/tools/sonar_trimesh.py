@@ -406,12 +406,12 @@ def render_view(scene, world, face_owner, pose, rng):
     power = np.zeros(n_az * rows)
     np.add.at(power, cell, intensity[ok])
     field, power = field.reshape(n_az, rows), power.reshape(n_az, rows)
-    # Object footprint (for the truth's corner flags): object hits per (beam, range bin).
+    # Object footprint (for the truth's corner flags): object hits per (range bin, azimuth
+    # sample), finer than the beams so that the outline's shape is not the beams' staircase.
     obj = ok & (owner >= 0)
-    beam_of = np.clip(np.rint((az[az_idx[obj]] - az_beams[0]) / spacing).astype(int), 0, beams - 1)
-    in_beam = np.abs(az[az_idx[obj]] - az_beams[beam_of]) <= spacing / 2
-    footprint = np.zeros((rows, beams), bool)
-    footprint[row_f[obj].astype(int)[in_beam], beam_of[in_beam]] = True
+    footprint = np.zeros((rows, n_az), bool)
+    footprint[row_f[obj].astype(int), az_idx[obj]] = True
+    sample_cols = (az - az_beams[0]) / spacing
     # Pulse envelope along range.
     sig = im["pulse_sigma_m"] / dr
     k = np.arange(-int(4 * sig) - 1, int(4 * sig) + 2)
@@ -443,7 +443,7 @@ def render_view(scene, world, face_owner, pose, rng):
     else:
         dbv = 10 * np.log10(np.maximum(img, 1e-12))
         disp = np.clip((dbv + im["dynamic_range_db"]) / im["dynamic_range_db"], 0, 1)
-    return disp, exp_img, footprint
+    return disp, exp_img, (footprint, sample_cols)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -482,14 +482,17 @@ def line_of_sight(world, origin, points):
 
 def corner_flags(row, col, rng_, visible, in_fan, footprint, exp_img, sensor):
     """Whether each truth point is *seen as a corner* in this view: in the fan, in line of sight,
-    its image on the outline of the objects' footprint (the pixels any object surface returns
-    to) where that outline bends — the footprint fills 4–40 % (a convex corner) or 60–92 % (a
-    concave one) of a disk around the image, a straight edge filling about half and the inside
-    of another face's image all of it —, and the outline has contrast there (the mean expected
-    intensity outside the footprint in the disk at most half of that inside). The disk's radius
-    is metric: max(2.5 cm, 2.5 beam spacings across, 3 range bins)."""
+    its image on the outline of the objects' footprint (where any object surface returns, at
+    the ray grid's sub-beam azimuth resolution) where that outline bends — the footprint fills
+    3–36 % (a convex corner of up to about 130°) or 64–94 % (a concave one) of a disk around the
+    image, a straight edge filling about half, a curved one (radius of curvature at least the
+    disk's) at least 39 % and the inside of another face's image all of it —, and the outline
+    has contrast there (the mean expected intensity outside the footprint in the disk at most
+    half of that inside). Two disks are tried, of metric radius ρ = max(1.5 cm, 1.5 beam spacings
+    across, 3 range bins) and 2ρ: a corner blurred by the range pulse shows only at the larger."""
+    fp_fine, sample_cols = footprint
     s = sensor
-    rows, beams = footprint.shape
+    rows, beams = exp_img.shape
     dr = (s["range_max_m"] - s["range_min_m"]) / rows
     dth = math.radians(s["azimuth_fov_deg"]) / (beams - 1)
     out = []
@@ -497,29 +500,33 @@ def corner_flags(row, col, rng_, visible, in_fan, footprint, exp_img, sensor):
         if not (visible[i] and in_fan[i]):
             out.append(False)
             continue
-        radius = max(0.03, 5 * rng_[i] * dth, 3 * dr)
-        hr = int(math.ceil(radius / dr))
-        hc = int(math.ceil(radius / (rng_[i] * dth)))
-        r0, c0 = row[i], col[i]
-        rr = np.arange(int(math.floor(r0)) - hr, int(math.ceil(r0)) + hr + 1)
-        cc = np.arange(int(math.floor(c0)) - hc, int(math.ceil(c0)) + hc + 1)
-        gr, gc = np.meshgrid(rr, cc, indexing="ij")
-        inside = ((gr - r0) * dr) ** 2 + ((gc - c0) * rng_[i] * dth) ** 2 <= radius ** 2
-        inside &= (gr >= 0) & (gr < rows) & (gc >= 0) & (gc < beams)
-        if inside.sum() < 8:
-            out.append(False)
-            continue
-        fp = footprint[gr[inside], gc[inside]]
-        near = footprint[
-            np.clip(int(round(r0)) - 1, 0, rows - 1) : int(round(r0)) + 2,
-            np.clip(int(round(c0)) - 1, 0, beams - 1) : int(round(c0)) + 2,
-        ]
-        frac = fp.mean()
-        bent = (0.03 <= frac <= 0.37) or (0.63 <= frac <= 0.94)
-        e = exp_img[gr[inside], gc[inside]]
-        contrast = (not np.any(~fp)) or (e[~fp].mean() <= 0.5 * e[fp].mean() if np.any(fp) else False)
-        out.append(bool(near.any() and bent and contrast))
+        across = rng_[i] * dth  # metres per beam at this range
+        small = max(0.015, 1.5 * across, 3 * dr)
+        out.append(any(bent_outline(fp_fine, sample_cols, exp_img, row[i], col[i], dr, across, rad) for rad in (small, 2 * small)))
     return out
+
+
+def bent_outline(fp_fine, sample_cols, exp_img, r0, c0, dr, across, radius):
+    """corner_flags' test at one disk radius."""
+    rows, beams = exp_img.shape
+    hr = int(math.ceil(radius / dr))
+    rr = np.arange(int(math.floor(r0)) - hr, int(math.ceil(r0)) + hr + 1)
+    rr = rr[(rr >= 0) & (rr < rows)]
+    ss = np.nonzero(np.abs(sample_cols - c0) * across <= radius)[0]
+    if len(rr) == 0 or len(ss) == 0:
+        return False
+    gr, gs = np.meshgrid(rr, ss, indexing="ij")
+    inside = ((gr - r0) * dr) ** 2 + ((sample_cols[gs] - c0) * across) ** 2 <= radius ** 2
+    if inside.sum() < 8:
+        return False
+    fp = fp_fine[gr[inside], gs[inside]]
+    near = (np.abs(gr - r0) <= 1.5) & (np.abs(sample_cols[gs] - c0) <= 1.0)
+    frac = fp.mean()
+    bent = (0.03 <= frac <= 0.36) or (0.64 <= frac <= 0.94)
+    beam = np.clip(np.rint(sample_cols[gs[inside]]).astype(int), 0, beams - 1)
+    e = exp_img[gr[inside], beam]
+    contrast = (not np.any(~fp)) or (e[~fp].mean() <= 0.5 * e[fp].mean() if np.any(fp) else False)
+    return bool(fp_fine[gr[near], gs[near]].any() and bent and contrast)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -527,10 +534,13 @@ def corner_flags(row, col, rng_, visible, in_fan, footprint, exp_img, sensor):
 
 
 def close_range_gaps(footprint):
-    """Fill one-bin gaps along range left by the discrete elevation rays."""
-    f = footprint.copy()
-    f[1:-1] |= footprint[:-2] & footprint[2:]
-    return f
+    """Fill gaps of up to two bins along range left by the discrete elevation rays."""
+    fp, cols = footprint
+    f = fp.copy()
+    f[1:-1] |= fp[:-2] & fp[2:]
+    f[1:-2] |= fp[:-3] & fp[3:]
+    f[2:-1] |= fp[:-3] & fp[3:]
+    return f, cols
 
 
 def write_png(path, disp, bit_depth):
