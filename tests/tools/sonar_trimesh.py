@@ -556,7 +556,7 @@ def render_scene(scene, out_dir):
     poses = view_poses(scene)
     s = scene["sensor"]
     rng = np.random.default_rng([scene["seed"], 7])
-    views_truth, manifest_views, corners = [], [], []
+    views_truth, manifest_views, corners, unlit = [], [], [], []
     for k, pose in enumerate(poses):
         disp, exp_img, footprint = render_view(scene, world, face_owner, pose, rng)
         footprint = close_range_gaps(footprint)
@@ -581,6 +581,12 @@ def render_scene(scene, out_dir):
             }
         )
         corners.append(corner_flags(row, col, rng_, visible, in_fan, footprint, exp_img, s))
+        # Self-check: a vertex in sight and in the fan must have a return where truth puts it.
+        fp_fine, cols = footprint
+        for i in np.nonzero(visible & in_fan)[0]:
+            rr = slice(max(0, int(round(row[i])) - 2), int(round(row[i])) + 3)
+            if not fp_fine[rr, np.abs(cols - col[i]) <= 1.0].any():
+                unlit.append((k, int(i)))
         r_wfs, t_wfs = pose
         if scene["imaging"]["pose_format"] == "ypr_deg":
             v = scene["views"][k]
@@ -607,6 +613,7 @@ def render_scene(scene, out_dir):
     }
     scene_out = dict(scene)
     scene_out["corners"] = corners  # corners[view][point]
+    scene_out["unlit"] = unlit  # (view, point) in sight and in the fan with no return there
     for name, value in (("manifest.json", manifest), ("truth.json", truth), ("scene.json", scene_out)):
         with open(os.path.join(out_dir, name), "w") as fh:
             json.dump(value, fh, indent=1)
