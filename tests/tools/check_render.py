@@ -9,7 +9,7 @@ Reads `truth.json` (room box in the job frame) and `camera_truth.json` (`room_fr
 and the bottom camera's position, both in the job frame) — the oracle is the scene, not the image.
 For every visible stretch of an edge (not hidden by a truth box, away from the poles), the
 grey-level gradient across the projected curve is sampled at offsets −3…+3 px along the curve's
-normal, its signed mean taken over runs of ~15 points and the magnitudes averaged (texture stripes
+normal, its signed mean taken over runs of ~30 points (0.6 m) and the magnitudes averaged (texture stripes
 parallel to the edge change sign along it and cancel; the step between two surfaces does not); an edge that lies where the truth says has its peak at offset
 0. The check passes when, in each image, the median |offset| (over edges, weighted by their
 points) of the floor–wall edges, of the corners, and of all visible edges are each within
@@ -112,10 +112,10 @@ def edge_profile(img, u, v):
     uu, vv = u[ok], v[ok]
     samples = np.array([bilinear(img, uu + s * nu, vv + s * nv) for s in OFFSETS])
     grad = np.gradient(samples, OFFSETS, axis=0)
-    # Signed gradient averaged over short stretches (~15 points), then |·| summed: the step
+    # Signed gradient averaged over stretches of ~30 points (0.6 m), then |·| summed: the step
     # between two surfaces keeps its sign along a stretch, a texture's stripes parallel to the
     # edge (tiles, bricks, planks) change sign along it and cancel.
-    chunks = np.array_split(np.arange(grad.shape[1]), max(1, grad.shape[1] // 15))
+    chunks = np.array_split(np.arange(grad.shape[1]), max(1, grad.shape[1] // 30))
     profile = sum(np.abs(grad[:, c].mean(axis=1)) * len(c) for c in chunks) / grad.shape[1]
     return profile, int(ok.sum())
 
