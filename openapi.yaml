@@ -25,6 +25,12 @@ info:
     token unless `AVRECON_METRICS_PUBLIC=true`; `/healthz` and `/readyz` are open unless
     `AVRECON_HEALTH_PUBLIC=false`; `/`, its static files and this document are always open.
     CORS is off unless `AVRECON_CORS_ORIGINS` lists origins.
+
+    Binary responses are in their own media types: `model/gltf-binary` (`model.glb`), `image/png`,
+    `application/x-ply`, `audio/wav`. Generated clients: openapi-typescript takes this document as
+    it is; openapi-python-client needs its `content_type_overrides` to read those media types as
+    bytes (`application/octet-stream`) and `application/yaml` as text, as in the repository's
+    `tests/clients/openapi-python-client.yaml`.
   license:
     name: MIT
 servers:
@@ -91,6 +97,14 @@ paths:
           content:
             application/json:
               schema: { $ref: '#/components/schemas/Job' }
+          links:
+            getJob: { $ref: '#/components/links/GetJob' }
+            jobEvents: { $ref: '#/components/links/JobEvents' }
+            getResult: { $ref: '#/components/links/GetResult' }
+            getModel: { $ref: '#/components/links/GetModel' }
+            listArtifacts: { $ref: '#/components/links/ListArtifacts' }
+            cancelJob: { $ref: '#/components/links/CancelJob' }
+            deleteJob: { $ref: '#/components/links/DeleteJob' }
         '400': { $ref: '#/components/responses/Problem' }
         '401': { $ref: '#/components/responses/Unauthorized' }
         '408':
@@ -130,6 +144,8 @@ paths:
           content:
             application/json:
               schema: { $ref: '#/components/schemas/JobPage' }
+          links:
+            getFirstJob: { operationId: getJob, parameters: { id: '$response.body#/items/0/id' } }
         '400': { $ref: '#/components/responses/Problem' }
   /v1/jobs/{id}:
     parameters:
@@ -144,6 +160,10 @@ paths:
           content:
             application/json:
               schema: { $ref: '#/components/schemas/Job' }
+          links:
+            getResult: { $ref: '#/components/links/GetResult' }
+            getModel: { $ref: '#/components/links/GetModel' }
+            listArtifacts: { $ref: '#/components/links/ListArtifacts' }
         '404': { $ref: '#/components/responses/Problem' }
     delete:
       tags: [jobs]
@@ -180,10 +200,14 @@ paths:
         state (succeeded, failed or cancelled), or when the job is deleted.
       responses:
         '200':
-          description: An event stream.
+          description: 'An event stream: `event: job` events whose `data` is a Job JSON, and `:` keep-alive comments.'
           content:
             text/event-stream:
-              schema: { type: string }
+              schema:
+                description: 'Read event by event, each is a JobEvent; a client that reads the whole body (a generated one, once the stream has closed) gets the text of the stream.'
+                anyOf:
+                  - $ref: '#/components/schemas/JobEvent'
+                  - type: string
         '404': { $ref: '#/components/responses/Problem' }
   /v1/jobs/{id}/result:
     parameters:
@@ -229,7 +253,13 @@ paths:
           content:
             model/gltf-binary:
               schema: { type: string, format: binary }
-        '206': { description: Partial content., content: { model/gltf-binary: { schema: { type: string, format: binary } } } }
+        '206':
+          description: The requested byte range.
+          headers:
+            Content-Range: { schema: { type: string }, description: '`bytes start-end/length`' }
+          content:
+            model/gltf-binary:
+              schema: { type: string, format: binary }
         '304': { description: Not modified. }
         '404': { $ref: '#/components/responses/Problem' }
         '409': { $ref: '#/components/responses/Problem' }
@@ -249,6 +279,8 @@ paths:
               schema:
                 type: array
                 items: { $ref: '#/components/schemas/Artifact' }
+          links:
+            getFirstArtifact: { operationId: getArtifact, parameters: { id: '$request.path.id', name: '$response.body#/0/name' } }
         '404': { $ref: '#/components/responses/Problem' }
   /v1/jobs/{id}/artifacts/{name}:
     parameters:
@@ -264,20 +296,24 @@ paths:
         - { name: If-Range, in: header, required: false, schema: { type: string }, description: An ETag; the Range applies only if it still matches. }
       responses:
         '200':
-          description: The whole artifact, in its media type.
+          description: 'The whole artifact, in the media type its listing gives: `image/png` (images and overlays), `model/gltf-binary` (`model.glb`), `application/x-ply` (`points.ply`) or `application/json` (`result.json`, `elevation_profiles.json`).'
           headers:
             ETag: { $ref: '#/components/headers/ETag' }
             Accept-Ranges: { schema: { type: string, const: bytes } }
           content:
-            application/octet-stream:
-              schema: { type: string, format: binary }
+            image/png: { schema: { type: string, format: binary } }
+            model/gltf-binary: { schema: { type: string, format: binary } }
+            application/x-ply: { schema: { type: string, format: binary } }
+            application/json: { schema: { description: 'A JSON document (`result.json`: the RoomResult or SonarResult).' } }
         '206':
-          description: The requested byte range.
+          description: The requested byte range, in the artifact's media type.
           headers:
             Content-Range: { schema: { type: string }, description: '`bytes start-end/length`' }
           content:
-            application/octet-stream:
-              schema: { type: string, format: binary }
+            image/png: { schema: { type: string, format: binary } }
+            model/gltf-binary: { schema: { type: string, format: binary } }
+            application/x-ply: { schema: { type: string, format: binary } }
+            application/json: { schema: { type: string, format: binary, description: 'A byte range of a JSON document, not itself JSON.' } }
         '304': { description: Not modified. }
         '404': { $ref: '#/components/responses/Problem' }
         '416': { $ref: '#/components/responses/Problem' }
@@ -355,7 +391,7 @@ paths:
               schema: { type: string }
   /static/{path}:
     parameters:
-      - { name: path, in: path, required: true, schema: { type: string }, description: 'A file of the page, may contain `/`: `app.js`, `style.css`, `vendor/three/build/three.module.js`, …' }
+      - { name: path, in: path, required: true, schema: { type: string }, example: style.css, description: 'A file of the page, may contain `/`: `app.js`, `style.css`, `vendor/three/build/three.module.js`, …' }
     get:
       tags: [operations]
       operationId: getStaticFile
@@ -370,8 +406,9 @@ paths:
             ETag: { $ref: '#/components/headers/ETag' }
             Cache-Control: { schema: { type: string } }
           content:
-            text/javascript:
-              schema: { type: string }
+            text/javascript: { schema: { type: string } }
+            text/css: { schema: { type: string } }
+            text/plain: { schema: { type: string } }
         '304': { description: Not modified. }
         '404': { $ref: '#/components/responses/Problem' }
   /v1/examples:
@@ -388,26 +425,35 @@ paths:
           content:
             application/json:
               schema: { $ref: '#/components/schemas/ExampleList' }
+          links:
+            getFirstExampleFile: { operationId: getExampleFile, parameters: { name: '$response.body#/0/name', file: '$response.body#/0/files/0/name' } }
+            runFirstExample: { operationId: runExample, parameters: { name: '$response.body#/0/name' } }
   /v1/examples/{name}/{file}:
     parameters:
-      - { name: name, in: path, required: true, schema: { type: string }, description: 'Example name, e.g. `sonar-prism-3views`.' }
-      - { name: file, in: path, required: true, schema: { type: string }, description: 'File name, e.g. `frame_0.png`, `rir.wav`, `manifest.json`.' }
+      - { name: name, in: path, required: true, schema: { type: string }, example: sonar-prism-3views, description: 'Example name, e.g. `sonar-prism-3views`.' }
+      - { name: file, in: path, required: true, schema: { type: string }, example: frame_0.png, description: 'File name, e.g. `frame_0.png`, `rir.wav`, `manifest.json`.' }
     get:
       tags: [examples]
       operationId: getExampleFile
       summary: Download one synthesised file of an example (as an attachment).
       responses:
         '200':
-          description: The file, in its media type (`image/png`, `audio/wav`, `application/json`).
+          description: 'The file, in its media type: `image/png` (sonar frames), `audio/wav` (`rir.wav`) or `application/json` (`manifest.json`, `truth.json`).'
           headers:
             Content-Disposition: { schema: { type: string } }
           content:
-            application/octet-stream:
-              schema: { type: string, format: binary }
+            image/png: { schema: { type: string, format: binary } }
+            audio/wav: { schema: { type: string, format: binary } }
+            application/json: { schema: { description: 'The manifest (RoomManifest or SonarManifest) or the scene''s truth.json.' } }
         '404': { $ref: '#/components/responses/Problem' }
+        '405':
+          description: '`jobs` is not a file: it is the run endpoint, which takes `POST` only.'
+          content:
+            application/problem+json:
+              schema: { $ref: '#/components/schemas/Problem' }
   /v1/examples/{name}/jobs:
     parameters:
-      - { name: name, in: path, required: true, schema: { type: string }, description: 'Example name, e.g. `sonar-prism-3views`.' }
+      - { name: name, in: path, required: true, schema: { type: string }, example: sonar-prism-3views, description: 'Example name, e.g. `sonar-prism-3views`.' }
     post:
       tags: [examples]
       operationId: runExample
@@ -421,8 +467,17 @@ paths:
           content:
             application/json:
               schema: { $ref: '#/components/schemas/Job' }
+          links:
+            getJob: { $ref: '#/components/links/GetJob' }
+            jobEvents: { $ref: '#/components/links/JobEvents' }
+            getResult: { $ref: '#/components/links/GetResult' }
+            getModel: { $ref: '#/components/links/GetModel' }
+            listArtifacts: { $ref: '#/components/links/ListArtifacts' }
+            cancelJob: { $ref: '#/components/links/CancelJob' }
+            deleteJob: { $ref: '#/components/links/DeleteJob' }
         '404': { $ref: '#/components/responses/Problem' }
         '429': { $ref: '#/components/responses/Problem' }
+        '507': { $ref: '#/components/responses/Problem' }
 components:
   parameters:
     JobId:
@@ -446,6 +501,14 @@ components:
     ETag:
       description: Quoted SHA-256 (hex) of the bytes.
       schema: { type: string }
+  links:
+    GetJob: { operationId: getJob, parameters: { id: '$response.body#/id' } }
+    JobEvents: { operationId: jobEvents, parameters: { id: '$response.body#/id' } }
+    GetResult: { operationId: getResult, parameters: { id: '$response.body#/id' } }
+    GetModel: { operationId: getModel, parameters: { id: '$response.body#/id' } }
+    ListArtifacts: { operationId: listArtifacts, parameters: { id: '$response.body#/id' } }
+    CancelJob: { operationId: cancelJob, parameters: { id: '$response.body#/id' } }
+    DeleteJob: { operationId: deleteJob, parameters: { id: '$response.body#/id' } }
   securitySchemes:
     bearer:
       type: http
@@ -549,6 +612,19 @@ components:
             - { type: 'null' }
             - $ref: '#/components/schemas/Problem'
         links: { $ref: '#/components/schemas/JobLinks' }
+    JobEvent:
+      type: object
+      description: 'One Server-Sent Event of `GET /v1/jobs/{id}/events` (its fields as the event stream format defines them).'
+      required: [event, data]
+      properties:
+        event: { type: string, const: job }
+        data:
+          type: string
+          description: A Job, JSON.
+          contentMediaType: application/json
+          contentSchema: { $ref: '#/components/schemas/Job' }
+        id: { type: string }
+        retry: { type: integer }
     JobPage:
       type: object
       additionalProperties: false
