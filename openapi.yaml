@@ -842,14 +842,15 @@ components:
         cuboids (type 2); label index table 0 unknown, 1 wall, 2 floor, 3 ceiling, 4 object,
         5 table, 6 cabinet, 7 shelf, 8 sofa. Vision confidences are the valid-disparity fraction
         of the pixels that see the face (featureless, glass and mirror faces score low). A boundary no
-        reflector was found for is null in `room.boundaries` and in the matching coordinates of
+        reflector was found for is absent from `room.boundaries` and null in the matching coordinates of
         `room.min_m`, `max_m`, `size_m`. `elements` rows are `[type, x_min, x_max, y_min, y_max,
         z_min, z_max, label, materials]` (type 1 plane, 2 cuboid; label index 0 = unknown;
         material mask bits wood, painted, paper, glass, brick, metal, flat, plastic, textured,
         glossy, shiny from bit 0), one per plane in the order of `planes`.
       additionalProperties: false
-      required: [frame, room, planes, cuboids, reflectors, elements, sensors, evaluation, timings_ms]
+      required: [schema_version, frame, room, planes, cuboids, reflectors, elements, sensors, evaluation, timings_ms]
       properties:
+        schema_version: { type: integer, const: 2, description: 'The shape of this result: 2 since `room.boundaries` is a list with a `side` per entry (results without the field keyed the boundaries by side).' }
         frame:
           type: object
           additionalProperties: false
@@ -867,16 +868,10 @@ components:
             max_m: { $ref: '#/components/schemas/PartialVec3' }
             size_m: { $ref: '#/components/schemas/PartialVec3' }
             boundaries:
-              type: object
-              additionalProperties: false
-              required: ['-x', '+x', '-y', '+y', '-z', '+z']
-              properties:
-                '-x': { $ref: '#/components/schemas/RoomBoundary' }
-                '+x': { $ref: '#/components/schemas/RoomBoundary' }
-                '-y': { $ref: '#/components/schemas/RoomBoundary' }
-                '+y': { $ref: '#/components/schemas/RoomBoundary' }
-                '-z': { $ref: '#/components/schemas/RoomBoundary' }
-                '+z': { $ref: '#/components/schemas/RoomBoundary' }
+              type: array
+              description: 'The measured sides, each once, in the order -x, +x, -y, +y, -z, +z. Vision and combined jobs list all six; an audio-only job leaves out a side no reflector measured (its coordinate is null in min_m, max_m and size_m).'
+              maxItems: 6
+              items: { $ref: '#/components/schemas/RoomBoundary' }
         planes:
           type: array
           items:
@@ -891,7 +886,7 @@ components:
               bounds_min_m: { $ref: '#/components/schemas/Vec3' }
               bounds_max_m: { $ref: '#/components/schemas/Vec3' }
               role: { type: string, enum: [boundary, object] }
-              boundary: { type: [string, 'null'], enum: ['-x', '+x', '-y', '+y', '-z', '+z', null] }
+              boundary: { oneOf: [ { type: 'null' }, { $ref: '#/components/schemas/Side' } ], description: 'The room side this plane bounds (null for an object plane).' }
               reflector: { type: [integer, 'null'], description: 'Index into reflectors (the first, in a combined job); null for a floor placed from array_height_m or a plane only vision found.' }
               reflectors: { type: array, items: { type: integer, minimum: 0 }, description: 'Vision and combined jobs: every reflector whose reflection point became part of this plane.' }
               label: { type: [string, 'null'] }
@@ -935,7 +930,7 @@ components:
                 additionalProperties: false
                 required: [side, through_m, seen_m, kind]
                 properties:
-                  side: { type: string, enum: ['-x', '+x', '-y', '+y', '-z', '+z'] }
+                  side: { $ref: '#/components/schemas/Side' }
                   through_m: { type: number, description: The nearer plane's offset. }
                   seen_m: { type: number, description: The far plane's offset (the side's). }
                   kind: { type: string, enum: [glass, mirror] }
@@ -995,7 +990,7 @@ components:
                   normal: { $ref: '#/components/schemas/Vec3' }
                   offset_m: { type: number }
               accepted: { type: boolean }
-              reason: { type: [string, 'null'], enum: [second_order, third_order, behind_array, degenerate, null] }
+              reason: { oneOf: [ { type: 'null' }, { type: string, enum: [second_order, third_order, behind_array, degenerate] } ], description: 'Why a reflector was rejected (null when accepted).' }
         elements:
           type: array
           items: { type: array, items: { type: number } }
@@ -1081,17 +1076,20 @@ components:
                       max_face_error_m: { type: [number, 'null'], minimum: 0 }
         timings_ms: { $ref: '#/components/schemas/Timings' }
     RoomBoundary:
-      oneOf:
-        - type: 'null'
-        - type: object
-          additionalProperties: false
-          required: [offset_m, sources, materials, confidence]
-          properties:
-            offset_m: { type: number, description: Coordinate of the plane on its axis. }
-            sources: { type: array, items: { type: string, enum: [audio, vision] } }
-            placed_from: { type: string, enum: [array_height_m], description: 'Audio: a floor no reflector measured, placed from the manifest (sources is then empty).' }
-            materials: { type: array, items: { type: string } }
-            confidence: { type: number, minimum: 0, maximum: 1 }
+      type: object
+      additionalProperties: false
+      required: [side, offset_m, sources, materials, confidence]
+      properties:
+        side: { $ref: '#/components/schemas/Side' }
+        offset_m: { type: number, description: Coordinate of the plane on its axis. }
+        sources: { type: array, items: { type: string, enum: [audio, vision] } }
+        placed_from: { type: string, enum: [array_height_m], description: 'Audio: a floor no reflector measured, placed from the manifest (sources is then empty).' }
+        materials: { type: array, items: { type: string } }
+        confidence: { type: number, minimum: 0, maximum: 1 }
+    Side:
+      type: string
+      description: 'A side of the room box, named by its outward normal: -x, +x, -y, +y, -z (the floor), +z (the ceiling).'
+      enum: ['-x', '+x', '-y', '+y', '-z', '+z']
     PartialVec3:
       type: array
       minItems: 3

@@ -16,8 +16,9 @@
 //! room axes. Picked directions are turned into the room axes before reflectors are placed, so
 //! every reflector (direction, image source, point, plane) is reported in the room frame. A
 //! planar array may only be turned about its normal (its up/down ambiguity is about its plane).
-//! A boundary no reflector was found for is `null` in `room.boundaries`, and `null` in the
-//! matching coordinates of `room.min_m`, `max_m` and `size_m`.
+//! `room.boundaries` lists the measured sides (`side`, `offset_m`, …) in the order −x, +x, −y,
+//! +y, −z, +z; a side no reflector was found for is absent from it, and `null` in the matching
+//! coordinates of `room.min_m`, `max_m` and `size_m`.
 //!
 //! A combined job (vision and audio) runs both halves in the vision room frame (origin at the
 //! top camera): `array_position_m`/`array_pixel`, `array_rotation` (room_from_array) and
@@ -621,6 +622,10 @@ impl Layout {
 
 const AXES: [&str; 3] = ["x", "y", "z"];
 
+/// `schema_version` of the room result: 2 since `room.boundaries` is a list of sides (1 keyed
+/// them by `-x`, `+x`…, which client generators cannot represent).
+pub const RESULT_SCHEMA_VERSION: u32 = 2;
+
 fn result_json(
     layout: &Layout,
     reflectors: &[Reflector],
@@ -634,22 +639,22 @@ fn result_json(
         [Side::PosX, Side::PosY, Side::PosZ].into_iter().map(coordinate).collect();
     let size_m: Vec<Option<f64>> =
         min_m.iter().zip(&max_m).map(|(lo, hi)| Some((*hi)? - (*lo)?)).collect();
-    let mut boundaries = serde_json::Map::new();
+    let mut boundaries = Vec::new();
     // A boundary no reflector measured (the floor from `array_height_m`) names no source.
     let measured = |side: Side| {
         layout.planes.iter().any(|p| p.boundary == Some(side) && p.reflector.is_some())
     };
     for side in Side::ALL {
         let b = layout.sides[side as usize].map(|(offset_m, confidence)| {
-            let mut b = json!({"offset_m": offset_m, "sources": ["audio"], "materials": [],
-                               "confidence": confidence});
+            let mut b = json!({"side": side.as_str(), "offset_m": offset_m, "sources": ["audio"],
+                               "materials": [], "confidence": confidence});
             if !measured(side) {
                 b["sources"] = json!([]);
                 b["placed_from"] = json!("array_height_m");
             }
             b
         });
-        boundaries.insert(side.as_str().to_owned(), b.unwrap_or(Value::Null));
+        boundaries.extend(b);
     }
     let planes: Vec<Value> = layout
         .planes
@@ -690,6 +695,7 @@ fn result_json(
         .map(|r| serde_json::to_value(r.record()).unwrap_or(Value::Null))
         .collect();
     json!({
+        "schema_version": RESULT_SCHEMA_VERSION,
         "frame": {"origin": "array_centre", "room_from_array_rotation": [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]},
         "room": {"min_m": min_m, "max_m": max_m, "size_m": size_m, "boundaries": boundaries},
         "planes": planes,

@@ -973,12 +973,11 @@ impl VisionModel {
     pub fn result_json(&self, truth: Option<&Truth>) -> Value {
         let world = &self.world;
         let room = &world.room;
-        let mut boundaries = serde_json::Map::new();
+        let mut boundaries = Vec::new();
         for (side, face) in room.sides.iter().zip(&self.side_faces) {
-            boundaries.insert(
-                side.name.to_owned(),
-                json!({"offset_m": side.offset_m, "sources": face.sources, "materials": face.materials,
-                       "confidence": face.confidence}),
+            boundaries.push(
+                json!({"side": side.name, "offset_m": side.offset_m, "sources": face.sources,
+                       "materials": face.materials, "confidence": face.confidence}),
             );
         }
         let planes: Vec<Value> = world
@@ -1033,6 +1032,7 @@ impl VisionModel {
                 .map(|(c, f)| element(2, &c.min_m, &c.max_m, f)),
         );
         json!({
+            "schema_version": super::room::RESULT_SCHEMA_VERSION,
             "frame": {"origin": "top_camera", "room_from_camera_rotation": rows(&self.pair.top.room_from_camera)},
             "room": {"min_m": vec3(&room.min_m), "max_m": vec3(&room.max_m),
                      "size_m": vec3(&(room.max_m - room.min_m)), "boundaries": boundaries},
@@ -1187,7 +1187,8 @@ impl VisionModel {
             if k % 2 == 1 {
                 corners.reverse();
             }
-            let extras = result["room"]["boundaries"][side.name].clone();
+            // `room.boundaries` lists the sides in the order of `room.sides`.
+            let extras = result["room"]["boundaries"][k].clone();
             scene
                 .add(
                     NodeId::ROOT,

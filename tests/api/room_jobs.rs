@@ -7,7 +7,7 @@ use serde_json::{Value, json};
 use avrecon::cli::synth::room_files;
 use avrecon::synth::room_audio::RoomAudioScene;
 
-use super::support::{TestApp, form, glb_node_names, validate_glb};
+use super::support::{TestApp, form, glb_node_names, room_boundary, validate_glb};
 
 fn example(name: &str) -> Vec<(String, Vec<u8>)> {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -50,7 +50,7 @@ async fn the_papers_ur2_room_is_measured_from_its_impulse_responses() {
         .expect("truth");
         assert_eq!(b["truth_m"].as_f64(), Some(want), "{b}");
         assert!(b["error_m"].as_f64().is_some_and(|e| e <= 0.01), "{side}: {b}");
-        let boundary = &result["room"]["boundaries"][side];
+        let boundary = room_boundary(&result, side);
         if side == "-z" {
             // Placed from array_height_m: no sensor measured it, and the result says so.
             assert_eq!(boundary["sources"], json!([]), "{boundary}");

@@ -8,7 +8,7 @@ use serde_json::Value;
 use avrecon::cli::synth::room_files;
 use avrecon::synth::room_audio::RoomAudioScene;
 
-use super::support::{TestApp, form, glb_node_names, validate_glb};
+use super::support::{TestApp, form, glb_node_names, room_boundary, validate_glb};
 
 fn file<'f>(files: &'f [(String, Vec<u8>)], name: &str) -> &'f [u8] {
     files.iter().find(|(n, _)| n == name).map(|(_, b)| b.as_slice()).expect(name)
@@ -62,7 +62,7 @@ async fn a_rendered_stereo_pair_gives_the_room_and_its_boxes() {
         let b = &evaluation["boundaries"][side];
         let error = b["error_m"].as_f64().expect("error");
         assert!(error <= BOUNDARY_TOLERANCE_M, "{side}: {b}");
-        assert_eq!(result["room"]["boundaries"][side]["sources"][0], "vision");
+        assert_eq!(room_boundary(&result, side)["sources"][0], "vision");
     }
     // No wall of this textured room is taken for a window or a mirror.
     assert_eq!(result["vision"]["seen_through"], serde_json::json!([]), "{}", result["vision"]);
@@ -146,14 +146,14 @@ async fn a_featureless_or_glass_wall_is_reported_with_low_confidence() {
         ];
         let (_, result) =
             app.succeeded_result(form(&manifest.to_string(), &parts), "RoomResult").await;
-        let boundary = &result["room"]["boundaries"][side];
+        let boundary = room_boundary(&result, side);
         eprintln!("{name} {side}: {boundary}; seen through {}", result["vision"]["seen_through"]);
         let materials = boundary["materials"].as_array().expect("materials");
         assert!(materials.iter().any(|m| m == name), "{side}: {boundary}");
         let confidence = boundary["confidence"].as_f64().expect("confidence");
         assert!(confidence <= FEATURELESS_MAX_CONFIDENCE, "{side}: {boundary}");
         for other in ["-x", "+x", "-z", "+z"] {
-            let c = result["room"]["boundaries"][other]["confidence"].as_f64();
+            let c = room_boundary(&result, other)["confidence"].as_f64();
             assert!(c.is_some_and(|c| c > 0.9), "{other}: {}", result["room"]["boundaries"]);
         }
     }
@@ -224,10 +224,10 @@ async fn sound_and_vision_fuse_into_one_room_and_a_mirror_is_found() {
             let b = &e["boundaries"][side];
             assert!(b["error_m"].as_f64().is_some_and(|m| m <= 0.05), "{what} {side}: {b}");
             let sources =
-                result["room"]["boundaries"][side]["sources"].as_array().expect("sources");
+                room_boundary(&result, side)["sources"].as_array().expect("sources");
             assert!(!sources.is_empty(), "{what} {side}: measured by neither");
             if side != "+y" {
-                let mats = &result["room"]["boundaries"][side]["materials"];
+                let mats = &room_boundary(&result, side)["materials"];
                 let glass = mats.as_array().is_some_and(|m| m.iter().any(|v| v == "glass"));
                 assert!(!glass, "{what}: no glass on {side}: {mats}");
             }
@@ -263,7 +263,7 @@ async fn sound_and_vision_fuse_into_one_room_and_a_mirror_is_found() {
             assert!(inside(&p["bounds_min_m"]) && inside(&p["bounds_max_m"]), "{what}: {p}");
         }
         let glass_y = scene.room.materials.as_ref().is_some_and(|m| m.pos_y == Material::Glass);
-        let mats = &result["room"]["boundaries"]["+y"]["materials"];
+        let mats = &room_boundary(&result, "+y")["materials"];
         let is_glass = mats.as_array().is_some_and(|m| m.iter().any(|v| v == "glass"));
         assert_eq!(is_glass, glass_y, "{what}: +y {mats}, {}", result["fusion"]);
         // Vision alone already reports the glass wall, from the floor and ceiling ending 3 m
@@ -274,7 +274,7 @@ async fn sound_and_vision_fuse_into_one_room_and_a_mirror_is_found() {
         let want = if glass_y { "glass" } else { "agree" };
         assert_eq!(result["fusion"]["sides"]["+y"]["outcome"], want, "{}", result["fusion"]);
         if scene.room.materials.as_ref().is_some_and(|m| m.pos_x == Material::Mirror) {
-            let mats = &result["room"]["boundaries"]["+x"]["materials"];
+            let mats = &room_boundary(&result, "+x")["materials"];
             assert!(mats.as_array().is_some_and(|m| m.iter().any(|v| v == "glossy")), "{mats}");
             assert_eq!(
                 result["fusion"]["sides"]["+x"]["outcome"], "mirror",
@@ -317,14 +317,14 @@ async fn the_papers_ur2_room_fuses_through_its_glass_and_featureless_walls() {
     for side in ["-x", "+x", "-y", "+y", "-z", "+z"] {
         let b = &e["boundaries"][side];
         assert!(b["error_m"].as_f64().is_some_and(|m| m <= 0.05), "{side}: {b}");
-        let boundary = &result["room"]["boundaries"][side];
+        let boundary = room_boundary(&result, side);
         assert!(!boundary["sources"].as_array().expect("sources").is_empty(), "{side}");
         assert!(boundary["confidence"].as_f64().is_some_and(|c| (0.0..=1.0).contains(&c)));
     }
     assert_eq!(fusion["sides"]["+x"]["outcome"], "glass", "{fusion}");
     let seen_through = &result["vision"]["seen_through"];
     assert_eq!(seen_through[0]["side"], "+x", "vision alone flags the glass: {seen_through}");
-    let mats = &result["room"]["boundaries"]["+x"]["materials"];
+    let mats = &room_boundary(&result, "+x")["materials"];
     assert!(mats.as_array().is_some_and(|m| m.iter().any(|v| v == "glass")), "{mats}");
     // Vision's own −y is the cabinet's front (the wall behind it has no texture to match).
     let minus_y = &fusion["sides"]["-y"];

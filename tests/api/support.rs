@@ -372,3 +372,11 @@ pub fn validate_glb(glb: &[u8]) -> Option<Value> {
     let line = String::from_utf8_lossy(&out.stdout);
     Some(serde_json::from_str(line.lines().next().unwrap_or("{}")).expect("validator report"))
 }
+
+/// The entry of side `side` (`-x`, `+x`…) in a room result's `room.boundaries` list, or null
+/// when the side is not listed.
+pub fn room_boundary<'a>(result: &'a Value, side: &str) -> &'a Value {
+    static NULL: Value = Value::Null;
+    let boundaries = result["room"]["boundaries"].as_array();
+    boundaries.and_then(|b| b.iter().find(|b| b["side"] == side)).unwrap_or(&NULL)
+}
