@@ -3,6 +3,8 @@
 mod bad_input;
 mod browser;
 mod cli;
+mod clients;
+mod contract;
 mod examples;
 mod fuzz_regressions;
 mod lifecycle;
