@@ -51,7 +51,7 @@ def capture(client: Client, example: Example):
     manifest, parts, truth = None, [], None
     for f in example.files:
         data = download(client, example, f.name)
-        assert len(data) == f.bytes, f"{f.name}: {len(data)} bytes, listed {f.bytes}"
+        assert len(data) == f.bytes_, f"{f.name}: {len(data)} bytes, listed {f.bytes_}"
         if f.name == "truth.json":
             truth = json.loads(data)
         elif f.part == "manifest":
@@ -108,7 +108,7 @@ def outputs(client: Client, job: Job) -> int:
         got = get_artifact.sync(job.id, a.name, client=client)
         assert isinstance(got, File), f"{a.name}: {got!r}"
         data = got.payload.read()
-        assert len(data) == a.bytes and hashlib.sha256(data).hexdigest() == a.sha256, a.name
+        assert len(data) == a.bytes_ and hashlib.sha256(data).hexdigest() == a.sha256, a.name
     names = {a.name for a in artifacts}
     assert {"result.json", "model.glb"} <= names, names
     return len(glb)
