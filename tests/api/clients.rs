@@ -98,11 +98,9 @@ async fn the_generated_python_client_runs_a_sonar_and_a_room_job() {
     let out = tempfile::tempdir().expect("dir");
     let package = out.path().join("avrecon_client");
     // The venv's own programs (ruff, which the generator runs on its output) come first.
-    let path = std::env::join_paths(
-        generator.parent().into_iter().map(Path::to_path_buf).chain(
-            std::env::var_os("PATH").iter().flat_map(std::env::split_paths).collect::<Vec<_>>(),
-        ),
-    )
+    let path = std::env::join_paths(generator.parent().into_iter().map(Path::to_path_buf).chain(
+        std::env::var_os("PATH").iter().flat_map(std::env::split_paths).collect::<Vec<_>>(),
+    ))
     .expect("PATH");
     let generated = tokio::process::Command::new(&generator)
         .arg("generate")

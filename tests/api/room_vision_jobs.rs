@@ -223,8 +223,7 @@ async fn sound_and_vision_fuse_into_one_room_and_a_mirror_is_found() {
         for side in ["-x", "+x", "-y", "+y", "-z", "+z"] {
             let b = &e["boundaries"][side];
             assert!(b["error_m"].as_f64().is_some_and(|m| m <= 0.05), "{what} {side}: {b}");
-            let sources =
-                room_boundary(&result, side)["sources"].as_array().expect("sources");
+            let sources = room_boundary(&result, side)["sources"].as_array().expect("sources");
             assert!(!sources.is_empty(), "{what} {side}: measured by neither");
             if side != "+y" {
                 let mats = &room_boundary(&result, side)["materials"];
