@@ -377,7 +377,11 @@ paths:
           description: OpenAPI 3.1 YAML.
           content:
             application/yaml:
-              schema: { type: string }
+              schema:
+                description: 'This document: a YAML mapping, or its text to a client that does not parse YAML.'
+                anyOf:
+                  - { type: object, additionalProperties: true }
+                  - { type: string }
   /:
     get:
       tags: [operations]
