@@ -43,6 +43,8 @@ async fn schemathesis_finds_nothing_against_the_served_spec() {
         .args(["--report", "junit", "--report-dir"])
         .arg(reports.path())
         .env("NO_COLOR", "1")
+        // Its cache folder (.schemathesis) goes beside the reports, not into the checkout.
+        .current_dir(reports.path())
         .kill_on_drop(true);
     let output = tokio::time::timeout(Duration::from_secs(BUDGET_S * 10), schemathesis.output())
         .await
