@@ -25,6 +25,12 @@ info:
     token unless `AVRECON_METRICS_PUBLIC=true`; `/healthz` and `/readyz` are open unless
     `AVRECON_HEALTH_PUBLIC=false`; `/`, its static files and this document are always open.
     CORS is off unless `AVRECON_CORS_ORIGINS` lists origins.
+
+    Binary responses are in their own media types: `model/gltf-binary` (`model.glb`), `image/png`,
+    `application/x-ply`, `audio/wav`. Generated clients: openapi-typescript takes this document as
+    it is; openapi-python-client needs its `content_type_overrides` to read those media types as
+    bytes (`application/octet-stream`) and `application/yaml` as text, as in the repository's
+    `tests/clients/openapi-python-client.yaml`.
   license:
     name: MIT
 servers:
@@ -91,6 +97,14 @@ paths:
           content:
             application/json:
               schema: { $ref: '#/components/schemas/Job' }
+          links:
+            getJob: { $ref: '#/components/links/GetJob' }
+            jobEvents: { $ref: '#/components/links/JobEvents' }
+            getResult: { $ref: '#/components/links/GetResult' }
+            getModel: { $ref: '#/components/links/GetModel' }
+            listArtifacts: { $ref: '#/components/links/ListArtifacts' }
+            cancelJob: { $ref: '#/components/links/CancelJob' }
+            deleteJob: { $ref: '#/components/links/DeleteJob' }
         '400': { $ref: '#/components/responses/Problem' }
         '401': { $ref: '#/components/responses/Unauthorized' }
         '408':
@@ -130,6 +144,8 @@ paths:
           content:
             application/json:
               schema: { $ref: '#/components/schemas/JobPage' }
+          links:
+            getFirstJob: { operationId: getJob, parameters: { id: '$response.body#/items/0/id' } }
         '400': { $ref: '#/components/responses/Problem' }
   /v1/jobs/{id}:
     parameters:
@@ -144,6 +160,10 @@ paths:
           content:
             application/json:
               schema: { $ref: '#/components/schemas/Job' }
+          links:
+            getResult: { $ref: '#/components/links/GetResult' }
+            getModel: { $ref: '#/components/links/GetModel' }
+            listArtifacts: { $ref: '#/components/links/ListArtifacts' }
         '404': { $ref: '#/components/responses/Problem' }
     delete:
       tags: [jobs]
@@ -180,10 +200,14 @@ paths:
         state (succeeded, failed or cancelled), or when the job is deleted.
       responses:
         '200':
-          description: An event stream.
+          description: 'An event stream: `event: job` events whose `data` is a Job JSON, and `:` keep-alive comments.'
           content:
             text/event-stream:
-              schema: { type: string }
+              schema:
+                description: 'Read event by event, each is a JobEvent; a client that reads the whole body (a generated one, once the stream has closed) gets the text of the stream.'
+                anyOf:
+                  - $ref: '#/components/schemas/JobEvent'
+                  - type: string
         '404': { $ref: '#/components/responses/Problem' }
   /v1/jobs/{id}/result:
     parameters:
@@ -229,7 +253,13 @@ paths:
           content:
             model/gltf-binary:
               schema: { type: string, format: binary }
-        '206': { description: Partial content., content: { model/gltf-binary: { schema: { type: string, format: binary } } } }
+        '206':
+          description: The requested byte range.
+          headers:
+            Content-Range: { schema: { type: string }, description: '`bytes start-end/length`' }
+          content:
+            model/gltf-binary:
+              schema: { type: string, format: binary }
         '304': { description: Not modified. }
         '404': { $ref: '#/components/responses/Problem' }
         '409': { $ref: '#/components/responses/Problem' }
@@ -249,6 +279,8 @@ paths:
               schema:
                 type: array
                 items: { $ref: '#/components/schemas/Artifact' }
+          links:
+            getFirstArtifact: { operationId: getArtifact, parameters: { id: '$request.path.id', name: '$response.body#/0/name' } }
         '404': { $ref: '#/components/responses/Problem' }
   /v1/jobs/{id}/artifacts/{name}:
     parameters:
@@ -264,20 +296,24 @@ paths:
         - { name: If-Range, in: header, required: false, schema: { type: string }, description: An ETag; the Range applies only if it still matches. }
       responses:
         '200':
-          description: The whole artifact, in its media type.
+          description: 'The whole artifact, in the media type its listing gives: `image/png` (images and overlays), `model/gltf-binary` (`model.glb`), `application/x-ply` (`points.ply`) or `application/json` (`result.json`, `elevation_profiles.json`).'
           headers:
             ETag: { $ref: '#/components/headers/ETag' }
             Accept-Ranges: { schema: { type: string, const: bytes } }
           content:
-            application/octet-stream:
-              schema: { type: string, format: binary }
+            image/png: { schema: { type: string, format: binary } }
+            model/gltf-binary: { schema: { type: string, format: binary } }
+            application/x-ply: { schema: { type: string, format: binary } }
+            application/json: { schema: { description: 'A JSON document (`result.json`: the RoomResult or SonarResult).' } }
         '206':
-          description: The requested byte range.
+          description: The requested byte range, in the artifact's media type.
           headers:
             Content-Range: { schema: { type: string }, description: '`bytes start-end/length`' }
           content:
-            application/octet-stream:
-              schema: { type: string, format: binary }
+            image/png: { schema: { type: string, format: binary } }
+            model/gltf-binary: { schema: { type: string, format: binary } }
+            application/x-ply: { schema: { type: string, format: binary } }
+            application/json: { schema: { type: string, format: binary, description: 'A byte range of a JSON document, not itself JSON.' } }
         '304': { description: Not modified. }
         '404': { $ref: '#/components/responses/Problem' }
         '416': { $ref: '#/components/responses/Problem' }
@@ -341,7 +377,11 @@ paths:
           description: OpenAPI 3.1 YAML.
           content:
             application/yaml:
-              schema: { type: string }
+              schema:
+                description: 'This document: a YAML mapping, or its text to a client that does not parse YAML.'
+                anyOf:
+                  - { type: object, additionalProperties: true }
+                  - { type: string }
   /:
     get:
       tags: [operations]
@@ -355,7 +395,7 @@ paths:
               schema: { type: string }
   /static/{path}:
     parameters:
-      - { name: path, in: path, required: true, schema: { type: string }, description: 'A file of the page, may contain `/`: `app.js`, `style.css`, `vendor/three/build/three.module.js`, …' }
+      - { name: path, in: path, required: true, schema: { type: string }, example: style.css, description: 'A file of the page, may contain `/`: `app.js`, `style.css`, `vendor/three/build/three.module.js`, …' }
     get:
       tags: [operations]
       operationId: getStaticFile
@@ -370,8 +410,9 @@ paths:
             ETag: { $ref: '#/components/headers/ETag' }
             Cache-Control: { schema: { type: string } }
           content:
-            text/javascript:
-              schema: { type: string }
+            text/javascript: { schema: { type: string } }
+            text/css: { schema: { type: string } }
+            text/plain: { schema: { type: string } }
         '304': { description: Not modified. }
         '404': { $ref: '#/components/responses/Problem' }
   /v1/examples:
@@ -388,26 +429,35 @@ paths:
           content:
             application/json:
               schema: { $ref: '#/components/schemas/ExampleList' }
+          links:
+            getFirstExampleFile: { operationId: getExampleFile, parameters: { name: '$response.body#/0/name', file: '$response.body#/0/files/0/name' } }
+            runFirstExample: { operationId: runExample, parameters: { name: '$response.body#/0/name' } }
   /v1/examples/{name}/{file}:
     parameters:
-      - { name: name, in: path, required: true, schema: { type: string }, description: 'Example name, e.g. `sonar-prism-3views`.' }
-      - { name: file, in: path, required: true, schema: { type: string }, description: 'File name, e.g. `frame_0.png`, `rir.wav`, `manifest.json`.' }
+      - { name: name, in: path, required: true, schema: { type: string }, example: sonar-prism-3views, description: 'Example name, e.g. `sonar-prism-3views`.' }
+      - { name: file, in: path, required: true, schema: { type: string }, example: frame_0.png, description: 'File name, e.g. `frame_0.png`, `rir.wav`, `manifest.json`.' }
     get:
       tags: [examples]
       operationId: getExampleFile
       summary: Download one synthesised file of an example (as an attachment).
       responses:
         '200':
-          description: The file, in its media type (`image/png`, `audio/wav`, `application/json`).
+          description: 'The file, in its media type: `image/png` (sonar frames), `audio/wav` (`rir.wav`) or `application/json` (`manifest.json`, `truth.json`).'
           headers:
             Content-Disposition: { schema: { type: string } }
           content:
-            application/octet-stream:
-              schema: { type: string, format: binary }
+            image/png: { schema: { type: string, format: binary } }
+            audio/wav: { schema: { type: string, format: binary } }
+            application/json: { schema: { description: 'The manifest (RoomManifest or SonarManifest) or the scene''s truth.json.' } }
         '404': { $ref: '#/components/responses/Problem' }
+        '405':
+          description: '`jobs` is not a file: it is the run endpoint, which takes `POST` only.'
+          content:
+            application/problem+json:
+              schema: { $ref: '#/components/schemas/Problem' }
   /v1/examples/{name}/jobs:
     parameters:
-      - { name: name, in: path, required: true, schema: { type: string }, description: 'Example name, e.g. `sonar-prism-3views`.' }
+      - { name: name, in: path, required: true, schema: { type: string }, example: sonar-prism-3views, description: 'Example name, e.g. `sonar-prism-3views`.' }
     post:
       tags: [examples]
       operationId: runExample
@@ -421,8 +471,17 @@ paths:
           content:
             application/json:
               schema: { $ref: '#/components/schemas/Job' }
+          links:
+            getJob: { $ref: '#/components/links/GetJob' }
+            jobEvents: { $ref: '#/components/links/JobEvents' }
+            getResult: { $ref: '#/components/links/GetResult' }
+            getModel: { $ref: '#/components/links/GetModel' }
+            listArtifacts: { $ref: '#/components/links/ListArtifacts' }
+            cancelJob: { $ref: '#/components/links/CancelJob' }
+            deleteJob: { $ref: '#/components/links/DeleteJob' }
         '404': { $ref: '#/components/responses/Problem' }
         '429': { $ref: '#/components/responses/Problem' }
+        '507': { $ref: '#/components/responses/Problem' }
 components:
   parameters:
     JobId:
@@ -446,6 +505,14 @@ components:
     ETag:
       description: Quoted SHA-256 (hex) of the bytes.
       schema: { type: string }
+  links:
+    GetJob: { operationId: getJob, parameters: { id: '$response.body#/id' } }
+    JobEvents: { operationId: jobEvents, parameters: { id: '$response.body#/id' } }
+    GetResult: { operationId: getResult, parameters: { id: '$response.body#/id' } }
+    GetModel: { operationId: getModel, parameters: { id: '$response.body#/id' } }
+    ListArtifacts: { operationId: listArtifacts, parameters: { id: '$response.body#/id' } }
+    CancelJob: { operationId: cancelJob, parameters: { id: '$response.body#/id' } }
+    DeleteJob: { operationId: deleteJob, parameters: { id: '$response.body#/id' } }
   securitySchemes:
     bearer:
       type: http
@@ -549,6 +616,19 @@ components:
             - { type: 'null' }
             - $ref: '#/components/schemas/Problem'
         links: { $ref: '#/components/schemas/JobLinks' }
+    JobEvent:
+      type: object
+      description: 'One Server-Sent Event of `GET /v1/jobs/{id}/events` (its fields as the event stream format defines them).'
+      required: [event, data]
+      properties:
+        event: { type: string, const: job }
+        data:
+          type: string
+          description: A Job, JSON.
+          contentMediaType: application/json
+          contentSchema: { $ref: '#/components/schemas/Job' }
+        id: { type: string }
+        retry: { type: integer }
     JobPage:
       type: object
       additionalProperties: false
@@ -766,14 +846,15 @@ components:
         cuboids (type 2); label index table 0 unknown, 1 wall, 2 floor, 3 ceiling, 4 object,
         5 table, 6 cabinet, 7 shelf, 8 sofa. Vision confidences are the valid-disparity fraction
         of the pixels that see the face (featureless, glass and mirror faces score low). A boundary no
-        reflector was found for is null in `room.boundaries` and in the matching coordinates of
+        reflector was found for is absent from `room.boundaries` and null in the matching coordinates of
         `room.min_m`, `max_m`, `size_m`. `elements` rows are `[type, x_min, x_max, y_min, y_max,
         z_min, z_max, label, materials]` (type 1 plane, 2 cuboid; label index 0 = unknown;
         material mask bits wood, painted, paper, glass, brick, metal, flat, plastic, textured,
         glossy, shiny from bit 0), one per plane in the order of `planes`.
       additionalProperties: false
-      required: [frame, room, planes, cuboids, reflectors, elements, sensors, evaluation, timings_ms]
+      required: [schema_version, frame, room, planes, cuboids, reflectors, elements, sensors, evaluation, timings_ms]
       properties:
+        schema_version: { type: integer, const: 2, description: 'The shape of this result: 2 since `room.boundaries` is a list with a `side` per entry (results without the field keyed the boundaries by side).' }
         frame:
           type: object
           additionalProperties: false
@@ -791,16 +872,10 @@ components:
             max_m: { $ref: '#/components/schemas/PartialVec3' }
             size_m: { $ref: '#/components/schemas/PartialVec3' }
             boundaries:
-              type: object
-              additionalProperties: false
-              required: ['-x', '+x', '-y', '+y', '-z', '+z']
-              properties:
-                '-x': { $ref: '#/components/schemas/RoomBoundary' }
-                '+x': { $ref: '#/components/schemas/RoomBoundary' }
-                '-y': { $ref: '#/components/schemas/RoomBoundary' }
-                '+y': { $ref: '#/components/schemas/RoomBoundary' }
-                '-z': { $ref: '#/components/schemas/RoomBoundary' }
-                '+z': { $ref: '#/components/schemas/RoomBoundary' }
+              type: array
+              description: 'The measured sides, each once, in the order -x, +x, -y, +y, -z, +z. Vision and combined jobs list all six; an audio-only job leaves out a side no reflector measured (its coordinate is null in min_m, max_m and size_m).'
+              maxItems: 6
+              items: { $ref: '#/components/schemas/RoomBoundary' }
         planes:
           type: array
           items:
@@ -815,7 +890,7 @@ components:
               bounds_min_m: { $ref: '#/components/schemas/Vec3' }
               bounds_max_m: { $ref: '#/components/schemas/Vec3' }
               role: { type: string, enum: [boundary, object] }
-              boundary: { type: [string, 'null'], enum: ['-x', '+x', '-y', '+y', '-z', '+z', null] }
+              boundary: { oneOf: [ { type: 'null' }, { $ref: '#/components/schemas/Side' } ], description: 'The room side this plane bounds (null for an object plane).' }
               reflector: { type: [integer, 'null'], description: 'Index into reflectors (the first, in a combined job); null for a floor placed from array_height_m or a plane only vision found.' }
               reflectors: { type: array, items: { type: integer, minimum: 0 }, description: 'Vision and combined jobs: every reflector whose reflection point became part of this plane.' }
               label: { type: [string, 'null'] }
@@ -859,7 +934,7 @@ components:
                 additionalProperties: false
                 required: [side, through_m, seen_m, kind]
                 properties:
-                  side: { type: string, enum: ['-x', '+x', '-y', '+y', '-z', '+z'] }
+                  side: { $ref: '#/components/schemas/Side' }
                   through_m: { type: number, description: The nearer plane's offset. }
                   seen_m: { type: number, description: The far plane's offset (the side's). }
                   kind: { type: string, enum: [glass, mirror] }
@@ -919,7 +994,7 @@ components:
                   normal: { $ref: '#/components/schemas/Vec3' }
                   offset_m: { type: number }
               accepted: { type: boolean }
-              reason: { type: [string, 'null'], enum: [second_order, third_order, behind_array, degenerate, null] }
+              reason: { oneOf: [ { type: 'null' }, { type: string, enum: [second_order, third_order, behind_array, degenerate] } ], description: 'Why a reflector was rejected (null when accepted).' }
         elements:
           type: array
           items: { type: array, items: { type: number } }
@@ -1005,17 +1080,20 @@ components:
                       max_face_error_m: { type: [number, 'null'], minimum: 0 }
         timings_ms: { $ref: '#/components/schemas/Timings' }
     RoomBoundary:
-      oneOf:
-        - type: 'null'
-        - type: object
-          additionalProperties: false
-          required: [offset_m, sources, materials, confidence]
-          properties:
-            offset_m: { type: number, description: Coordinate of the plane on its axis. }
-            sources: { type: array, items: { type: string, enum: [audio, vision] } }
-            placed_from: { type: string, enum: [array_height_m], description: 'Audio: a floor no reflector measured, placed from the manifest (sources is then empty).' }
-            materials: { type: array, items: { type: string } }
-            confidence: { type: number, minimum: 0, maximum: 1 }
+      type: object
+      additionalProperties: false
+      required: [side, offset_m, sources, materials, confidence]
+      properties:
+        side: { $ref: '#/components/schemas/Side' }
+        offset_m: { type: number, description: Coordinate of the plane on its axis. }
+        sources: { type: array, items: { type: string, enum: [audio, vision] } }
+        placed_from: { type: string, enum: [array_height_m], description: 'Audio: a floor no reflector measured, placed from the manifest (sources is then empty).' }
+        materials: { type: array, items: { type: string } }
+        confidence: { type: number, minimum: 0, maximum: 1 }
+    Side:
+      type: string
+      description: 'A side of the room box, named by its outward normal: -x, +x, -y, +y, -z (the floor), +z (the ceiling).'
+      enum: ['-x', '+x', '-y', '+y', '-z', '+z']
     PartialVec3:
       type: array
       minItems: 3

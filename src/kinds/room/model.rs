@@ -152,7 +152,8 @@ impl VisionModel {
             if k % 2 == 1 {
                 corners.reverse();
             }
-            let extras = result["room"]["boundaries"][side.name].clone();
+            // `room.boundaries` lists the sides in the order of `room.sides`.
+            let extras = result["room"]["boundaries"][k].clone();
             scene
                 .add(
                     NodeId::ROOT,

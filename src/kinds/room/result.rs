@@ -7,8 +7,8 @@
 //! per plane (order of `planes`), then type 2 per cuboid; the label index table is
 //! [`labels::LABELS`], the material bits [`labels::MATERIALS`]. An audio-only job's elements
 //! have label 0 (unknown: audio names nothing) and material mask 0 (audio measures no
-//! materials). A boundary no reflector was found for is `null` in `room.boundaries`, and `null`
-//! in the matching coordinates of `room.min_m`, `max_m` and `size_m`.
+//! materials). `room.boundaries` lists the measured sides in the order −x, +x, −y, +y, −z, +z
+//! ([`RESULT_SCHEMA_VERSION`]).
 
 use nalgebra::{Rotation3, Vector3};
 use serde_json::{Value, json};
@@ -22,6 +22,12 @@ use crate::core::vision::cuboids::SIDES;
 use crate::core::vision::labels;
 use crate::core::vision::planes::PlaneRole;
 use crate::spec::Truth;
+
+/// `schema_version` of the room result: 2 since `room.boundaries` is a list of the measured
+/// sides, each naming its `side` (1 keyed them by `-x`, `+x`…, which client generators cannot
+/// represent). An audio-only side no reflector was found for is absent from it, and `null` in
+/// the matching coordinates of `room.min_m`, `max_m` and `size_m`.
+pub const RESULT_SCHEMA_VERSION: u32 = 2;
 
 pub(super) fn to_array3(values: &[Value]) -> Option<[f64; 3]> {
     match values {
@@ -152,22 +158,22 @@ pub(super) fn audio(
         [Side::PosX, Side::PosY, Side::PosZ].into_iter().map(coordinate).collect();
     let size_m: Vec<Option<f64>> =
         min_m.iter().zip(&max_m).map(|(lo, hi)| Some((*hi)? - (*lo)?)).collect();
-    let mut boundaries = serde_json::Map::new();
+    let mut boundaries = Vec::new();
     // A boundary no reflector measured (the floor from `array_height_m`) names no source.
     let measured = |side: Side| {
         layout.planes.iter().any(|p| p.boundary == Some(side) && p.reflector.is_some())
     };
     for side in Side::ALL {
         let b = layout.sides[side as usize].map(|(offset_m, confidence)| {
-            let mut b = json!({"offset_m": offset_m, "sources": ["audio"], "materials": [],
-                               "confidence": confidence});
+            let mut b = json!({"side": side.as_str(), "offset_m": offset_m, "sources": ["audio"],
+                               "materials": [], "confidence": confidence});
             if !measured(side) {
                 b["sources"] = json!([]);
                 b["placed_from"] = json!("array_height_m");
             }
             b
         });
-        boundaries.insert(side.as_str().to_owned(), b.unwrap_or(Value::Null));
+        boundaries.extend(b);
     }
     let planes: Vec<Value> = layout
         .planes
@@ -208,6 +214,7 @@ pub(super) fn audio(
         .map(|r| serde_json::to_value(r.record()).unwrap_or(Value::Null))
         .collect();
     json!({
+        "schema_version": RESULT_SCHEMA_VERSION,
         "frame": {"origin": "array_centre", "room_from_array_rotation": [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]},
         "room": {"min_m": min_m, "max_m": max_m, "size_m": size_m, "boundaries": boundaries},
         "planes": planes,
@@ -275,12 +282,11 @@ impl VisionModel {
     pub fn result_json(&self, truth: Option<&Truth>) -> Value {
         let world = &self.world;
         let room = &world.room;
-        let mut boundaries = serde_json::Map::new();
+        let mut boundaries = Vec::new();
         for (side, face) in room.sides.iter().zip(&self.side_faces) {
-            boundaries.insert(
-                side.name.to_owned(),
-                json!({"offset_m": side.offset_m, "sources": face.sources, "materials": face.materials,
-                       "confidence": face.confidence}),
+            boundaries.push(
+                json!({"side": side.name, "offset_m": side.offset_m, "sources": face.sources,
+                       "materials": face.materials, "confidence": face.confidence}),
             );
         }
         let planes: Vec<Value> = world
@@ -335,6 +341,7 @@ impl VisionModel {
                 .map(|(c, f)| element(2, &c.min_m, &c.max_m, f)),
         );
         json!({
+            "schema_version": RESULT_SCHEMA_VERSION,
             "frame": {"origin": "top_camera", "room_from_camera_rotation": rows(&self.pair.top.room_from_camera)},
             "room": {"min_m": vec3(&room.min_m), "max_m": vec3(&room.max_m),
                      "size_m": vec3(&(room.max_m - room.min_m)), "boundaries": boundaries},
