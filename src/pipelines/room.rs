@@ -903,3 +903,121 @@ fn model(
     add_audio_markers(&mut scene, markers, [0.0; 3], source_m, params.marker_m).map_err(err)?;
     scene.to_glb().map_err(err)
 }
+
+/// The audio room's `evaluation` block against cases worked out by hand (the API tests judge
+/// accuracy from the truth themselves; these judge the evaluator).
+#[cfg(test)]
+mod evaluation_tests {
+    use super::*;
+    use crate::core::audio::reflectors::{ElevationSign, Plane};
+    use crate::jobs::manifest::TruthBox;
+
+    /// A 5 × 4 × 3 m room around the array; the loudspeaker at (1, 0.5, 0).
+    fn truth() -> Truth {
+        Truth {
+            room: Some(TruthBox {
+                min_m: [-2.0, -1.5, -1.2],
+                max_m: [3.0, 2.5, 1.8],
+                label: None,
+                material: None,
+            }),
+            source_m: Some([1.0, 0.5, 0.0]),
+            ..Truth::default()
+        }
+    }
+
+    /// The truth room with +x 3 cm too far and no floor.
+    fn room() -> AudioRoom {
+        let at = [-2.0, 3.03, -1.5, 2.5, f64::NAN, 1.8];
+        let boundaries = Side::ALL.map(|side| {
+            let offset_m = at[side as usize];
+            (!offset_m.is_nan()).then_some(Boundary { side, offset_m, reflector: Some(0) })
+        });
+        AudioRoom { boundaries, object_planes: Vec::new(), ambiguous: Vec::new() }
+    }
+
+    fn reflector(image_m: [f64; 3], azimuth_deg: f64, accepted: bool) -> Reflector {
+        Reflector {
+            toa_s: 0.01,
+            azimuth_rad: azimuth_deg.to_radians(),
+            elevation_rad: 0.0,
+            amplitude: 0.5,
+            image_source_m: image_m,
+            point_m: None,
+            plane: Plane { normal: [1.0, 0.0, 0.0], offset_m: 3.0 },
+            accepted,
+            reason: None,
+            elevation_sign: ElevationSign::Measured,
+            explained_by: Vec::new(),
+        }
+    }
+
+    fn close(v: &Value, want: f64) -> bool {
+        v.as_f64().is_some_and(|v| (v - want).abs() < 1e-9)
+    }
+
+    #[test]
+    fn a_boundary_3_cm_off_and_a_missing_floor() {
+        let e = evaluate(&truth(), &room(), &[], [1.0, 0.5, 0.0]).expect("a truth room");
+        let b = &e["boundaries"];
+        assert!(close(&b["+x"]["error_m"], 0.03), "{b}");
+        assert!(close(&b["+x"]["truth_m"], 3.0) && close(&b["+x"]["estimate_m"], 3.03), "{b}");
+        for side in ["-x", "-y", "+y", "+z"] {
+            assert!(close(&b[side]["error_m"], 0.0), "{side}: {b}");
+        }
+        assert_eq!((&b["-z"]["estimate_m"], &b["-z"]["error_m"]), (&Value::Null, &Value::Null));
+        assert!(close(&b["-z"]["truth_m"], -1.2), "{b}");
+        assert_eq!(e["found"], 5);
+        assert!(close(&e["max_error_m"], 0.03), "{e}");
+        // Size: x 5.03 m for 5 m; y right; z unknown without a floor.
+        assert!(close(&e["size_error_m"][0], 0.03) && close(&e["size_error_m"][1], 0.0), "{e}");
+        assert_eq!(e["size_error_m"][2], Value::Null);
+        assert_eq!((&e["phantoms"], &e["max_azimuth_error_deg"]), (&json!(0), &Value::Null));
+    }
+
+    #[test]
+    fn a_reflector_no_true_surface_explains_is_a_phantom() {
+        // The loudspeaker's image in +x (x = 3) is (5, 0.5, 0): azimuth atan2(5, 0.5) from +y
+        // towards +x = 84.29°; reported 1.5° more, 2 cm off. Its image in the floor (z = −1.2)
+        // is (1, 0.5, −2.4), 65° below the horizon: its azimuth error (20°) is not counted.
+        // (0, 0, 9) is 5.5 m from the nearest image, the ceiling's (1, 0.5, 3.6): a phantom.
+        let azimuth_x = 5.0_f64.atan2(0.5).to_degrees();
+        let azimuth_floor = 1.0_f64.atan2(0.5).to_degrees();
+        let reflectors = [
+            reflector([5.02, 0.5, 0.0], azimuth_x + 1.5, true),
+            reflector([1.0, 0.5, -2.43], azimuth_floor + 20.0, true),
+            reflector([0.0, 0.0, 9.0], 0.0, true),
+            reflector([40.0, 0.0, 0.0], 0.0, false),
+        ];
+        let e = evaluate(&truth(), &room(), &reflectors, [1.0, 0.5, 0.0]).expect("a truth room");
+        assert_eq!(e["phantoms"], 1, "{e}");
+        assert!(close(&e["max_azimuth_error_deg"], 1.5), "{e}");
+        let matches = e["reflectors"].as_array().expect("matches");
+        assert_eq!(matches.len(), 3, "the rejected one is not judged: {e}");
+        assert_eq!((&matches[0]["surface"], &matches[1]["surface"]), (&json!("+x"), &json!("-z")));
+        assert!(close(&matches[0]["image_error_m"], 0.02), "{e}");
+        assert!(close(&matches[0]["azimuth_error_deg"], 1.5), "{e}");
+        assert!(close(&matches[1]["azimuth_error_deg"], 20.0), "{e}");
+        assert_eq!(matches[2]["surface"], Value::Null);
+        let far = (1.0_f64 + 0.25 + 5.4 * 5.4).sqrt();
+        assert!(close(&matches[2]["image_error_m"], far), "{e}");
+    }
+
+    #[test]
+    fn a_box_face_explains_its_echo_and_no_truth_room_means_no_evaluation() {
+        // A table top at z = −0.4 under the loudspeaker: its image (1, 0.5, −0.8) is no phantom.
+        let mut truth = truth();
+        truth.boxes.push(TruthBox {
+            min_m: [0.5, 0.0, -1.2],
+            max_m: [1.5, 1.0, -0.4],
+            label: Some("table".into()),
+            material: None,
+        });
+        let reflectors = [reflector([1.0, 0.5, -0.83], 63.43, true)];
+        let e = evaluate(&truth, &room(), &reflectors, [1.0, 0.5, 0.0]).expect("a truth room");
+        assert_eq!(e["phantoms"], 0, "{e}");
+        assert_eq!(e["reflectors"][0]["surface"], "box:0:+z", "{e}");
+        assert!(close(&e["reflectors"][0]["image_error_m"], 0.03), "{e}");
+        assert!(evaluate(&Truth::default(), &room(), &reflectors, [0.0; 3]).is_none());
+    }
+}

@@ -1385,3 +1385,96 @@ mod tests {
         }
     }
 }
+
+/// The pieces of the vision `evaluation` block against cases worked out by hand (the API tests
+/// judge accuracy from the truth themselves; these judge the evaluator).
+#[cfg(test)]
+mod evaluation_tests {
+    use super::*;
+    use crate::core::geometry::Side;
+    use crate::jobs::manifest::TruthBox;
+    use crate::pipelines::room_fusion::Outcome;
+
+    fn v(x: f64, y: f64, z: f64) -> Vector3<f64> {
+        Vector3::new(x, y, z)
+    }
+
+    #[test]
+    fn overlap_of_boxes_worked_by_hand() {
+        // Two unit cubes half a metre apart along x: 0.5 m³ shared of 1.5 m³.
+        let iou_half =
+            iou(&v(0.0, 0.0, 0.0), &v(1.0, 1.0, 1.0), &v(0.5, 0.0, 0.0), &v(1.5, 1.0, 1.0));
+        assert!((iou_half - 1.0 / 3.0).abs() < 1e-12, "{iou_half}");
+        // A table 1 × 0.5 × 0.8 m and a cuboid 2 cm taller holding it: 0.8 / 0.82.
+        let (tmin, tmax) = (v(0.0, 0.0, -1.5), v(1.0, 0.5, -0.7));
+        let taller = Cuboid { id: 3, min_m: tmin, max_m: v(1.0, 0.5, -0.68), planes: Vec::new() };
+        let got = iou(&taller.min_m, &taller.max_m, &tmin, &tmax);
+        assert!((got - 0.8 / 0.82).abs() < 1e-12, "{got}");
+        assert!((face_error(&taller, &tmin, &tmax) - 0.02).abs() < 1e-12);
+        // Touching faces share no volume; a flat cuboid has none.
+        assert_eq!(
+            iou(&v(0.0, 0.0, 0.0), &v(1.0, 1.0, 1.0), &v(1.0, 0.0, 0.0), &v(2.0, 1.0, 1.0)),
+            0.0
+        );
+        assert_eq!(
+            iou(&v(0.0, 0.0, 0.0), &v(0.0, 0.0, 0.0), &v(0.0, 0.0, 0.0), &v(0.0, 0.0, 0.0)),
+            0.0
+        );
+        // The worst face counts, on any axis and either end: 4 cm short at −y.
+        let short = Cuboid { id: 0, min_m: v(0.0, 0.04, -1.5), max_m: tmax, planes: Vec::new() };
+        assert!((face_error(&short, &tmin, &tmax) - 0.04).abs() < 1e-12);
+    }
+
+    #[test]
+    fn table_3_rows_worked_by_hand() {
+        let truth = TruthBox {
+            min_m: [-2.0, -1.5, -1.2],
+            max_m: [3.0, 2.5, 1.8],
+            label: None,
+            material: None,
+        };
+        let fused = Side::ALL.map(|side| {
+            let t =
+                if side.sign() < 0.0 { truth.min_m[side.axis()] } else { truth.max_m[side.axis()] };
+            FusedSide {
+                side,
+                offset_m: t,
+                confidence: 1.0,
+                sources: vec!["audio", "vision"],
+                materials: Vec::new(),
+                outcome: Outcome::Agree,
+                audio_m: Some(t),
+                vision_m: Some(t),
+            }
+        });
+        let mut fused = fused;
+        // +x: sound 2 cm short, vision 3 cm long, fused at sound's; the floor from vision alone.
+        fused[Side::PosX as usize].audio_m = Some(2.98);
+        fused[Side::PosX as usize].vision_m = Some(3.03);
+        fused[Side::PosX as usize].offset_m = 2.98;
+        let floor = &mut fused[Side::NegZ as usize];
+        (floor.audio_m, floor.sources, floor.offset_m) = (None, vec!["vision"], -1.25);
+        floor.vision_m = Some(-1.25);
+        let rows = sources_table(&fused, &truth);
+        assert_eq!(rows.len(), 6 * 3 - 1, "three rows a side, the floor has no audio row");
+        let row = |object: &str, kind: &str| {
+            rows.iter()
+                .find(|r| r["object"] == object && r["row"] == kind)
+                .cloned()
+                .unwrap_or_default()
+        };
+        let error =
+            |object: &str, kind: &str| row(object, kind)["error_m"].as_f64().expect("error");
+        assert!((error("wall +x", "audio") - 0.02).abs() < 1e-12);
+        assert!((error("wall +x", "vision") - 0.03).abs() < 1e-12);
+        assert!((error("wall +x", "fused") - 0.02).abs() < 1e-12);
+        assert_eq!(row("wall +x", "fused")["source"], "A+V");
+        assert_eq!(row("wall +x", "audio")["source"], "A");
+        assert!((error("floor", "fused") - 0.05).abs() < 1e-12);
+        assert_eq!(row("floor", "fused")["source"], "V");
+        assert_eq!(row("floor", "audio"), Value::Null);
+        assert_eq!(row("ceiling", "fused")["truth_m"], 1.8);
+        assert_eq!(error("wall -y", "fused"), 0.0);
+        assert_eq!(source_code(&[]), "none");
+    }
+}

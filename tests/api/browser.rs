@@ -2,7 +2,8 @@
 //! Debian's `chromium`) against the real app with a worker, so jobs uploaded through the page run
 //! on their own. Skipped, with the reason, when node, chromium or `tests/browser/node_modules`
 //! is missing — unless `AVRECON_REQUIRE_BROWSER` is set, as in CI, when that fails the test.
-//! Screenshots go to `tests/output/browser/`. A second run does the same against an app with
+//! Screenshots go to `tests/output/browser/`, emptied before each run so that a screenshot left
+//! by an earlier run cannot pass a check of this one. A second run does the same against an app with
 //! bearer tokens configured (`AVRECON_TEST_TOKENS` tells the script the secrets): the page
 //! prompts for a token, works with alice's, shows bob an empty list, and refuses a wrong one.
 
@@ -56,6 +57,9 @@ async fn run_page(app: &TestApp, env: &[(&str, &str)]) -> Option<String> {
         eprintln!("skipped the browser test: {why}");
         return None;
     }
+    // No screenshot of an earlier run may stand for one of this run.
+    let _ = std::fs::remove_dir_all(shots());
+    std::fs::create_dir_all(shots()).expect("the screenshot folder");
     // The capture the page uploads: the paper's prism from two views, with its truth.
     let capture = tempfile::tempdir().expect("dir");
     let scene = std::fs::read_to_string(root.join("examples/sonar-prism-2views/scene.json"))
@@ -92,13 +96,23 @@ fn shots() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/output/browser")
 }
 
+/// The screenshot `name` of this run: a PNG of at least 390 × 100 pixels whose pixels are not
+/// all one colour.
+fn assert_screenshot(name: &str) {
+    let path = shots().join(name);
+    let img = image::open(&path).unwrap_or_else(|e| panic!("screenshot {name}: {e}")).to_rgb8();
+    assert!(img.width() >= 390 && img.height() >= 100, "{name}: {}×{}", img.width(), img.height());
+    let first = img.get_pixel(0, 0);
+    assert!(img.pixels().any(|p| p != first), "{name} is one flat colour");
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_preview_page_works_in_headless_chromium() {
     let _one = BROWSER.lock().await;
     let app = TestApp::spawn(1).await;
     if run_page(&app, &[]).await.is_some() {
         for shot in ["sonar-1280.png", "narrow-390.png", "upload-error-1280.png"] {
-            assert!(shots().join(shot).exists(), "no screenshot {shot}");
+            assert_screenshot(shot);
         }
     }
     app.stop().await;
@@ -113,7 +127,7 @@ async fn the_preview_page_works_with_auth_on_in_headless_chromium() {
     if let Some(stdout) = run_page(&app, &[("AVRECON_TEST_TOKENS", &secrets)]).await {
         assert!(stdout.contains("bob sees no jobs"), "{stdout}");
         for shot in ["token-prompt-1280.png", "auth-sonar-1280.png"] {
-            assert!(shots().join(shot).exists(), "no screenshot {shot}");
+            assert_screenshot(shot);
         }
     }
     app.stop().await;

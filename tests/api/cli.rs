@@ -116,7 +116,15 @@ fn synth_then_reconstruct_offline() {
     let result: serde_json::Value =
         serde_json::from_slice(&std::fs::read(result_dir.join("result.json")).expect("result"))
             .expect("json");
-    assert!(result["evaluation"]["rmse_m"].is_number(), "{result}");
+    // The evaluation is written (the manifest carries the truth); the accuracy itself is judged
+    // here from the capture's truth.json: the prism's three top corners within 10 mm.
+    assert!(result["evaluation"].is_object(), "{result}");
+    let truth: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(capture.join("truth.json")).expect("truth"))
+            .expect("json");
+    let measured = super::oracle::judge_points(&result, &truth, 0.03);
+    assert_eq!(measured.matched, 3, "{measured:?}");
+    assert!(measured.errors_m.iter().all(|e| e.is_some_and(|e| e <= 0.010)), "{measured:?}");
 
     // The same validation as the service: one frame missing is refused, naming the field.
     let out = Command::new(BIN)

@@ -7,6 +7,7 @@ mod examples;
 mod fuzz_regressions;
 mod lifecycle;
 mod openapi;
+mod oracle;
 mod pipelines;
 mod restart;
 mod room_jobs;

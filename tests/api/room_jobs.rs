@@ -1,12 +1,14 @@
 //! The audio-only `room` kind end to end through the API: the paper's UR2 room rendered by our
 //! image-source simulator (`examples/room-audio-ur2`), uploaded, reconstructed and checked
-//! against its truth; its model checked by the Khronos validator.
+//! against its truth (errors worked out here from `truth.json`, see `oracle`); its model
+//! checked by the Khronos validator.
 
 use serde_json::{Value, json};
 
 use avrecon::cli::synth::room_files;
 use avrecon::synth::room_audio::RoomAudioScene;
 
+use super::oracle::{self, SIDES, assert_boundaries_within, judge_reflectors, vec3};
 use super::support::{TestApp, form, glb_node_names, validate_glb};
 
 fn example(name: &str) -> Vec<(String, Vec<u8>)> {
@@ -36,20 +38,11 @@ async fn the_papers_ur2_room_is_measured_from_its_impulse_responses() {
     for stage in ["read_audio", "preprocess", "beamform", "peaks", "reflectors", "export"] {
         assert!(result["timings_ms"][stage].is_u64(), "stage {stage} timed: {result}");
     }
-    let evaluation = &result["evaluation"];
-    eprintln!("UR2, audio only: {evaluation:#}");
     // Tolerance: every boundary within 1 cm of the truth (measured: ≤ 1 mm on this scene; issue
     // 4 asks 2 cm). The floor here comes from array_height_m: the table shadows the floor's
     // first-order reflection at every mic.
-    assert_eq!(evaluation["found"], 6, "{evaluation}");
-    for side in ["-x", "+x", "-y", "+y", "-z", "+z"] {
-        let b = &evaluation["boundaries"][side];
-        let want = truth["room"][if side.starts_with('-') { "min_m" } else { "max_m" }]
-            [usize::from(side.as_bytes()[1] - b'x')]
-        .as_f64()
-        .expect("truth");
-        assert_eq!(b["truth_m"].as_f64(), Some(want), "{b}");
-        assert!(b["error_m"].as_f64().is_some_and(|e| e <= 0.01), "{side}: {b}");
+    assert_boundaries_within(&result, &truth, 0.01, "UR2, audio only");
+    for side in SIDES {
         let boundary = &result["room"]["boundaries"][side];
         if side == "-z" {
             // Placed from array_height_m: no sensor measured it, and the result says so.
@@ -89,6 +82,17 @@ async fn result_of(app: &TestApp, manifest: &str, parts: &[(&str, Vec<u8>)]) -> 
     app.succeeded_result(form(manifest, parts), "RoomResult").await.1
 }
 
+/// The accepted reflectors of `result` that no true surface explains (their image source over
+/// 10 cm from every first-order image of the truth's loudspeaker), and the largest azimuth error
+/// of the others.
+fn reflector_verdict(result: &Value, truth: &Value) -> oracle::ReflectorVerdict {
+    judge_reflectors(result, truth, vec3(&truth["source_m"]), PHANTOM_IMAGE_DISTANCE_M)
+}
+
+/// An accepted reflector whose image source lies farther than this from every true first-order
+/// image is a phantom, metres.
+const PHANTOM_IMAGE_DISTANCE_M: f64 = 0.10;
+
 #[tokio::test]
 async fn mono_files_and_a_sweep_recording_give_the_same_room() {
     use avrecon::core::formats::wav::{self, SampleFormat};
@@ -96,6 +100,7 @@ async fn mono_files_and_a_sweep_recording_give_the_same_room() {
 
     let files = example("room-audio-ur2");
     let manifest = String::from_utf8_lossy(file(&files, "manifest.json")).into_owned();
+    let truth = oracle::json_file(&files, "truth.json");
     let rir = wav::decode(file(&files, "rir.wav")).expect("wav");
     let fs = rir.info.sample_rate_hz;
     let app = TestApp::spawn(0).await;
@@ -112,8 +117,7 @@ async fn mono_files_and_a_sweep_recording_give_the_same_room() {
         })
         .collect();
     let result = result_of(&app, &manifest, &mono).await;
-    assert_eq!(result["evaluation"]["found"], 6, "{}", result["evaluation"]);
-    assert!(result["evaluation"]["max_error_m"].as_f64().is_some_and(|e| e <= 0.01));
+    assert_boundaries_within(&result, &truth, 0.01, "UR2 from mono files");
 
     // The same room measured with a 0.2 s sweep and deconvolved by the service.
     let params = SweepRecordingParams {
@@ -136,19 +140,16 @@ async fn mono_files_and_a_sweep_recording_give_the_same_room() {
         ),
     ];
     let result = result_of(&app, &manifest, &parts).await;
-    eprintln!("UR2 from a sweep recording: {}", result["evaluation"]);
     assert!(result["timings_ms"]["deconvolve"].is_u64(), "{result}");
-    assert_eq!(result["evaluation"]["found"], 6, "{}", result["evaluation"]);
-    assert!(result["evaluation"]["max_error_m"].as_f64().is_some_and(|e| e <= 0.01));
+    assert_boundaries_within(&result, &truth, 0.01, "UR2 from a sweep recording");
 
     // The same recording with the sweep's band given: Farina's inverse filter.
     let mut farina: Value = serde_json::from_str(&manifest).expect("manifest");
     farina["audio"]["sweep_band_hz"] = json!([params.sweep.start_hz, params.sweep.end_hz]);
     let result = result_of(&app, &farina.to_string(), &parts).await;
-    eprintln!("UR2 from a sweep recording, Farina: {}", result["evaluation"]);
-    assert_eq!(result["evaluation"]["found"], 6, "{}", result["evaluation"]);
-    assert!(result["evaluation"]["max_error_m"].as_f64().is_some_and(|e| e <= 0.01));
-    assert_eq!(result["evaluation"]["phantoms"], 0, "{}", result["evaluation"]);
+    assert_boundaries_within(&result, &truth, 0.01, "UR2 from a sweep recording, Farina");
+    let verdict = reflector_verdict(&result, &truth);
+    assert!(verdict.phantoms.is_empty(), "phantoms: {verdict:?}\n{}", result["reflectors"]);
     app.stop().await;
 }
 
@@ -165,25 +166,21 @@ async fn a_turned_array_with_its_rotation_gives_the_room_in_the_rooms_axes() {
     scene.array.rotation = RotationSpec::YprDeg([30.0, 0.0, 0.0]);
     let files = room_files(&scene).expect("renders");
     let manifest = String::from_utf8_lossy(file(&files, "manifest.json")).into_owned();
+    let truth = oracle::json_file(&files, "truth.json");
     assert!(manifest.contains("array_rotation"), "{manifest}");
     let app = TestApp::spawn(0).await;
     let result = result_of(&app, &manifest, &[("rir", file(&files, "rir.wav").to_vec())]).await;
-    let e = &result["evaluation"];
-    eprintln!("LR, array turned 30°: {e}");
-    assert_eq!(e["found"], 6, "{e}");
-    assert!(e["max_error_m"].as_f64().is_some_and(|m| m <= 0.02), "{e}");
-    assert_eq!(e["phantoms"], 0, "{e}");
+    assert_boundaries_within(&result, &truth, 0.02, "LR, array turned 30°");
+    let verdict = reflector_verdict(&result, &truth);
+    assert!(verdict.phantoms.is_empty(), "phantoms: {verdict:?}\n{}", result["reflectors"]);
 
     // Without the rotation the walls are seen 30° off the array's axes: not a room.
     let mut unturned: Value = serde_json::from_str(&manifest).expect("manifest");
     unturned["audio"].as_object_mut().expect("audio").remove("array_rotation");
     let result =
         result_of(&app, &unturned.to_string(), &[("rir", file(&files, "rir.wav").to_vec())]).await;
-    assert!(
-        result["evaluation"]["found"].as_u64().is_some_and(|n| n < 6),
-        "{}",
-        result["evaluation"]
-    );
+    let found = oracle::boundary_errors(&result, &truth);
+    assert!(found.iter().any(|(_, e)| e.is_none()), "all six found unturned: {found:?}");
     app.stop().await;
 }
 
@@ -241,16 +238,14 @@ async fn the_papers_four_rooms_are_found_within_2_cm_by_a_planar_and_a_3d_array(
                 &[("rir", file(&files, "rir.wav").to_vec())],
             )
             .await;
-            let e = &result["evaluation"];
+            let truth = oracle::json_file(&files, "truth.json");
             let what = format!("{} with {array}", room.name());
-            eprintln!(
-                "{what}: max error {} m, phantoms {}, max azimuth error {}°",
-                e["max_error_m"], e["phantoms"], e["max_azimuth_error_deg"]
-            );
-            assert_eq!(e["found"], 6, "{what}: {e}");
-            assert!(e["max_error_m"].as_f64().is_some_and(|m| m <= 0.02), "{what}: {e}");
-            assert_eq!(e["phantoms"], 0, "{what}: {e}");
-            assert!(e["max_azimuth_error_deg"].as_f64().is_some_and(|a| a <= 2.0), "{what}: {e}");
+            assert_boundaries_within(&result, &truth, 0.02, &what);
+            let verdict = reflector_verdict(&result, &truth);
+            eprintln!("{what}: {verdict:?}");
+            assert!(verdict.phantoms.is_empty(), "{what}: {verdict:?}\n{}", result["reflectors"]);
+            let azimuth = verdict.max_azimuth_error_deg;
+            assert!(azimuth.is_some_and(|a| a <= 2.0), "{what}: {verdict:?}");
             let planes = result["planes"].as_array().expect("planes");
             assert_eq!(planes.iter().filter(|p| p["role"] == "boundary").count(), 6, "{what}");
             // With the 3D array and no height given, the floor is measured.

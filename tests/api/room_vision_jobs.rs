@@ -1,13 +1,15 @@
 //! The vision half of the `room` kind end to end through the API: the small textured room of
 //! `examples/room-vision-small` rendered by our ray tracer (768×384, baseline 0.2 m, camera
 //! yawed 20° and tilted), uploaded as `top` + `bottom` with a vision-only manifest,
-//! reconstructed, and checked against its truth; the model checked by the Khronos validator.
+//! reconstructed, and checked against its truth (errors worked out here from `truth.json`, see
+//! `oracle`); the model checked by the Khronos validator.
 
 use serde_json::Value;
 
 use avrecon::cli::synth::room_files;
 use avrecon::synth::room_audio::RoomAudioScene;
 
+use super::oracle::{SIDES, assert_boundaries_within, best_cuboids, size_relative_errors};
 use super::support::{TestApp, form, glb_node_names, validate_glb};
 
 fn file<'f>(files: &'f [(String, Vec<u8>)], name: &str) -> &'f [u8] {
@@ -53,29 +55,24 @@ async fn a_rendered_stereo_pair_gives_the_room_and_its_boxes() {
     let bottom_z = result["sensors"]["bottom_camera_m"][2].as_f64().expect("bottom camera");
     assert!((bottom_z + 0.2).abs() < 0.01, "bottom camera 0.2 m below: {bottom_z}");
 
-    let evaluation = &result["evaluation"];
-    eprintln!("room-vision-small: {evaluation:#}\nvision: {}", result["vision"]);
+    eprintln!("room-vision-small: vision: {}", result["vision"]);
     // Tolerances: issue 5 point 9's — 5 cm up to 4 m (2 % beyond) per textured boundary, 3 %
     // on the room size and 10 cm per textured box — held at this small test size (768×384,
     // 0.47°/pixel); the measured values are beside the constants below.
-    for side in ["-x", "+x", "-y", "+y", "-z", "+z"] {
-        let b = &evaluation["boundaries"][side];
-        let error = b["error_m"].as_f64().expect("error");
-        assert!(error <= BOUNDARY_TOLERANCE_M, "{side}: {b}");
+    assert_boundaries_within(&result, &truth, BOUNDARY_TOLERANCE_M, "room-vision-small");
+    for side in SIDES {
         assert_eq!(result["room"]["boundaries"][side]["sources"][0], "vision");
     }
     // No wall of this textured room is taken for a window or a mirror.
     assert_eq!(result["vision"]["seen_through"], serde_json::json!([]), "{}", result["vision"]);
-    for (a, e) in evaluation["size_relative_error"].as_array().expect("size").iter().enumerate() {
-        assert!(e.as_f64().is_some_and(|e| e <= SIZE_TOLERANCE), "axis {a}: {evaluation}");
-    }
-    let boxes = evaluation["cuboids"].as_array().expect("per box");
-    assert_eq!(boxes.len(), truth["boxes"].as_array().map_or(0, Vec::len));
+    let size = size_relative_errors(&result, &truth);
+    assert!(size.iter().all(|e| *e <= SIZE_TOLERANCE), "size relative errors {size:?}");
+    let boxes = best_cuboids(&result, &truth);
+    eprintln!("room-vision-small: per truth box {boxes:?}");
     for label in ["table", "cabinet"] {
-        let b = boxes.iter().find(|b| b["label"] == label).expect("box in the truth");
-        assert!(b["iou"].as_f64().is_some_and(|iou| iou >= BOX_MIN_IOU), "{b}");
-        let face = b["max_face_error_m"].as_f64();
-        assert!(face.is_some_and(|e| e <= BOX_FACE_TOLERANCE_M), "{b}");
+        let b = boxes.iter().find(|b| b.label.as_deref() == Some(label)).expect("box in the truth");
+        assert!(b.iou >= BOX_MIN_IOU, "{label}: {b:?}");
+        assert!(b.max_face_error_m.is_some_and(|e| e <= BOX_FACE_TOLERANCE_M), "{label}: {b:?}");
     }
     let elements = result["elements"].as_array().expect("elements");
     let planes = result["planes"].as_array().map_or(0, Vec::len);
@@ -217,12 +214,10 @@ async fn sound_and_vision_fuse_into_one_room_and_a_mirror_is_found() {
     for (what, scene) in [("textured", &scene), ("mirror on +x", &mirrored), ("glass +y", &glazed)]
     {
         let (result, truth, _) = combined_result(&app, scene).await;
-        let e = &result["evaluation"];
-        eprintln!("{what}: fusion {}\ntable {}", result["fusion"], e["table"]);
+        eprintln!("{what}: fusion {}", result["fusion"]);
         eprintln!("{what}: seen through {}", result["vision"]["seen_through"]);
-        for side in ["-x", "+x", "-y", "+y", "-z", "+z"] {
-            let b = &e["boundaries"][side];
-            assert!(b["error_m"].as_f64().is_some_and(|m| m <= 0.05), "{what} {side}: {b}");
+        assert_boundaries_within(&result, &truth, 0.05, what);
+        for side in SIDES {
             let sources =
                 result["room"]["boundaries"][side]["sources"].as_array().expect("sources");
             assert!(!sources.is_empty(), "{what} {side}: measured by neither");
@@ -237,18 +232,17 @@ async fn sound_and_vision_fuse_into_one_room_and_a_mirror_is_found() {
         let fusion = &result["fusion"]["sides"];
         assert_eq!(fusion["-x"]["outcome"], "audio_object", "{fusion}");
         // ...and that echo's plane merged with the cabinet's front: its cuboid is seen and heard.
-        let cabinet =
-            e["cuboids"].as_array().expect("per box").iter().find(|b| b["label"] == "cabinet");
-        let id = cabinet.and_then(|b| b["cuboid"].as_u64()).expect("the cabinet's cuboid");
-        let cuboid = result["cuboids"].as_array().expect("cuboids").iter().find(|c| c["id"] == id);
-        let sources = cuboid.map(|c| c["sources"].clone()).unwrap_or_default();
-        assert_eq!(sources, serde_json::json!(["audio", "vision"]), "{what}: cabinet {cuboid:?}");
+        let boxes = best_cuboids(&result, &truth);
+        let cabinet = boxes.iter().find(|b| b.label.as_deref() == Some("cabinet"));
+        let k = cabinet.and_then(|b| b.cuboid).expect("the cabinet's cuboid");
+        let cuboid = &result["cuboids"][k];
+        assert_eq!(cuboid["sources"], serde_json::json!(["audio", "vision"]), "{what}: {cuboid}");
         for side in ["-y", "-z"] {
             assert_eq!(fusion[side]["outcome"], "agree", "{side}: {fusion}");
         }
-        let table = e["table"].as_array().expect("Table 3 rows");
-        let floor = table.iter().find(|r| r["row"] == "fused" && r["object"] == "floor");
-        assert!(floor.is_some_and(|r| r["source"] == "A+V"), "{table:?}");
+        // The floor is fused from both (Table 3's "A+V").
+        let floor = &fusion["-z"]["sources"];
+        assert_eq!(floor, &serde_json::json!(["audio", "vision"]), "{what}: {fusion}");
         let (min, max) = (&truth["room"]["min_m"], &truth["room"]["max_m"]);
         let inside = |p: &Value| {
             (0..3).all(|a| {
@@ -303,7 +297,6 @@ async fn the_papers_ur2_room_fuses_through_its_glass_and_featureless_walls() {
     (camera.width, camera.height) = (1024, 512);
     let app = TestApp::spawn(0).await;
     let (result, truth, nodes) = combined_result(&app, &scene).await;
-    let e = &result["evaluation"];
     let fusion = &result["fusion"];
     // The model: room, objects, planes, reflectors and sensors.
     for name in ["boundary:+x", "plane:0", "cuboid:0", "reflector:0", "sensor:top_camera"] {
@@ -312,11 +305,11 @@ async fn the_papers_ur2_room_fuses_through_its_glass_and_featureless_walls() {
     for name in ["sensor:array", "sensor:source", "sensor:bottom_camera"] {
         assert!(nodes.iter().any(|n| n == name), "{name} in {nodes:?}");
     }
-    eprintln!("UR2: fusion {fusion}\ntable {}", e["table"]);
+    eprintln!("UR2: fusion {fusion}");
     eprintln!("UR2: seen through {}", result["vision"]["seen_through"]);
-    for side in ["-x", "+x", "-y", "+y", "-z", "+z"] {
-        let b = &e["boundaries"][side];
-        assert!(b["error_m"].as_f64().is_some_and(|m| m <= 0.05), "{side}: {b}");
+    // Each boundary's fused value (Table 3's fused rows) within 5 cm.
+    assert_boundaries_within(&result, &truth, 0.05, "UR2 seen and heard");
+    for side in SIDES {
         let boundary = &result["room"]["boundaries"][side];
         assert!(!boundary["sources"].as_array().expect("sources").is_empty(), "{side}");
         assert!(boundary["confidence"].as_f64().is_some_and(|c| (0.0..=1.0).contains(&c)));
@@ -360,15 +353,14 @@ async fn the_papers_ur2_room_fuses_through_its_glass_and_featureless_walls() {
     }
     let merged = planes.iter().filter(|p| p["sources"] == serde_json::json!(["audio", "vision"]));
     assert!(merged.count() >= 3, "walls seen and heard: {planes:?}");
-    // Table 3: each boundary's fused row; each sofa's top seen within 5 cm.
-    let table = e["table"].as_array().expect("Table 3 rows");
-    for object in ["wall -x", "wall +x", "wall -y", "wall +y", "floor", "ceiling"] {
-        let fused = table.iter().find(|r| r["object"] == object && r["row"] == "fused");
-        assert!(fused.is_some_and(|r| r["error_m"].as_f64() <= Some(0.05)), "{object}: {table:?}");
-    }
-    for object in ["sofa 0 +z", "sofa 1 +z"] {
-        let row = table.iter().find(|r| r["object"] == object).expect(object);
-        assert!(row["error_m"].as_f64().is_some_and(|m| m <= 0.05), "{row}");
+    // Each sofa's top seen within 5 cm: the top face of the cuboid that overlaps it most (by at
+    // least Table 3's 0.1).
+    let boxes = best_cuboids(&result, &truth);
+    let sofas: Vec<_> = boxes.iter().filter(|b| b.label.as_deref() == Some("sofa")).collect();
+    assert_eq!(sofas.len(), 2, "{boxes:?}");
+    for sofa in sofas {
+        let top = sofa.face_errors_m.map(|f| f[2][1]);
+        assert!(sofa.iou >= 0.1 && top.is_some_and(|e| e <= 0.05), "sofa top: {sofa:?}");
     }
     app.stop().await;
 }
@@ -405,14 +397,7 @@ async fn the_array_and_loudspeaker_are_placed_from_their_pixels() {
         eprintln!("{found}: {error:.3} m off");
         assert!(error <= SENSOR_TOLERANCE_M, "{found}: {} vs {}", sensors[found], truth[want]);
     }
-    let e = &result["evaluation"];
-    for side in ["-x", "+x", "-y", "+y", "-z", "+z"] {
-        let b = &e["boundaries"][side];
-        assert!(
-            b["error_m"].as_f64().is_some_and(|m| m <= PIXEL_BOUNDARY_TOLERANCE_M),
-            "{side}: {b}"
-        );
-    }
+    assert_boundaries_within(&result, &truth, PIXEL_BOUNDARY_TOLERANCE_M, "sensors from pixels");
     app.stop().await;
 }
 

@@ -1,5 +1,6 @@
 //! The `sonar` kind end to end through the API: a scene rendered by our simulator, uploaded,
-//! reconstructed, and checked against its truth; its model checked by the Khronos validator.
+//! reconstructed, and checked against its truth (errors worked out here from `truth.json`, see
+//! `oracle`); its model checked by the Khronos validator.
 
 use serde_json::Value;
 
@@ -9,6 +10,7 @@ use avrecon::core::sonar::features::Feature;
 use avrecon::jobs::manifest::{Truth, TruthView};
 use avrecon::synth::sonar::{SonarScene, TruthPoints, files, render};
 
+use super::oracle::{self, PointVerdict, distance, judge_points, vec3};
 use super::support::{TestApp, assert_schema, form, glb_node_names, validate_glb};
 
 fn example(name: &str) -> Vec<(String, Vec<u8>)> {
@@ -52,26 +54,41 @@ async fn run(app: &TestApp, files: &[(String, Vec<u8>)]) -> (Value, Value, Vec<u
     (job, result, glb)
 }
 
-/// A JSON `[x, y, z]` of numbers.
-fn vec3(v: &Value) -> [f64; 3] {
-    let at = |i: usize| v[i].as_f64().unwrap_or_else(|| panic!("not [x, y, z]: {v}"));
-    [at(0), at(1), at(2)]
+/// An estimate farther than this from a truth point does not measure it (the job's own
+/// evaluation radius, SPEC §4: about the paper's worst vertex error), metres.
+const MATCH_RADIUS_M: f64 = 0.03;
+
+/// The result's points against the capture's `truth.json`, matched within [`MATCH_RADIUS_M`].
+fn verdict(result: &Value, capture: &[(String, Vec<u8>)]) -> PointVerdict {
+    let truth = oracle::json_file(capture, "truth.json");
+    let verdict = judge_points(result, &truth, MATCH_RADIUS_M);
+    eprintln!("truth points {}: {verdict:?}", truth["points_m"]);
+    verdict
+}
+
+/// Every truth point measured, each within `tolerance_m`, and their RMSE within it too.
+fn assert_all_within(verdict: &PointVerdict, tolerance_m: f64, what: &str) {
+    assert_eq!(verdict.missed, 0, "{what}: {verdict:?}");
+    let bad: Vec<(usize, Option<f64>)> = verdict
+        .errors_m
+        .iter()
+        .copied()
+        .enumerate()
+        .filter(|(_, e)| !e.is_some_and(|e| e <= tolerance_m))
+        .collect();
+    assert!(bad.is_empty(), "{what}: truth points beyond {tolerance_m} m: {bad:?}");
+    assert!(verdict.rmse_m.is_some_and(|r| r <= tolerance_m), "{what}: {verdict:?}");
 }
 
 /// Every measured point lies near a corner of the prism: within 15 mm of a top corner (the
 /// truth), or within 25 mm of the bottom corner under it (the prism stands on the seabed, z = 0,
 /// whose own returns blur the outline there: these come out 2–17 mm off). A spurious point (two
 /// features of different things paired) lands far from both.
-fn assert_only_prism_corners(result: &Value) {
-    let tops: Vec<[f64; 3]> = result["evaluation"]["points"]
-        .as_array()
-        .expect("evaluation points")
-        .iter()
-        .map(|p| vec3(&p["truth_m"]))
-        .collect();
-    let distance = |x: &[f64; 3], c: &[f64; 3]| {
-        ((x[0] - c[0]).powi(2) + (x[1] - c[1]).powi(2) + (x[2] - c[2]).powi(2)).sqrt()
-    };
+fn assert_only_prism_corners(result: &Value, capture: &[(String, Vec<u8>)]) {
+    let truth = oracle::json_file(capture, "truth.json");
+    let tops: Vec<[f64; 3]> =
+        truth["points_m"].as_array().expect("truth").iter().map(vec3).collect();
+    assert_eq!(tops.len(), 3, "the truth holds the prism's three top corners: {truth}");
     for p in result["points"].as_array().expect("points") {
         let x = vec3(&p["position_m"]);
         let near_top = tops.iter().any(|c| distance(&x, c) <= 0.015);
@@ -83,7 +100,8 @@ fn assert_only_prism_corners(result: &Value) {
 #[tokio::test]
 async fn the_papers_prism_is_measured_from_two_views() {
     let app = TestApp::spawn(0).await;
-    let (job, result, glb) = run(&app, &example("sonar-prism-2views")).await;
+    let capture = example("sonar-prism-2views");
+    let (job, result, glb) = run(&app, &capture).await;
     assert_schema(&result, "SonarResult");
     for stage in ["decode", "features", "associate", "triangulate", "export"] {
         assert!(result["timings_ms"][stage].is_u64(), "stage {stage} timed: {result}");
@@ -92,19 +110,11 @@ async fn the_papers_prism_is_measured_from_two_views() {
     // Two views (the example's own noise seed), tolerance the 10 mm on each of the three
     // top corners, as the paper measured them: looking 54° and 60° down, each is a corner of
     // what both views show.
-    let evaluation = &result["evaluation"];
-    eprintln!("prism, 2 views: {evaluation:#}");
-    assert_eq!(
-        (&evaluation["matched"], &evaluation["missed"]),
-        (&3.into(), &0.into()),
-        "{evaluation}"
-    );
-    for p in evaluation["points"].as_array().expect("points") {
-        assert!(p["error_m"].as_f64().is_some_and(|e| e <= 0.010), "{p}");
-    }
-    assert!(evaluation["rmse_m"].as_f64().is_some_and(|r| r <= 0.010), "{evaluation}");
+    let measured = verdict(&result, &capture);
+    assert_eq!(measured.matched, 3, "prism, 2 views: {measured:?}");
+    assert_all_within(&measured, 0.010, "prism, 2 views");
     // The other points are the prism's bottom corners (not in this truth): no spurious point.
-    assert_only_prism_corners(&result);
+    assert_only_prism_corners(&result, &capture);
     // Every point reports its per-view elevations within the aperture and a residual.
     for p in result["points"].as_array().expect("points") {
         let elevations = p["elevations_deg"].as_array().expect("elevations");
@@ -132,17 +142,12 @@ async fn the_papers_prism_is_measured_from_two_views() {
 #[tokio::test]
 async fn the_papers_prism_from_three_views_is_within_tolerance() {
     let app = TestApp::spawn(0).await;
-    let (_, result, _) = run(&app, &example("sonar-prism-3views")).await;
-    let evaluation = &result["evaluation"];
-    eprintln!("prism, 3 views: {evaluation:#}");
+    let capture = example("sonar-prism-3views");
+    let (_, result, _) = run(&app, &capture).await;
     // Tolerance: the 5 mm for three views, on every top corner, with speckle and
     // Rayleigh noise on (the paper measured 14–27 mm from 2 views), and no spurious point.
-    assert_eq!(evaluation["missed"], 0, "{evaluation}");
-    for p in evaluation["points"].as_array().expect("points") {
-        assert!(p["error_m"].as_f64().is_some_and(|e| e <= 0.005), "{p}");
-    }
-    assert!(evaluation["rmse_m"].as_f64().is_some_and(|r| r <= 0.005), "{evaluation}");
-    assert_only_prism_corners(&result);
+    assert_all_within(&verdict(&result, &capture), 0.005, "prism, 3 views");
+    assert_only_prism_corners(&result, &capture);
     app.stop().await;
 }
 
@@ -231,11 +236,11 @@ async fn the_association_threshold_is_the_jobs_option_sigma_m() {
             .collect()
     };
     let (_, wide, _) = run(&app, &with_sigma(0.012)).await;
-    assert_eq!(wide["evaluation"]["missed"], 0, "{}", wide["evaluation"]);
+    assert_eq!(verdict(&wide, &capture).missed, 0, "σ 12 mm");
     let (_, narrow, _) = run(&app, &with_sigma(0.0001)).await;
     let count = |r: &Value| r["correspondences"].as_array().map_or(0, Vec::len);
     assert!(count(&narrow) < count(&wide), "{} vs {}", count(&narrow), count(&wide));
-    assert_ne!(narrow["evaluation"]["missed"], 0, "{}", narrow["evaluation"]);
+    assert_ne!(verdict(&narrow, &capture).missed, 0, "σ 0.1 mm");
     app.stop().await;
 }
 
@@ -249,13 +254,12 @@ async fn noise_free_views_of_the_prism_measure_it_below_a_millimetre() {
         scene.noise.seed = 1;
         scene.noise.speckle = false;
         scene.noise.background_level = 0.0;
-        let (_, result, _) =
-            run(&app, &files(&render(&scene).expect("renders")).expect("files")).await;
-        let evaluation = &result["evaluation"];
-        eprintln!("{name}, noise-free: {evaluation:#}");
-        assert_eq!(evaluation["matched"], 3, "{name}: {evaluation}");
-        assert!(evaluation["rmse_m"].as_f64().is_some_and(|r| r < 0.001), "{name}: {evaluation}");
-        assert_only_prism_corners(&result);
+        let capture = files(&render(&scene).expect("renders")).expect("files");
+        let (_, result, _) = run(&app, &capture).await;
+        let measured = verdict(&result, &capture);
+        assert_eq!(measured.matched, 3, "{name}, noise-free: {measured:?}");
+        assert!(measured.rmse_m.is_some_and(|r| r < 0.001), "{name}, noise-free: {measured:?}");
+        assert_only_prism_corners(&result, &capture);
     }
     app.stop().await;
 }

@@ -221,11 +221,17 @@ pub fn openapi() -> &'static Value {
 
 /// Assert `value` matches `components/schemas/{name}` of openapi.yaml.
 pub fn assert_schema(value: &Value, name: &str) {
+    let errors = schema_errors(value, name);
+    assert!(errors.is_empty(), "{name} does not match openapi.yaml: {errors:?}\n{value:#}");
+}
+
+/// Where `value` departs from `components/schemas/{name}` of openapi.yaml (empty: it matches).
+pub fn schema_errors(value: &Value, name: &str) -> Vec<String> {
     let schema = &openapi()["components"]["schemas"][name];
     assert!(!schema.is_null(), "no schema {name} in openapi.yaml");
     let mut errors = Vec::new();
     check(value, schema, "", &mut errors);
-    assert!(errors.is_empty(), "{name} does not match openapi.yaml: {errors:?}\n{value:#}");
+    errors
 }
 
 fn resolve(schema: &Value) -> &Value {

@@ -7,7 +7,8 @@
 // service must run workers: jobs are uploaded through the form and must finish on their own.
 // With AVRECON_TEST_TOKENS=ALICE_SECRET,BOB_SECRET the service is expected to have auth on with
 // those two tokens, and the auth run is done instead (`authMain`).
-// Prints one line per check; exits non-zero on the first failure.
+// SCREENSHOT_DIR's PNG files are deleted first. Prints one line per check; exits non-zero on the
+// first failure.
 
 import fs from 'node:fs';
 import os from 'node:os';
@@ -21,6 +22,8 @@ if (!base) {
 }
 const origin = new URL(base).origin;
 fs.mkdirSync(shots, { recursive: true });
+// Start from no screenshots: one left by an earlier run must not stand for this run's.
+for (const f of fs.readdirSync(shots)) if (f.endsWith('.png')) fs.rmSync(path.join(shots, f));
 const executablePath = process.env.AVRECON_CHROMIUM || '/usr/bin/chromium';
 const TIMEOUT = 60_000;
 const BACKGROUND = [0x1b, 0x20, 0x27]; // the viewer's clear colour (viewer.js)
@@ -29,6 +32,24 @@ const TOKENS = process.env.AVRECON_TEST_TOKENS ? process.env.AVRECON_TEST_TOKENS
 function check(ok, what, detail = '') {
   if (!ok) throw new Error(`FAILED: ${what}${detail ? `: ${detail}` : ''}`);
   console.log(`ok - ${what}${detail ? ` (${detail})` : ''}`);
+}
+
+/** Whether `fn(arg)` becomes true in the page within TIMEOUT: false, not a throw, when it never
+ * does, so that the check that follows fails with its own name. */
+async function eventually(page, fn, arg = null) {
+  try {
+    await page.waitForFunction(fn, arg, { timeout: TIMEOUT });
+    return true;
+  } catch (e) {
+    if (e.name === 'TimeoutError') return false;
+    throw e;
+  }
+}
+
+/** A job's status as the service reports it (not as the page shows it). */
+async function serviceStatus(page, id, headers = {}) {
+  const r = await page.request.get(`${origin}/v1/jobs/${id}`, { headers });
+  return r.ok() ? (await r.json()).status : `HTTP ${r.status()}`;
 }
 
 async function captureDir() {
@@ -183,9 +204,11 @@ async function main() {
     bad.sensor.range_max_m = bad.sensor.range_min_m / 2;
     await page.fill('#manifest', JSON.stringify(bad, null, 2));
     await page.click('#submit');
-    await page.waitForFunction(() => /range_max_m/.test(document.getElementById('manifest-errors').textContent), null, { timeout: TIMEOUT });
-    check(true, 'range_max_m < range_min_m: the pointer /sensor/range_max_m is shown under the manifest',
-      await manifestError.first().textContent());
+    await eventually(page, () => /range_max_m/.test(document.getElementById('manifest-errors').textContent));
+    const pointers = await page.locator('#manifest-errors li code').allTextContents();
+    check(pointers.includes('/sensor/range_max_m') && await page.getAttribute('#manifest', 'aria-invalid') === 'true',
+      'range_max_m < range_min_m: the pointer /sensor/range_max_m is shown under the manifest',
+      `${pointers.join(', ')}: ${await manifestError.first().textContent().catch(() => 'no error shown')}`);
     const selected = await page.evaluate(() => {
       const m = document.getElementById('manifest');
       return [m.value.slice(m.selectionStart, m.selectionEnd), m.scrollTop];
@@ -243,8 +266,9 @@ async function main() {
       }
       check(seen.size >= 3, 'the progress bar moves while the job runs', [...seen].map((v) => v.toFixed(2)).join(' → '));
       await slowRow.locator('button', { hasText: 'Cancel' }).click();
-      await page.waitForFunction((id) => document.querySelector(`#jobs li[data-id="${id}"]`)?.dataset.status === 'cancelled', slowJob.id, { timeout: TIMEOUT });
-      check(true, 'Cancel stops the running job');
+      const shown = await eventually(page, (id) => document.querySelector(`#jobs li[data-id="${id}"]`)?.dataset.status === 'cancelled', slowJob.id);
+      const cancelled = await serviceStatus(page, slowJob.id);
+      check(shown && cancelled === 'cancelled', 'Cancel stops the running job', `the list shows ${await slowRow.getAttribute('data-status')}, the service says ${cancelled}`);
       await page.locator(`#jobs li[data-id="${job.id}"] .job-select`).click();
     } else {
       console.log('skip - no `test` kind here: live progress and Cancel are not checked');
@@ -290,8 +314,9 @@ async function main() {
       (await page.locator('#evaluation dl').textContent()).slice(0, 80));
     const thumbs = page.locator('#artifacts .gallery img');
     check(await thumbs.count() >= frames.length, 'the feature overlays are in the gallery', `${await thumbs.count()} images`);
-    await page.waitForFunction(() => [...document.querySelectorAll('#artifacts img')].every((i) => i.complete && i.naturalWidth > 0), null, { timeout: TIMEOUT });
-    check(true, 'every thumbnail loaded');
+    await eventually(page, () => [...document.querySelectorAll('#artifacts img')].every((i) => i.complete && i.naturalWidth > 0));
+    const sizes = await page.locator('#artifacts img').evaluateAll((xs) => xs.map((x) => (x.complete ? x.naturalWidth : 0)));
+    check(sizes.length >= frames.length && sizes.every((w) => w > 0), 'every thumbnail loaded', `widths ${sizes.join(', ')}`);
     const resultHref = await page.locator('a', { hasText: 'Download result JSON' }).getAttribute('href');
     const result = await page.request.get(`${origin}${resultHref}`);
     check(result.ok() && 'points' in (await result.json()), 'the result JSON downloads');
@@ -388,23 +413,24 @@ async function authMain() {
     });
     page.on('dialog', (d) => d.accept());
     const status = page.locator('#token-status');
+    // Whether the prompt comes up saying `pattern`, and what it says.
     const promptShown = async (pattern) => {
-      await page.waitForFunction((src) => {
+      const ok = await eventually(page, (src) => {
         const s = document.getElementById('token-status');
         return s.classList.contains('prompt') && new RegExp(src).test(s.textContent);
-      }, pattern.source, { timeout: TIMEOUT });
-      return status.textContent();
+      }, pattern.source);
+      return [ok, await status.textContent()];
     };
     const useToken = async (secret) => {
       await page.fill('#token', secret);
       await page.press('#token', 'Enter');
     };
-    const accepted = () => page.waitForFunction(() => document.getElementById('token-status').classList.contains('ok'), null, { timeout: TIMEOUT });
+    const accepted = () => eventually(page, () => document.getElementById('token-status').classList.contains('ok'));
 
     // 1. No token: the page loads, every /v1 call is refused, and the prompt says why.
     await page.goto(base, { waitUntil: 'networkidle' });
-    const prompt = await promptShown(/needs a token/);
-    check(true, 'with no token the page prompts for one', prompt);
+    const [prompted, prompt] = await promptShown(/needs a token/);
+    check(prompted, 'with no token the page prompts for one', prompt);
     check(unauthorized.length > 0 && problems.length === 0, 'the page loads with no console errors but the expected 401s',
       `${unauthorized.length} × 401; ${problems.join('; ')}`);
     check(/Enter a token/.test(await page.locator('#jobs').textContent()), 'the jobs list asks for a token, not an error',
@@ -432,8 +458,9 @@ async function authMain() {
     // 2. Alice's token: kept in sessionStorage only, never in the URL; the service accepts it.
     await page.keyboard.type(alice);
     await page.keyboard.press('Enter');
-    await accepted();
-    check(true, "alice's token is accepted", await status.textContent());
+    const aliceIn = await accepted();
+    const asAlice = await serviceStatus(page, 'no-such-job', { Authorization: `Bearer ${alice}` });
+    check(aliceIn && asAlice !== 'HTTP 401', "alice's token is accepted", `${await status.textContent()}; the service answers her ${asAlice}`);
     const stored = await page.evaluate(() => [sessionStorage.getItem('avrecon.token'), JSON.stringify(localStorage)]);
     check(stored[0] === alice && !stored[1].includes(alice), 'the token is in sessionStorage, not localStorage');
     check(await page.inputValue('#token') === '', 'the field is emptied once the token is set');
@@ -441,9 +468,13 @@ async function authMain() {
     check(await page.locator('#examples a[download]').count() >= 4, 'the examples are listed with the token');
     check(/No jobs yet/.test(await page.locator('#jobs').textContent()), 'alice starts with no jobs');
     await page.locator('#examples button', { hasText: 'Load into the form' }).first().click();
-    await page.waitForFunction(() => document.querySelectorAll('#file-rows li.file-row').length > 0
-      && document.getElementById('manifest').value.includes('"kind"'), null, { timeout: TIMEOUT });
-    check(true, 'with the token, an example loads into the form');
+    await eventually(page, () => document.querySelectorAll('#file-rows li.file-row').length > 0
+      && document.getElementById('manifest').value.includes('"kind"'));
+    const loadedRows = await page.locator('#file-rows li.file-row').count();
+    let loadedKind = null;
+    try { loadedKind = JSON.parse(await page.inputValue('#manifest')).kind; } catch { /* not JSON: fails below */ }
+    check(loadedRows > 0 && ['sonar', 'room'].includes(loadedKind), 'with the token, an example loads into the form',
+      `${loadedRows} parts, kind ${loadedKind}`);
     const exampleLink = page.locator('#examples a[download]').first();
     const [exampleSaved] = await Promise.all([page.waitForEvent('download', { timeout: TIMEOUT }), exampleLink.click()]);
     check(exampleSaved.suggestedFilename() === await exampleLink.getAttribute('download')
@@ -486,8 +517,9 @@ async function authMain() {
       }
       check(seen.size >= 3, 'with the token the progress bar moves while the job runs', [...seen].map((v) => v.toFixed(2)).join(' → '));
       await slowRow.locator('button', { hasText: 'Cancel' }).click();
-      await page.waitForFunction((id) => document.querySelector(`#jobs li[data-id="${id}"]`)?.dataset.status === 'cancelled', slowJob.id, { timeout: TIMEOUT });
-      check(true, 'Cancel works with the token');
+      const shown = await eventually(page, (id) => document.querySelector(`#jobs li[data-id="${id}"]`)?.dataset.status === 'cancelled', slowJob.id);
+      const cancelled = await serviceStatus(page, slowJob.id, { Authorization: `Bearer ${alice}` });
+      check(shown && cancelled === 'cancelled', 'Cancel works with the token', `the list shows ${await slowRow.getAttribute('data-status')}, the service says ${cancelled}`);
     } else {
       console.log('skip - no `test` kind here: live progress is not checked');
     }
@@ -526,7 +558,7 @@ async function authMain() {
 
     // 4. Bob's token: alice's jobs are not his, the list is empty and her job view is gone.
     await useToken(bob);
-    await accepted();
+    check(await accepted(), "bob's token is accepted", await status.textContent());
     await page.waitForFunction(() => /No jobs yet/.test(document.getElementById('jobs').textContent), null, { timeout: TIMEOUT });
     check(await page.locator('#jobs li[data-id]').count() === 0, 'bob sees no jobs: the isolation shows in the list');
     check(await page.locator('#viewer').count() === 0 && !page.url().includes('#job='), "alice's job view is closed for bob");
@@ -534,22 +566,26 @@ async function authMain() {
     // 5. A wrong token: the 401 prompt, the list asks for a token, the focus is back in the field.
     const before401 = unauthorized.length;
     await useToken('not-a-known-token-0000000');
-    const wrong = await promptShown(/not accepted/);
-    check(true, 'a wrong token brings up the 401 prompt', wrong);
+    const [refused, wrong] = await promptShown(/not accepted/);
+    check(refused, 'a wrong token brings up the 401 prompt', wrong);
     check(unauthorized.length > before401, 'the wrong token was refused with 401', `${unauthorized.length - before401} × 401`);
-    await page.waitForFunction(() => /Enter a token/.test(document.getElementById('jobs').textContent), null, { timeout: TIMEOUT });
-    check(true, 'with the wrong token the jobs list asks for a token');
+    await eventually(page, () => /Enter a token/.test(document.getElementById('jobs').textContent));
+    const wrongList = await page.locator('#jobs').textContent();
+    check(/Enter a token/.test(wrongList) && await page.locator('#jobs li[data-id]').count() === 0,
+      'with the wrong token the jobs list asks for a token', wrongList.slice(0, 80));
     check(await page.evaluate(() => document.activeElement?.id) === 'token', 'the focus is back in the token field');
     await page.evaluate(() => window.scrollTo(0, 0));
     await page.screenshot({ path: path.join(shots, 'token-wrong-1280.png'), clip: { x: 0, y: 0, width: 1280, height: 160 } });
 
     // 6. Back to alice: her jobs are there again; Forget drops the token.
     await useToken(alice);
-    await accepted();
-    await page.locator(`#jobs li[data-id="${job.id}"]`).waitFor({ timeout: TIMEOUT });
-    check(true, "alice's token again: her jobs are back");
+    const back = await accepted();
+    await eventually(page, (id) => document.querySelector(`#jobs li[data-id="${id}"]`) !== null, job.id);
+    check(back && await page.locator(`#jobs li[data-id="${job.id}"]`).count() === 1, "alice's token again: her jobs are back",
+      `${await page.locator('#jobs li[data-id]').count()} jobs listed`);
     await page.click('#token-forget');
-    await promptShown(/needs a token/);
+    const [forgotten, forgetText] = await promptShown(/needs a token/);
+    check(forgotten, 'Forget brings the token prompt back', forgetText);
     check(await page.evaluate(() => sessionStorage.getItem('avrecon.token')) === null, 'Forget removes the token from sessionStorage');
     check(sent.every(([u]) => !u.includes(alice) && !u.includes(bob)), 'no request URL carries a token');
     check(foreign.length === 0, 'nothing was fetched from outside the service', foreign.join(' '));
