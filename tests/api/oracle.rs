@@ -306,9 +306,9 @@ mod tests {
             assert!(e.is_some_and(|e| (e - want).abs() < 1e-12), "{side}: {e:?}");
         }
         assert_boundaries_within(&result, &truth(), 0.031, "3 cm off");
-        let failed = std::panic::catch_unwind(|| {
+        let failed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
             assert_boundaries_within(&result, &truth(), 0.02, "3 cm off");
-        });
+        }));
         assert!(failed.is_err(), "a boundary 3 cm off passed a 2 cm tolerance");
     }
 
@@ -319,8 +319,10 @@ mod tests {
         let errors = boundary_errors(&result, &truth());
         assert_eq!(errors[4], ("-z", None));
         assert!(
-            std::panic::catch_unwind(|| assert_boundaries_within(&result, &truth(), 1.0, ""))
-                .is_err()
+            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                assert_boundaries_within(&result, &truth(), 1.0, "")
+            }))
+            .is_err()
         );
         // The side's offset right but the room's corner 5 cm off: the corner counts.
         let mut result = room([-1.0, -2.0, -1.5], [3.0, 2.0, 1.0]);
