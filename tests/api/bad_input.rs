@@ -70,11 +70,14 @@ enum Request {
     Raw(&'static str, &'static str),
 }
 
+/// A condition on a problem, with what it means.
+type ProblemCheck = (&'static str, fn(&Value) -> bool);
+
 /// What must come back.
 enum Expect {
     /// problem+json with this status, naming `field` among its errors (any field when empty),
-    /// and, when given, a condition on the problem with what it means.
-    Problem(u16, String, Option<(&'static str, fn(&Value) -> bool)>),
+    /// and, when given, a condition on the problem.
+    Problem(u16, String, Option<ProblemCheck>),
     /// Only this status (the body may come from the transport's limit).
     Status(u16),
 }

@@ -218,8 +218,7 @@ async fn sound_and_vision_fuse_into_one_room_and_a_mirror_is_found() {
         eprintln!("{what}: seen through {}", result["vision"]["seen_through"]);
         assert_boundaries_within(&result, &truth, 0.05, what);
         for side in SIDES {
-            let sources =
-                room_boundary(&result, side)["sources"].as_array().expect("sources");
+            let sources = room_boundary(&result, side)["sources"].as_array().expect("sources");
             assert!(!sources.is_empty(), "{what} {side}: measured by neither");
             if side != "+y" {
                 let mats = &room_boundary(&result, side)["materials"];

@@ -44,9 +44,7 @@ use avrecon::core::vision::equirect::Equirect;
 use avrecon::core::vision::stereo::{
     DisparityMap, PixelStatus, StereoParams, match_vertical, max_disparity_rows_at,
 };
-use avrecon::jobs::pipeline::{
-    Artifact, InputFile, JobContext, JobInputs, JobSink, PipelineError, Registry,
-};
+use avrecon::jobs::pipeline::{Artifact, InputFile, JobContext, JobInputs, JobSink, PipelineError};
 use avrecon::synth::room_audio::RoomAudioScene;
 use avrecon::synth::room_vision::{Material, SideMaterials, apparent_range_image};
 use image::RgbImage;

@@ -314,8 +314,8 @@ impl VisionModel {
 #[cfg(test)]
 mod evaluation_tests {
     use super::*;
-    use crate::core::audio::reflectors::{ElevationSign, Plane};
     use crate::core::audio::reflectors::Boundary;
+    use crate::core::audio::reflectors::{ElevationSign, Plane};
     use crate::spec::TruthBox;
 
     /// A 5 × 4 × 3 m room around the array; the loudspeaker at (1, 0.5, 0).
@@ -431,9 +431,9 @@ mod evaluation_tests {
 #[cfg(test)]
 mod table_tests {
     use super::*;
+    use crate::core::fusion::sides::Outcome;
     use crate::core::vision::cuboids::Cuboid;
     use crate::spec::TruthBox;
-    use crate::core::fusion::sides::Outcome;
 
     fn v(x: f64, y: f64, z: f64) -> Vector3<f64> {
         Vector3::new(x, y, z)

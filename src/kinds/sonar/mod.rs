@@ -3,6 +3,10 @@
 //! frames), `features` (per view), `associate`, `triangulate` (closest approach of the elevation
 //! arcs, then least squares over every view), `export` (result JSON, `model.glb`,
 //! `features_view{k}.png`).
+//!
+//! A job's path reads forward: the manifest and its checks ([`manifest`]), the frames decoded
+//! here, the measurement ([`crate::core::sonar::measure`]), the result JSON ([`result`]) with its
+//! evaluation against the truth when given ([`evaluation`]), and the model ([`model`]).
 
 use std::io::Cursor;
 
