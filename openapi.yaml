@@ -306,14 +306,13 @@ paths:
             application/x-ply: { schema: { type: string, format: binary } }
             application/json: { schema: { description: 'A JSON document (`result.json`: the RoomResult or SonarResult).' } }
         '206':
-          description: The requested byte range, in the artifact's media type.
+          description: "The requested byte range, in the artifact's media type. A JSON artifact is always sent whole (200): a byte range of it would not be JSON."
           headers:
             Content-Range: { schema: { type: string }, description: '`bytes start-end/length`' }
           content:
             image/png: { schema: { type: string, format: binary } }
             model/gltf-binary: { schema: { type: string, format: binary } }
             application/x-ply: { schema: { type: string, format: binary } }
-            application/json: { schema: { type: string, format: binary, description: 'A byte range of a JSON document, not itself JSON.' } }
         '304': { description: Not modified. }
         '404': { $ref: '#/components/responses/Problem' }
         '416': { $ref: '#/components/responses/Problem' }

@@ -139,8 +139,11 @@ async fn serve(
         .get(header::IF_RANGE)
         .and_then(|v| v.to_str().ok())
         .is_none_or(|v| v.trim() == etag);
+    // A JSON document is always sent whole: a byte range of it is no JSON, yet would be labelled
+    // `application/json` (HTTP lets a server ignore `Range`).
+    let whole_only = meta.media_type == "application/json";
     let range = match headers.get(header::RANGE).and_then(|v| v.to_str().ok()) {
-        Some(r) if if_range_ok => match parse_range(r, len) {
+        Some(r) if if_range_ok && !whole_only => match parse_range(r, len) {
             Ok(range) => range,
             Err(Unsatisfiable) => {
                 let mut e = ApiError::new(
