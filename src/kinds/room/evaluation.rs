@@ -11,7 +11,8 @@ use super::vision::{AXES, VisionModel};
 use crate::core::audio::reflectors::{AudioRoom, Reflector};
 use crate::core::fusion::sides::FusedSide;
 use crate::core::geometry::Side;
-use crate::spec::Truth;
+use crate::core::vision::cuboids::RoomBox;
+use crate::spec::{Truth, TruthBox};
 
 /// Per boundary: truth, estimate and error; per axis the room-size error. `None` without a
 /// truth room.
@@ -198,24 +199,7 @@ impl VisionModel {
     pub(super) fn evaluate(&self, truth: &Truth) -> Option<Value> {
         let t = truth.room.as_ref()?;
         let room = &self.world.room;
-        let mut boundaries = serde_json::Map::new();
-        let mut worst: Option<f64> = None;
-        for side in &room.sides {
-            let a = side.axis.index();
-            let truth_m = if side.name.starts_with('-') { t.min_m[a] } else { t.max_m[a] };
-            let error = (side.offset_m - truth_m).abs();
-            worst = Some(worst.map_or(error, |w| w.max(error)));
-            boundaries.insert(
-                side.name.to_owned(),
-                json!({"truth_m": truth_m, "estimate_m": side.offset_m, "error_m": error,
-                       "distance_m": truth_m.abs(), "relative_error": error / truth_m.abs().max(1e-9)}),
-            );
-        }
-        let size_error: Vec<f64> = (0..3)
-            .map(|a| ((room.max_m[a] - room.min_m[a]) - (t.max_m[a] - t.min_m[a])).abs())
-            .collect();
-        let size_relative: Vec<f64> =
-            (0..3).map(|a| size_error[a] / (t.max_m[a] - t.min_m[a]).abs().max(1e-9)).collect();
+        let RoomErrors { boundaries, worst, size_error, size_relative } = room_errors(room, t);
         // Per truth box its best-overlapping cuboid: (index, IoU, worst face error).
         let matches: Vec<Option<(usize, f64, f64)>> = truth
             .boxes
@@ -309,6 +293,38 @@ impl VisionModel {
         }
         rows
     }
+}
+
+/// The vision room box against the truth room: per side the truth, the estimate, the error, the
+/// truth's distance from the camera and the error relative to it; the worst error; per axis the
+/// size error, absolute and relative.
+pub(super) struct RoomErrors {
+    pub boundaries: serde_json::Map<String, Value>,
+    pub worst: Option<f64>,
+    pub size_error: Vec<f64>,
+    pub size_relative: Vec<f64>,
+}
+
+pub(super) fn room_errors(room: &RoomBox, t: &TruthBox) -> RoomErrors {
+    let mut boundaries = serde_json::Map::new();
+    let mut worst: Option<f64> = None;
+    for side in &room.sides {
+        let a = side.axis.index();
+        let truth_m = if side.name.starts_with('-') { t.min_m[a] } else { t.max_m[a] };
+        let error = (side.offset_m - truth_m).abs();
+        worst = Some(worst.map_or(error, |w| w.max(error)));
+        boundaries.insert(
+            side.name.to_owned(),
+            json!({"truth_m": truth_m, "estimate_m": side.offset_m, "error_m": error,
+                   "distance_m": truth_m.abs(), "relative_error": error / truth_m.abs().max(1e-9)}),
+        );
+    }
+    let size_error: Vec<f64> = (0..3)
+        .map(|a| ((room.max_m[a] - room.min_m[a]) - (t.max_m[a] - t.min_m[a])).abs())
+        .collect();
+    let size_relative: Vec<f64> =
+        (0..3).map(|a| size_error[a] / (t.max_m[a] - t.min_m[a]).abs().max(1e-9)).collect();
+    RoomErrors { boundaries, worst, size_error, size_relative }
 }
 
 #[cfg(test)]
@@ -516,5 +532,56 @@ mod table_tests {
         assert_eq!(row("ceiling", "fused")["truth_m"], 1.8);
         assert_eq!(error("wall -y", "fused"), 0.0);
         assert_eq!(source_code(&[]), "none");
+    }
+
+    #[test]
+    fn the_vision_room_box_worked_by_hand() {
+        use crate::core::vision::align::Axis;
+        use crate::core::vision::cuboids::RoomSide;
+        // Truth 4 × 5 × 3 m around the camera; the estimate's +y wall 4 cm short, floor 1 cm low.
+        let t = TruthBox {
+            min_m: [-2.0, -2.0, -1.5],
+            max_m: [2.0, 3.0, 1.5],
+            label: None,
+            material: None,
+        };
+        let at = [
+            ("-x", Axis::X, -2.0),
+            ("+x", Axis::X, 2.0),
+            ("-y", Axis::Y, -2.0),
+            ("+y", Axis::Y, 2.96),
+            ("-z", Axis::Z, -1.51),
+            ("+z", Axis::Z, 1.5),
+        ];
+        let sides = at
+            .iter()
+            .map(|&(name, axis, offset_m)| RoomSide {
+                name,
+                axis,
+                offset_m,
+                plane: Some(0),
+                planes: vec![0],
+                reach_m: None,
+            })
+            .collect();
+        let room = RoomBox {
+            min_m: Vector3::new(-2.0, -2.0, -1.51),
+            max_m: Vector3::new(2.0, 2.96, 1.5),
+            sides,
+        };
+        let e = room_errors(&room, &t);
+        let y = &e.boundaries["+y"];
+        assert_eq!(y["truth_m"], 3.0);
+        assert!((y["error_m"].as_f64().unwrap_or(0.0) - 0.04).abs() < 1e-12, "{y}");
+        assert!((y["relative_error"].as_f64().unwrap_or(0.0) - 0.04 / 3.0).abs() < 1e-12);
+        assert!((e.boundaries["-z"]["error_m"].as_f64().unwrap_or(0.0) - 0.01).abs() < 1e-12);
+        assert_eq!(e.boundaries["-x"]["error_m"], 0.0);
+        assert!((e.worst.unwrap_or(0.0) - 0.04).abs() < 1e-12);
+        // Sizes 4, 4.96, 3.01 against 4, 5, 3.
+        let want = [0.0, 0.04, 0.01];
+        for a in 0..3 {
+            assert!((e.size_error[a] - want[a]).abs() < 1e-12, "{:?}", e.size_error);
+        }
+        assert!((e.size_relative[1] - 0.04 / 5.0).abs() < 1e-12);
     }
 }
