@@ -579,8 +579,8 @@ mod table_tests {
         assert!((e.worst.unwrap_or(0.0) - 0.04).abs() < 1e-12);
         // Sizes 4, 4.96, 3.01 against 4, 5, 3.
         let want = [0.0, 0.04, 0.01];
-        for a in 0..3 {
-            assert!((e.size_error[a] - want[a]).abs() < 1e-12, "{:?}", e.size_error);
+        for (got, want) in e.size_error.iter().zip(want) {
+            assert!((got - want).abs() < 1e-12, "{:?}", e.size_error);
         }
         assert!((e.size_relative[1] - 0.04 / 5.0).abs() < 1e-12);
     }
