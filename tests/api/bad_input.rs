@@ -136,12 +136,7 @@ async fn outcome(app: &TestApp, case: Case) -> Result<(), String> {
         Expect::Status(status) => return Err(format!("status {got}, want {status}")),
         Expect::Problem(status, field, extra) => (status, field, extra),
     };
-    let content_type = response
-        .headers()
-        .get("content-type")
-        .and_then(|v| v.to_str().ok())
-        .unwrap_or("")
-        .to_owned();
+    let content_type = super::support::content_type(&response);
     let text = response.text().await.map_err(|e| format!("no body: {e}"))?;
     let mut why = Vec::new();
     if got != status {

@@ -181,16 +181,17 @@ pub fn test_manifest(steps: u32, step_ms: u64, extra: Value) -> String {
     m.to_string()
 }
 
+/// A response's `Content-Type`, empty when it has none.
+pub fn content_type(response: &reqwest::Response) -> String {
+    let value = response.headers().get("content-type").and_then(|v| v.to_str().ok());
+    value.unwrap_or("").to_owned()
+}
+
 /// Assert a response is problem+json with `status`, naming `field` among its errors (any field
 /// when `field` is empty); returns it.
 pub async fn assert_problem(response: reqwest::Response, status: u16, field: &str) -> Value {
     let got = response.status().as_u16();
-    let content_type = response
-        .headers()
-        .get("content-type")
-        .and_then(|v| v.to_str().ok())
-        .unwrap_or("")
-        .to_owned();
+    let content_type = content_type(&response);
     let body: Value = response.json().await.expect("problem json");
     assert_eq!(got, status, "{body}");
     assert_eq!(content_type, "application/problem+json", "{body}");
