@@ -89,6 +89,7 @@ paths:
             encoding:
               manifest: { contentType: application/json }
       responses:
+        '503': { $ref: '#/components/responses/Unavailable' }
         '202':
           description: Accepted and queued (or the earlier job of a replayed idempotent request).
           headers:
@@ -139,6 +140,7 @@ paths:
         - { name: limit, in: query, required: false, description: Page size (default 20)., schema: { type: integer, minimum: 1, maximum: 100 } }
         - { name: cursor, in: query, required: false, description: '`next_cursor` of the previous page (opaque).', schema: { type: string } }
       responses:
+        '503': { $ref: '#/components/responses/Unavailable' }
         '200':
           description: One page of jobs.
           content:
@@ -155,6 +157,7 @@ paths:
       operationId: getJob
       summary: The job.
       responses:
+        '503': { $ref: '#/components/responses/Unavailable' }
         '200':
           description: The job.
           content:
@@ -170,6 +173,7 @@ paths:
       operationId: deleteJob
       summary: Delete the job, its inputs and artifacts (a running job is stopped).
       responses:
+        '503': { $ref: '#/components/responses/Unavailable' }
         '204': { description: Deleted. }
         '404': { $ref: '#/components/responses/Problem' }
   /v1/jobs/{id}/cancel:
@@ -180,6 +184,7 @@ paths:
       operationId: cancelJob
       summary: Cancel a queued job at once, or a running one at its next check.
       responses:
+        '503': { $ref: '#/components/responses/Unavailable' }
         '202':
           description: Cancelled (queued job) or cancel requested (running job; `cancel_requested` is true until it stops).
           content:
@@ -199,6 +204,7 @@ paths:
         then one on every change of status, stage or progress. The stream closes after the final
         state (succeeded, failed or cancelled), or when the job is deleted.
       responses:
+        '503': { $ref: '#/components/responses/Unavailable' }
         '200':
           description: 'An event stream: `event: job` events whose `data` is a Job JSON, and `:` keep-alive comments.'
           content:
@@ -217,6 +223,7 @@ paths:
       operationId: getResult
       summary: The result JSON of a succeeded job.
       responses:
+        '503': { $ref: '#/components/responses/Unavailable' }
         '200':
           description: The result (RoomResult or SonarResult), with ETag.
           headers:
@@ -246,6 +253,7 @@ paths:
         - $ref: '#/components/parameters/Range'
         - $ref: '#/components/parameters/IfNoneMatch'
       responses:
+        '503': { $ref: '#/components/responses/Unavailable' }
         '200':
           description: The model.
           headers:
@@ -272,6 +280,7 @@ paths:
       operationId: listArtifacts
       summary: Every artifact of the job so far, in the order written.
       responses:
+        '503': { $ref: '#/components/responses/Unavailable' }
         '200':
           description: The artifacts (a running job lists what it has written so far).
           content:
@@ -295,6 +304,7 @@ paths:
         - $ref: '#/components/parameters/IfNoneMatch'
         - { name: If-Range, in: header, required: false, schema: { type: string }, description: An ETag; the Range applies only if it still matches. }
       responses:
+        '503': { $ref: '#/components/responses/Unavailable' }
         '200':
           description: 'The whole artifact, in the media type its listing gives: `image/png` (images and overlays), `model/gltf-binary` (`model.glb`), `application/x-ply` (`points.ply`) or `application/json` (`result.json`, `elevation_profiles.json`).'
           headers:
@@ -322,6 +332,7 @@ paths:
       operationId: getInfo
       summary: Version, kinds, workers, queue depth, database size and every limit.
       responses:
+        '503': { $ref: '#/components/responses/Unavailable' }
         '200':
           description: Service facts.
           content:
@@ -361,6 +372,7 @@ paths:
         `avrecon_stage_duration_seconds{kind,stage}` (histogram) and
         `avrecon_http_request_duration_seconds{method,route,status}` (histogram).
       responses:
+        '503': { $ref: '#/components/responses/Unavailable' }
         '200':
           description: Metrics.
           content:
@@ -423,6 +435,7 @@ paths:
         The service renders each example's capture itself (deterministic, seeded), the same files
         `avrecon synth` writes: the manifest (with the truth inlined), the capture parts and `truth.json`.
       responses:
+        '503': { $ref: '#/components/responses/Unavailable' }
         '200':
           description: The examples.
           content:
@@ -440,6 +453,7 @@ paths:
       operationId: getExampleFile
       summary: Download one synthesised file of an example (as an attachment).
       responses:
+        '503': { $ref: '#/components/responses/Unavailable' }
         '200':
           description: 'The file, in its media type: `image/png` (sonar frames), `audio/wav` (`rir.wav`) or `application/json` (`manifest.json`, `truth.json`).'
           headers:
@@ -463,6 +477,7 @@ paths:
       summary: Run a demo job from the example's synthesised capture (no body).
       description: The capture goes through the same validation and queue as an upload to `POST /v1/jobs`.
       responses:
+        '503': { $ref: '#/components/responses/Unavailable' }
         '202':
           description: The job was queued.
           headers:
@@ -520,6 +535,13 @@ components:
   responses:
     Problem:
       description: An RFC 9457 problem.
+      content:
+        application/problem+json:
+          schema: { $ref: '#/components/schemas/Problem' }
+    Unavailable:
+      description: The database cannot be reached just now (`database-unavailable`); nothing was changed. Retry after `Retry-After` seconds.
+      headers:
+        Retry-After: { description: Seconds to wait., schema: { type: integer } }
       content:
         application/problem+json:
           schema: { $ref: '#/components/schemas/Problem' }
@@ -670,20 +692,35 @@ components:
     Info:
       type: object
       additionalProperties: false
-      required: [service, version, kinds, addr, data_dir, workers, busy_workers, queue_depth, jobs, database_bytes, limits]
+      required: [service, version, kinds, addr, data_dir, database, workers, busy_workers, cluster, queue_depth, jobs, database_bytes, limits]
       properties:
         service: { type: string, const: avrecon }
         version: { type: string }
         kinds: { type: array, items: { type: string }, description: Job kinds this build runs. }
         addr: { type: string }
         data_dir: { type: string }
-        workers: { type: integer }
-        busy_workers: { type: integer }
-        queue_depth: { type: integer }
+        database:
+          type: string
+          description: Where jobs live (`sqlite://…` or `postgres://…`), with any password shown as `***`.
+        workers: { type: integer, description: Worker threads of the node that answered (0 for an API node only). }
+        busy_workers: { type: integer, description: Of those, running a job now. }
+        cluster:
+          type: object
+          additionalProperties: false
+          description: >-
+            Every process on this database whose heartbeat (every 5 s) is younger than 15 s: API
+            nodes and `avrecon worker` processes. One process on SQLite counts itself.
+          required: [nodes_alive, api_nodes_alive, workers_alive, workers_busy]
+          properties:
+            nodes_alive: { type: integer }
+            api_nodes_alive: { type: integer }
+            workers_alive: { type: integer, description: Worker threads of the live processes. }
+            workers_busy: { type: integer }
+        queue_depth: { type: integer, description: Jobs queued in the database (all nodes). }
         jobs:
           type: object
           additionalProperties: { type: integer }
-          description: Jobs per status.
+          description: Jobs per status in the database (all nodes).
         database_bytes: { type: integer }
         limits: { $ref: '#/components/schemas/Limits' }
     Health:

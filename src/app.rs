@@ -1,5 +1,7 @@
 //! The running service: storage opened and recovered, the worker pool started, the HTTP server
 //! bound. `build` then `run_until_stopped`; tests bind port 0 and read [`App::port`].
+//! [`run_worker`] is `avrecon worker`: the same workers and housekeeping on a shared database,
+//! without HTTP.
 
 use std::future::Future;
 use std::net::SocketAddr;
@@ -8,7 +10,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 
-use crate::config::Config;
+use crate::config::{Config, WorkerConfig};
 use crate::http::{self, AppState};
 use crate::jobs::worker::{self, WorkerPool};
 use crate::jobs::{JobService, Registry};
@@ -46,10 +48,14 @@ pub async fn build(config: Config, registry: Registry) -> anyhow::Result<App> {
             config.data_dir.display()
         )
     })?;
-    let store = Store::open(&config.data_dir).await.context("opening the database")?;
-    let recovered = store.recover_running(None, config.limits.max_attempts).await?;
-    for job in &recovered {
-        tracing::warn!(job = %job.id, status = job.status.as_str(), attempts = job.attempts, "job was running when the service stopped; recovered");
+    let store = Store::connect(&config.database).await.context("opening the database")?;
+    // A file only this process uses: whatever is running is left from a process that died. On a
+    // shared database other processes' jobs are running; the reaper takes back expired leases.
+    if !store.is_shared() {
+        let recovered = store.recover_running(None, config.limits.max_attempts).await?;
+        for job in &recovered {
+            tracing::warn!(job = %job.id, status = job.status.as_str(), attempts = job.attempts, "job was running when the service stopped; recovered");
+        }
     }
     let service = Arc::new(JobService::new(
         store,
@@ -93,8 +99,8 @@ impl App {
         let service = self.state.service.clone();
         let pool = (service.workers > 0)
             .then(|| WorkerPool::start(service.clone(), tokio::runtime::Handle::current()));
-        let reaper = tokio::spawn(worker::reap_expired_leases(service.clone()));
-        let expiry = tokio::spawn(worker::expire_finished_jobs(service.clone()));
+        let background =
+            spawn_background(&service, if service.workers > 0 { "api+worker" } else { "api" });
         let router = http::router(self.state);
         let (stop_tx, mut stop_rx) = tokio::sync::watch::channel(false);
         let server = axum::serve(self.listener, router).with_graceful_shutdown(async move {
@@ -108,14 +114,62 @@ impl App {
                 tokio::time::sleep(SHUTDOWN_GRACE).await;
             } => tracing::info!("closing connections still open after the grace period"),
         }
-        reaper.abort();
-        expiry.abort();
         if let Some(pool) = pool {
             pool.shutdown(SHUTDOWN_GRACE).await;
         }
-        service.store.close().await;
+        stop_background(&service, background).await;
         Ok(())
     }
+}
+
+/// The tasks every process runs beside its workers: the lease reaper, the expiry of old jobs,
+/// the node heartbeat, and (on a shared database) the follower of job changes.
+fn spawn_background(
+    service: &Arc<JobService>,
+    role: &'static str,
+) -> Vec<tokio::task::JoinHandle<()>> {
+    vec![
+        tokio::spawn(worker::reap_expired_leases(service.clone())),
+        tokio::spawn(worker::expire_finished_jobs(service.clone())),
+        tokio::spawn(worker::beat_node(service.clone(), role)),
+        tokio::spawn(crate::jobs::events::follow_database(service.clone())),
+    ]
+}
+
+async fn stop_background(service: &Arc<JobService>, tasks: Vec<tokio::task::JoinHandle<()>>) {
+    for task in tasks {
+        task.abort();
+    }
+    let _ = service.store.forget_nodes(&service.process_id, 0).await;
+    service.store.close().await;
+}
+
+/// `avrecon worker`: connect to the shared database, run `config.workers` worker threads and the
+/// housekeeping until `shutdown` resolves, then give running jobs the grace period.
+///
+/// # Errors
+/// When the database cannot be reached or migrated.
+pub async fn run_worker(
+    config: WorkerConfig,
+    registry: Registry,
+    shutdown: impl Future<Output = ()>,
+) -> anyhow::Result<()> {
+    let store = Store::connect(&config.database).await.context("opening the database")?;
+    let service = Arc::new(JobService::new(
+        store,
+        registry,
+        config.limits,
+        config.workers,
+        Arc::new(Metrics::default()),
+    ));
+    tracing::info!(database = %config.database, workers = config.workers, node = %service.process_id, "avrecon worker running");
+    let pool = WorkerPool::start(service.clone(), tokio::runtime::Handle::current());
+    let background = spawn_background(&service, "worker");
+    shutdown.await;
+    tracing::info!("stopping: running jobs get the grace period");
+    pool.shutdown(SHUTDOWN_GRACE).await;
+    stop_background(&service, background).await;
+    Ok(())
 }
 
 /// Run every queued job to its end on a blocking thread (tests; a service with zero workers).

@@ -11,6 +11,7 @@ use axum::http::HeaderValue;
 use serde::Serialize;
 
 use crate::http::auth::Tokens;
+use crate::storage::DatabaseUrl;
 
 /// Flags of `avrecon serve` (and of a bare `avrecon`).
 #[derive(Debug, Clone, clap::Args)]
@@ -18,10 +19,16 @@ pub struct ServeArgs {
     /// Address to listen on.
     #[arg(long, env = "AVRECON_ADDR", default_value = "127.0.0.1:8080")]
     pub addr: SocketAddr,
-    /// Folder for the SQLite database (created if missing).
+    /// Folder for the SQLite database (created if missing) and for uploads being received.
     #[arg(long, env = "AVRECON_DATA_DIR", default_value = "./avrecon-data")]
     pub data_dir: PathBuf,
-    /// Reconstruction worker threads (default: the number of cores).
+    /// Where jobs live: `sqlite://PATH` or `postgres://user:password@host:port/database`.
+    /// Default: the SQLite file `avrecon.db` in the data folder. On PostgreSQL any number of
+    /// API nodes and `avrecon worker` processes share one database.
+    #[arg(long, env = "AVRECON_DATABASE_URL")]
+    pub database_url: Option<String>,
+    /// Reconstruction worker threads (default: the number of cores). `0` makes an API node only,
+    /// whose jobs `avrecon worker` processes run (PostgreSQL only).
     #[arg(long, env = "AVRECON_WORKERS")]
     pub workers: Option<usize>,
     /// File of bearer tokens, one `name:secret` or `name:sha256:<hex>` per line. With it set,
@@ -91,6 +98,51 @@ pub struct LimitArgs {
     pub job_ttl_seconds: u64,
 }
 
+/// Flags of `avrecon worker`: a process that runs jobs of a shared database and serves no HTTP.
+#[derive(Debug, Clone, clap::Args)]
+pub struct WorkerArgs {
+    /// The shared database: `postgres://user:password@host:port/database`.
+    #[arg(long, env = "AVRECON_DATABASE_URL")]
+    pub database_url: String,
+    /// Worker threads (default: the number of cores).
+    #[arg(long, env = "AVRECON_WORKERS")]
+    pub workers: Option<usize>,
+    #[command(flatten)]
+    pub limits: LimitArgs,
+}
+
+/// The validated configuration of a worker process.
+#[derive(Debug, Clone)]
+pub struct WorkerConfig {
+    pub database: DatabaseUrl,
+    pub workers: usize,
+    pub limits: Limits,
+}
+
+impl TryFrom<WorkerArgs> for WorkerConfig {
+    type Error = ConfigError;
+
+    fn try_from(args: WorkerArgs) -> Result<Self, ConfigError> {
+        let database = DatabaseUrl::parse(Some(&args.database_url), std::path::Path::new("."))
+            .map_err(|e| ConfigError::Invalid(format!("--database-url: {e}")))?;
+        if !database.is_shared() {
+            return Err(ConfigError::Invalid(format!(
+                "--database-url {database}: avrecon worker needs a shared database \
+                 (postgres://…); on SQLite the workers are threads of `avrecon serve`"
+            )));
+        }
+        let workers = args.workers.unwrap_or_else(default_workers);
+        if workers == 0 {
+            return Err(ConfigError::Invalid("--workers must be at least 1".into()));
+        }
+        Ok(Self { database, workers, limits: Limits::try_from(args.limits)? })
+    }
+}
+
+fn default_workers() -> usize {
+    std::thread::available_parallelism().map_or(2, |n| n.get())
+}
+
 /// Every limit, in the units of its name.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Limits {
@@ -158,6 +210,7 @@ pub struct AuthConfig {
 pub struct Config {
     pub addr: SocketAddr,
     pub data_dir: PathBuf,
+    pub database: DatabaseUrl,
     pub workers: usize,
     pub limits: Limits,
     pub auth: AuthConfig,
@@ -174,9 +227,11 @@ pub enum ConfigError {
 impl Config {
     /// A configuration for tests: port 0 on loopback, the given data folder, default limits.
     pub fn for_tests(data_dir: impl Into<PathBuf>, workers: usize) -> Self {
+        let data_dir = data_dir.into();
         Self {
             addr: SocketAddr::from(([127, 0, 0, 1], 0)),
-            data_dir: data_dir.into(),
+            database: DatabaseUrl::Sqlite(data_dir.join(crate::storage::DATABASE_FILE)),
+            data_dir,
             workers,
             limits: Limits::default(),
             auth: AuthConfig { tokens: None, metrics_public: false, health_public: true },
@@ -221,7 +276,34 @@ impl TryFrom<ServeArgs> for Config {
                 })
             })
             .collect::<Result<Vec<_>, _>>()?;
-        let l = args.limits;
+        let limits = Limits::try_from(args.limits)?;
+        let database = DatabaseUrl::parse(args.database_url.as_deref(), &args.data_dir)
+            .map_err(|e| ConfigError::Invalid(format!("--database-url: {e}")))?;
+        let workers = args.workers.unwrap_or_else(default_workers);
+        if workers == 0 && !database.is_shared() {
+            return Err(ConfigError::Invalid(format!(
+                "--workers 0 makes an API node whose jobs other processes run; {database} is a \
+                 file only this process uses, so no job would ever run (give --workers 1 or more, \
+                 or a postgres:// --database-url with `avrecon worker` processes)"
+            )));
+        }
+        Ok(Self {
+            addr: args.addr,
+            data_dir: args.data_dir,
+            database,
+            workers,
+            limits,
+            auth,
+            cors_origins,
+        })
+    }
+}
+
+impl TryFrom<LimitArgs> for Limits {
+    type Error = ConfigError;
+
+    fn try_from(args: LimitArgs) -> Result<Self, ConfigError> {
+        let l = args;
         let limits = Limits {
             max_upload_bytes: l.max_upload_bytes,
             max_part_bytes: l.max_part_bytes,
@@ -261,12 +343,6 @@ impl TryFrom<ServeArgs> for Config {
                 "--max-attempts, --max-channels and --max-parts must be at least 1".into(),
             ));
         }
-        let workers = args
-            .workers
-            .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()));
-        if workers == 0 {
-            return Err(ConfigError::Invalid("--workers must be at least 1".into()));
-        }
-        Ok(Self { addr: args.addr, data_dir: args.data_dir, workers, limits, auth, cors_origins })
+        Ok(limits)
     }
 }

@@ -6,7 +6,7 @@ use anyhow::Context;
 use clap::Parser;
 
 use avrecon::cli::{Cli, Command, reconstruct};
-use avrecon::config::{Config, Limits};
+use avrecon::config::{Config, Limits, WorkerConfig};
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
@@ -21,6 +21,7 @@ fn main() -> ExitCode {
     let outcome = match cli.command {
         None => serve(cli.serve),
         Some(Command::Serve(args)) => serve(args),
+        Some(Command::Worker(args)) => work(args),
         Some(Command::Reconstruct(args)) => {
             reconstruct::run(&args, &avrecon::kinds::shipped(), &Limits::default())
                 .map(|written| {
@@ -61,7 +62,20 @@ fn serve(args: avrecon::config::ServeArgs) -> anyhow::Result<()> {
         .context("starting the runtime")?;
     runtime.block_on(async {
         let app = avrecon::app::build(config.clone(), avrecon::kinds::shipped()).await?;
-        tracing::info!(addr = %app.local_addr(), data_dir = %config.data_dir.display(), workers = config.workers, "avrecon listening");
+        tracing::info!(addr = %app.local_addr(), data_dir = %config.data_dir.display(), database = %config.database, workers = config.workers, "avrecon listening");
         app.run_until_stopped(avrecon::app::shutdown_signal()).await
     })
+}
+
+fn work(args: avrecon::config::WorkerArgs) -> anyhow::Result<()> {
+    let config = WorkerConfig::try_from(args)?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("starting the runtime")?;
+    runtime.block_on(avrecon::app::run_worker(
+        config,
+        avrecon::kinds::shipped(),
+        avrecon::app::shutdown_signal(),
+    ))
 }

@@ -65,6 +65,8 @@ pub struct Snapshot {
     pub queue_depth: i64,
     pub workers: usize,
     pub busy_workers: usize,
+    /// Every process on the database with a recent heartbeat.
+    pub cluster: crate::storage::ClusterCounts,
     pub database_bytes: i64,
 }
 
@@ -106,12 +108,21 @@ impl Metrics {
         out.push_str("# HELP avrecon_queue_depth Jobs waiting for a worker.\n# TYPE avrecon_queue_depth gauge\n");
         let _ = writeln!(out, "avrecon_queue_depth {}", snapshot.queue_depth);
         out.push_str(
-            "# HELP avrecon_workers Reconstruction worker threads.\n# TYPE avrecon_workers gauge\n",
+            "# HELP avrecon_workers Reconstruction worker threads of this process.\n# TYPE avrecon_workers gauge\n",
         );
         let _ = writeln!(out, "avrecon_workers {}", snapshot.workers);
         out.push_str("# HELP avrecon_workers_busy Workers running a job now.\n# TYPE avrecon_workers_busy gauge\n");
         let _ = writeln!(out, "avrecon_workers_busy {}", snapshot.busy_workers);
-        out.push_str("# HELP avrecon_database_bytes Size of the SQLite database.\n# TYPE avrecon_database_bytes gauge\n");
+        let c = &snapshot.cluster;
+        out.push_str("# HELP avrecon_cluster_nodes Processes on this database with a recent heartbeat (API nodes and workers).\n# TYPE avrecon_cluster_nodes gauge\n");
+        let _ = writeln!(out, "avrecon_cluster_nodes {}", c.nodes_alive);
+        out.push_str("# HELP avrecon_cluster_api_nodes Of those, API nodes.\n# TYPE avrecon_cluster_api_nodes gauge\n");
+        let _ = writeln!(out, "avrecon_cluster_api_nodes {}", c.api_nodes_alive);
+        out.push_str("# HELP avrecon_cluster_workers Worker threads of every live process on this database.\n# TYPE avrecon_cluster_workers gauge\n");
+        let _ = writeln!(out, "avrecon_cluster_workers {}", c.workers_alive);
+        out.push_str("# HELP avrecon_cluster_workers_busy Of those, running a job now.\n# TYPE avrecon_cluster_workers_busy gauge\n");
+        let _ = writeln!(out, "avrecon_cluster_workers_busy {}", c.workers_busy);
+        out.push_str("# HELP avrecon_database_bytes Size of the database.\n# TYPE avrecon_database_bytes gauge\n");
         let _ = writeln!(out, "avrecon_database_bytes {}", snapshot.database_bytes);
         out.push_str("# HELP avrecon_jobs_finished_total Jobs finished by this process.\n# TYPE avrecon_jobs_finished_total counter\n");
         for ((kind, status), n) in &inner.finished {

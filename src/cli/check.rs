@@ -1,17 +1,22 @@
-//! `avrecon check --data-dir DIR`: is a data folder sound? Runs SQLite's `PRAGMA integrity_check`,
+//! `avrecon check --data-dir DIR` (or `--database-url URL`): is the database sound? Runs SQLite's
+//! `PRAGMA integrity_check` (PostgreSQL guards its own pages),
 //! re-hashes every stored input and artifact against the SHA-256 recorded with it, and counts the
 //! jobs by status (a job still `running` after the service stopped would be re-queued at the
 //! next start). The crash test (`tests/crash/run.py`) ends with it; so can a lab's backup script.
 
 use std::path::PathBuf;
 
-use crate::storage::{StorageError, Store};
+use crate::storage::{DatabaseUrl, StorageError, Store};
 
 #[derive(Debug, clap::Args)]
 pub struct CheckArgs {
     /// The data folder to check (the service may be running on it).
     #[arg(long, env = "AVRECON_DATA_DIR", default_value = "./avrecon-data")]
     pub data_dir: PathBuf,
+    /// The database to check instead of the data folder's SQLite file (`sqlite://…`,
+    /// `postgres://…`).
+    #[arg(long, env = "AVRECON_DATABASE_URL")]
+    pub database_url: Option<String>,
 }
 
 /// What a check found.
@@ -49,7 +54,8 @@ impl std::fmt::Display for CheckReport {
 /// # Errors
 /// When the database cannot be opened or read.
 pub async fn check(args: &CheckArgs) -> Result<CheckReport, StorageError> {
-    let store = Store::open(&args.data_dir).await?;
+    let url = DatabaseUrl::parse(args.database_url.as_deref(), &args.data_dir)?;
+    let store = Store::connect(&url).await?;
     let mut report =
         CheckReport { integrity: store.integrity_check().await?, ..Default::default() };
     let jobs = store.all_jobs().await?;

@@ -39,8 +39,22 @@ impl From<Problem> for ApiError {
     }
 }
 
+/// `Retry-After` of a 503 while the database does not answer, seconds.
+const DATABASE_RETRY_AFTER_S: u64 = 5;
+
 impl From<StorageError> for ApiError {
     fn from(e: StorageError) -> Self {
+        if e.is_unavailable() {
+            tracing::warn!(error = %e, "database unavailable");
+            let mut err = Self::new(
+                503,
+                "database-unavailable",
+                "Database unavailable",
+                "the service cannot reach its database just now; retry after the given seconds",
+            );
+            err.retry_after_s = Some(DATABASE_RETRY_AFTER_S);
+            return err;
+        }
         tracing::error!(error = %e, "storage error");
         Self::new(500, "internal", "Internal error", "the service could not complete the request")
     }

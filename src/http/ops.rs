@@ -13,7 +13,9 @@ use super::AppState;
 use super::error::ApiError;
 use crate::config::Limits;
 use crate::jobs::JobStatus;
+use crate::jobs::worker::NODE_BEAT;
 use crate::metrics::Snapshot;
+use crate::storage::ClusterCounts;
 
 /// The OpenAPI document, served as written.
 pub const OPENAPI_YAML: &str = include_str!("../../openapi.yaml");
@@ -26,8 +28,13 @@ pub struct Info {
     pub kinds: Vec<&'static str>,
     pub addr: String,
     pub data_dir: String,
+    /// Where jobs live, password hidden.
+    pub database: String,
+    /// This process's worker threads, and how many run a job now.
     pub workers: usize,
     pub busy_workers: usize,
+    /// Every process on this database whose heartbeat is recent.
+    pub cluster: ClusterCounts,
     pub queue_depth: i64,
     pub jobs: std::collections::BTreeMap<&'static str, i64>,
     pub database_bytes: i64,
@@ -43,13 +50,21 @@ pub async fn info(State(state): State<AppState>) -> Result<Json<Info>, ApiError>
         kinds: service.registry.kinds(),
         addr: state.config.addr.to_string(),
         data_dir: state.config.data_dir.display().to_string(),
+        database: service.store.url().to_string(),
         workers: service.workers,
         busy_workers: service.busy.load(Ordering::SeqCst),
+        cluster: cluster(service).await?,
         queue_depth: counts.get(JobStatus::Queued),
         jobs: JobStatus::ALL.iter().map(|s| (s.as_str(), counts.get(*s))).collect(),
         database_bytes: service.store.size_bytes().await?,
         limits: service.limits.clone(),
     }))
+}
+
+/// The processes whose heartbeat is younger than three beats.
+async fn cluster(service: &crate::jobs::JobService) -> Result<ClusterCounts, ApiError> {
+    let window = i64::try_from((NODE_BEAT * 3).as_millis()).unwrap_or(i64::MAX);
+    Ok(service.store.cluster_counts(crate::domain::now_ms().saturating_sub(window)).await?)
 }
 
 #[derive(Debug, Serialize)]
@@ -77,6 +92,7 @@ pub async fn metrics(State(state): State<AppState>) -> Result<Response, ApiError
         queue_depth: counts.get(JobStatus::Queued),
         workers: service.workers,
         busy_workers: service.busy.load(Ordering::SeqCst),
+        cluster: cluster(service).await?,
         database_bytes: service.store.size_bytes().await?,
     };
     let body = service.metrics.render(&snapshot);

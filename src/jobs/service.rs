@@ -26,8 +26,10 @@ pub struct JobService {
     pub workers: usize,
     /// Workers running a job now.
     pub busy: AtomicUsize,
-    /// Unique per process: lease owners are `{process}/{worker}`.
+    /// Unique per process: lease owners are `{process}/{worker}/{claim}`, and the process's
+    /// row in `nodes` has this id.
     pub process_id: String,
+    pub started_at_ms: i64,
     pub(super) wake: Notify,
     cancels: Mutex<HashMap<JobId, Arc<AtomicBool>>>,
 }
@@ -63,10 +65,12 @@ impl JobService {
         workers: usize,
         metrics: Arc<Metrics>,
     ) -> Self {
+        let hub = if store.is_shared() { EventHub::from_database() } else { EventHub::local() };
         Self {
+            started_at_ms: crate::domain::now_ms(),
             store,
             registry,
-            hub: EventHub::default(),
+            hub,
             limits,
             metrics,
             workers,
@@ -112,8 +116,7 @@ impl JobService {
         match self.store.create_job(job, self.limits.max_queue).await? {
             CreateOutcome::Created(job) => {
                 self.hub.publish(&job);
-                self.wake.notify_waiters();
-                self.wake.notify_one();
+                self.wake_workers();
                 Ok((job, true))
             }
             CreateOutcome::Existing(job) => Ok((job, false)),
@@ -175,7 +178,14 @@ impl JobService {
         self.cancels.lock().unwrap_or_else(PoisonError::into_inner).remove(id);
     }
 
-    fn raise_cancel(&self, id: &JobId) {
+    /// Wake this process's idle workers to look at the queue.
+    pub fn wake_workers(&self) {
+        self.wake.notify_waiters();
+        self.wake.notify_one();
+    }
+
+    /// Stop the job `id` if one of this process's workers runs it.
+    pub fn raise_cancel(&self, id: &JobId) {
         if let Some(flag) = self.cancels.lock().unwrap_or_else(PoisonError::into_inner).get(id) {
             flag.store(true, std::sync::atomic::Ordering::SeqCst);
         }

@@ -36,15 +36,21 @@ impl WorkerPool {
                     .name(format!("avrecon-worker-{i}"))
                     .spawn(move || {
                         let worker = format!("{}/{i}", service.process_id);
+                        let mut backoff = Backoff::default();
                         while !stop.load(Ordering::SeqCst) {
-                            if !run_next(&service, &runtime, &worker) {
-                                runtime.block_on(async {
-                                    let _ = tokio::time::timeout(
-                                        Duration::from_secs(1),
-                                        service.wake.notified(),
-                                    )
-                                    .await;
-                                });
+                            match run_next(&service, &runtime, &worker) {
+                                Claim::Ran => backoff.reset(),
+                                Claim::Empty => {
+                                    backoff.reset();
+                                    runtime.block_on(async {
+                                        let _ = tokio::time::timeout(
+                                            Duration::from_secs(1),
+                                            service.wake.notified(),
+                                        )
+                                        .await;
+                                    });
+                                }
+                                Claim::Failed => std::thread::sleep(backoff.next()),
                             }
                         }
                     })
@@ -58,7 +64,7 @@ impl WorkerPool {
     /// is left to the lease: the next start (or another process's reaper) re-queues it.
     pub async fn shutdown(self, grace: Duration) {
         self.stop.store(true, Ordering::SeqCst);
-        self.service.wake.notify_waiters();
+        self.service.wake_workers();
         let threads = self.threads;
         let joined = tokio::task::spawn_blocking(move || {
             for t in threads {
@@ -84,7 +90,7 @@ pub async fn reap_expired_leases(service: Arc<JobService>) {
                     service.hub.publish(job);
                 }
                 if !changed.is_empty() {
-                    service.wake.notify_waiters();
+                    service.wake_workers();
                 }
             }
             Err(e) => tracing::error!(error = %e, "lease reaper failed"),
@@ -111,37 +117,99 @@ pub async fn expire_finished_jobs(service: Arc<JobService>) {
     }
 }
 
-/// Claim the oldest queued job and run it to its end on this thread. Returns `false` when the
-/// queue was empty. Must be called outside the async runtime (a worker thread, or
-/// `spawn_blocking`).
-pub fn run_next(service: &Arc<JobService>, runtime: &Handle, worker: &str) -> bool {
+/// Waits between retries of a database that does not answer: 0.2 s doubling to 5 s.
+#[derive(Debug, Default)]
+struct Backoff {
+    failures: u32,
+}
+
+impl Backoff {
+    fn next(&mut self) -> Duration {
+        self.failures = self.failures.saturating_add(1);
+        (Duration::from_millis(200) * 2u32.saturating_pow(self.failures - 1).min(25))
+            .min(Duration::from_secs(5))
+    }
+
+    fn reset(&mut self) {
+        self.failures = 0;
+    }
+}
+
+/// Call `call` (which blocks on the runtime) until it succeeds, fails for a reason other than
+/// an unreachable database, or `patience` has passed, waiting [`Backoff`] between tries.
+fn retry_unavailable<T>(
+    what: &str,
+    patience: Duration,
+    mut call: impl FnMut() -> Result<T, crate::storage::StorageError>,
+) -> Result<T, crate::storage::StorageError> {
+    let deadline = std::time::Instant::now() + patience;
+    let mut backoff = Backoff::default();
+    loop {
+        match call() {
+            Err(e) if e.is_unavailable() && std::time::Instant::now() < deadline => {
+                let wait = backoff.next();
+                tracing::warn!(error = %e, retry_in_ms = wait.as_millis() as u64, "{what}: database unavailable");
+                std::thread::sleep(wait);
+            }
+            other => return other,
+        }
+    }
+}
+
+/// What one call of [`run_next`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Claim {
+    /// Claimed a job and ran it to its end.
+    Ran,
+    /// The queue was empty.
+    Empty,
+    /// The database did not answer; try again after a pause.
+    Failed,
+}
+
+/// Claim the oldest queued job and run it to its end on this thread. Must be called outside the
+/// async runtime (a worker thread, or `spawn_blocking`). The lease is held under a name unique
+/// to this claim (`{worker}/{claim}`), so a write of this attempt after another took over the
+/// job is refused.
+pub fn run_next(service: &Arc<JobService>, runtime: &Handle, worker: &str) -> Claim {
     let lease_ms = i64::try_from(service.limits.lease().as_millis()).unwrap_or(i64::MAX);
+    let lease = format!("{worker}/{}", uuid::Uuid::now_v7().simple());
+    let worker = lease.as_str();
     let claimed = runtime.block_on(service.store.claim_next(worker, now_ms() + lease_ms));
     let job = match claimed {
         Ok(Some(job)) => job,
-        Ok(None) => return false,
+        Ok(None) => return Claim::Empty,
         Err(e) => {
             tracing::error!(error = %e, "claiming a job failed");
-            std::thread::sleep(Duration::from_millis(200));
-            return false;
+            return Claim::Failed;
         }
     };
     service.hub.publish(&job);
     service.busy.fetch_add(1, Ordering::SeqCst);
     let outcome = run_claimed(service, runtime, worker, &job);
     service.busy.fetch_sub(1, Ordering::SeqCst);
-    let (status, error, timings) = outcome;
+    let Some((status, error, timings)) = outcome else {
+        // Abandoned: the lease is someone else's, or the database stayed away longer than the
+        // lease. Writing an outcome would be refused or would fail; the job's next attempt (after
+        // the reaper takes the lease back) decides it.
+        tracing::warn!(job = %job.id, "attempt abandoned; the job runs again once its lease expires");
+        service.forget_cancel_flag(&job.id);
+        return Claim::Ran;
+    };
     let timings_json = serde_json::to_string(&timings).unwrap_or_else(|_| "{}".into());
     for (stage, ms) in &timings {
         service.metrics.observe_stage(&job.kind, stage, *ms as f64 / 1000.0);
     }
-    match runtime.block_on(service.store.finish_job(
-        &job.id,
-        worker,
-        status,
-        error.as_ref(),
-        &timings_json,
-    )) {
+    let finished = retry_unavailable("recording a job's outcome", service.limits.lease(), || {
+        runtime.block_on(service.store.finish_job(
+            &job.id,
+            worker,
+            status,
+            error.as_ref(),
+            &timings_json,
+        ))
+    });
+    match finished {
         Ok(Some(done)) => {
             service.metrics.job_finished(&done.kind, done.status.as_str());
             tracing::info!(job = %done.id, kind = %done.kind, status = done.status.as_str(), "job finished");
@@ -150,21 +218,27 @@ pub fn run_next(service: &Arc<JobService>, runtime: &Handle, worker: &str) -> bo
         Ok(None) => {
             tracing::warn!(job = %job.id, "lease lost before the job finished; outcome dropped")
         }
-        Err(e) => tracing::error!(job = %job.id, error = %e, "recording a job's outcome failed"),
+        // The lease runs out and the job is run again: nothing is lost.
+        Err(e) => {
+            tracing::error!(job = %job.id, error = %e, "recording a job's outcome failed; the job will run again once its lease expires")
+        }
     }
     service.forget_cancel_flag(&job.id);
-    true
+    Claim::Ran
 }
 
 type Outcome = (JobStatus, Option<Problem>, BTreeMap<String, u64>);
 
+/// Run a claimed job's pipeline; its outcome, or `None` when the attempt was abandoned (the
+/// lease lost, or the database unreachable for longer than the lease): a job never fails
+/// because the database was away.
 fn run_claimed(
     service: &Arc<JobService>,
     runtime: &Handle,
     worker: &str,
     job: &JobRecord,
-) -> Outcome {
-    let fail = |p: Problem| (JobStatus::Failed, Some(p), BTreeMap::new());
+) -> Option<Outcome> {
+    let fail = |p: Problem| Some((JobStatus::Failed, Some(p), BTreeMap::new()));
     let Some(pipeline) = service.registry.get(&job.kind) else {
         return fail(Problem::new(
             422,
@@ -173,15 +247,18 @@ fn run_claimed(
             format!("no pipeline for kind {:?} in this build", job.kind),
         ));
     };
-    let loaded = runtime.block_on(async {
-        let manifest = service.store.job_manifest(&job.id).await?;
-        let inputs = service.store.job_inputs(&job.id).await?;
-        service.store.clear_artifacts(&job.id).await?;
-        Ok::<_, crate::storage::StorageError>((manifest, inputs))
+    let loaded = retry_unavailable("loading a job's inputs", service.limits.lease(), || {
+        runtime.block_on(async {
+            let manifest = service.store.job_manifest(&job.id).await?;
+            let inputs = service.store.job_inputs(&job.id).await?;
+            service.store.clear_artifacts(&job.id).await?;
+            Ok::<_, crate::storage::StorageError>((manifest, inputs))
+        })
     });
     let (manifest, inputs) = match loaded {
         Ok((Some(m), inputs)) => (m, inputs),
-        Ok((None, _)) => return (JobStatus::Cancelled, None, BTreeMap::new()),
+        Ok((None, _)) => return Some((JobStatus::Cancelled, None, BTreeMap::new())),
+        Err(e) if e.is_unavailable() => return None,
         Err(e) => {
             return fail(Problem::new(500, "storage", "Stored inputs unreadable", e.to_string()));
         }
@@ -220,6 +297,9 @@ fn run_claimed(
     let ctx = JobContext::new(&sink);
     let result = catch_unwind(AssertUnwindSafe(|| pipeline.run(&inputs, &ctx)));
     heartbeat.abort();
+    if lost.load(Ordering::SeqCst) {
+        return None;
+    }
     let timings = ctx.finish_timings();
     let stage = ctx.current_stage();
     let (status, error) = match result {
@@ -257,7 +337,7 @@ fn run_claimed(
             )
         }
     };
-    (status, error, timings)
+    Some((status, error, timings))
 }
 
 /// Renew the lease every third of its length; raise `cancel` when a cancel was requested in the
@@ -289,7 +369,7 @@ async fn heartbeat(
     }
 }
 
-/// The service's [`JobSink`]: progress and artifacts go to SQLite and the event hub.
+/// The service's [`JobSink`]: progress and artifacts go to the database and the event hub.
 struct StoreSink<'a> {
     service: &'a Arc<JobService>,
     runtime: &'a Handle,
@@ -336,9 +416,22 @@ impl JobSink for StoreSink<'_> {
             stage: artifact.stage,
             data: artifact.data,
         };
-        self.runtime
-            .block_on(self.service.store.put_artifact(self.id, &new))
-            .map_err(|e| PipelineError::Storage(e.to_string()))
+        let written = retry_unavailable("storing an artifact", self.service.limits.lease(), || {
+            self.runtime.block_on(self.service.store.put_artifact(self.id, self.worker, &new))
+        });
+        // Away for longer than the lease: the lease is as good as lost.
+        let written = match written {
+            Err(e) if !e.is_unavailable() => return Err(PipelineError::Storage(e.to_string())),
+            Err(_) => false,
+            Ok(written) => written,
+        };
+        if !written {
+            // Another attempt holds the job now; stop without touching its artifacts.
+            self.lost.store(true, Ordering::SeqCst);
+            self.cancel.store(true, Ordering::SeqCst);
+            return Err(PipelineError::Cancelled);
+        }
+        Ok(())
     }
 }
 
@@ -347,8 +440,36 @@ impl JobSink for StoreSink<'_> {
 pub fn drain(service: &Arc<JobService>, runtime: &Handle) -> usize {
     let worker = format!("{}/drain", service.process_id);
     let mut n = 0;
-    while run_next(service, runtime, &worker) {
+    while run_next(service, runtime, &worker) == Claim::Ran {
         n += 1;
     }
     n
+}
+
+/// How often a process renews its row in `nodes`; a row older than three beats is not alive.
+pub const NODE_BEAT: Duration = Duration::from_secs(5);
+
+/// Renew this process's row in `nodes` every [`NODE_BEAT`] (with its worker threads and how
+/// many are busy) and forget rows no process renewed for a minute. Runs until aborted.
+pub async fn beat_node(service: Arc<JobService>, role: &'static str) {
+    let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|h| h.trim().to_owned())
+        .or_else(|_| std::env::var("HOSTNAME"))
+        .unwrap_or_else(|_| "unknown".into());
+    loop {
+        let beat = crate::storage::NodeBeat {
+            id: service.process_id.clone(),
+            role: role.to_owned(),
+            host: host.clone(),
+            pid: std::process::id(),
+            workers: service.workers,
+            busy: service.busy.load(Ordering::SeqCst),
+            started_at_ms: service.started_at_ms,
+        };
+        if let Err(e) = service.store.node_heartbeat(&beat).await {
+            tracing::warn!(error = %e, "node heartbeat failed");
+        }
+        let _ = service.store.forget_nodes("", now_ms().saturating_sub(60_000)).await;
+        tokio::time::sleep(NODE_BEAT).await;
+    }
 }

@@ -61,7 +61,29 @@ async fn serve_takes_flags_and_environment() {
 fn bad_configuration_is_refused_at_start() {
     let out = Command::new(BIN).args(["serve", "--workers", "0"]).output().expect("run");
     assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("--workers must be at least 1"));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("--workers 0 makes an API node")
+            && stderr.contains("no job would ever run"),
+        "{stderr}"
+    );
+    let out = Command::new(BIN)
+        .args(["serve", "--database-url", "mysql://lab:hunter2@db/avrecon"])
+        .output()
+        .expect("run");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        stderr.contains("mysql://lab:***@db/avrecon") && !stderr.contains("hunter2"),
+        "{stderr}"
+    );
+    let out = Command::new(BIN)
+        .args(["worker", "--database-url", "sqlite:///tmp/x.db"])
+        .output()
+        .expect("run");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(stderr.contains("avrecon worker needs a shared database"), "{stderr}");
     let out = Command::new(BIN).args(["serve", "--max-queue", "lots"]).output().expect("run");
     assert!(!out.status.success());
     let dir = tempfile::tempdir().expect("dir");
@@ -177,4 +199,28 @@ async fn check_finds_a_sound_folder_sound_and_a_changed_byte_not() {
     assert!(!out.status.success(), "{text}");
     assert!(text.contains(&format!("MISMATCH artifact model.glb of job {id}")), "{text}");
     app.stop().await;
+}
+
+#[test]
+fn a_database_that_does_not_answer_stops_the_start_naming_its_url_without_the_password() {
+    let dir = tempfile::tempdir().expect("dir");
+    let url = "postgres://lab:hunter2@127.0.0.1:1/avrecon";
+    for args in [
+        vec!["serve", "--workers", "0", "--addr", "127.0.0.1:0", "--database-url", url],
+        vec!["worker", "--database-url", url],
+    ] {
+        let out = Command::new(BIN)
+            .args(&args)
+            .env("AVRECON_DATA_DIR", dir.path())
+            .env("NO_COLOR", "1")
+            .output()
+            .expect("run");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?}: {stderr}");
+        assert!(
+            stderr.contains("cannot connect to postgres://lab:***@127.0.0.1:1/avrecon"),
+            "{args:?}: {stderr}"
+        );
+        assert!(!stderr.contains("hunter2"), "{args:?}: {stderr}");
+    }
 }

@@ -329,7 +329,14 @@ async fn finished_jobs_expire_and_their_space_is_reclaimed() {
         assert!(tokio::time::Instant::now() < deadline, "job {id} did not expire");
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
-    // The space is given back right after the delete.
+    let id = avrecon::domain::JobId::parse(&id).expect("job id");
+    assert!(app.service.store.job_inputs(&id).await.expect("db").is_empty(), "its bytes are gone");
+    if app.database().is_some() {
+        // PostgreSQL keeps the freed pages for reuse (autovacuum); it gives no file back.
+        app.stop().await;
+        return;
+    }
+    // SQLite gives the space back right after the delete.
     let shrunk = loop {
         let after = app.service.store.size_bytes().await.expect("size");
         if after < grown - 1_000_000 {

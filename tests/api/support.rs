@@ -10,6 +10,7 @@ use avrecon::config::{Config, Limits};
 use avrecon::jobs::{JobId, JobService, JobStatus, Registry};
 use serde_json::Value;
 
+use super::database::{TestDatabase, postgres_available};
 use super::pipelines;
 
 pub struct TestApp {
@@ -17,6 +18,8 @@ pub struct TestApp {
     pub client: reqwest::Client,
     pub service: Arc<JobService>,
     _dir: tempfile::TempDir,
+    /// On PostgreSQL, the app's own database (dropped after the app stops).
+    database: Option<Arc<TestDatabase>>,
     stop: Option<tokio::sync::oneshot::Sender<()>>,
     server: Option<tokio::task::JoinHandle<()>>,
 }
@@ -38,10 +41,39 @@ impl TestApp {
         Self::spawn_config(workers, |config| tune(&mut config.limits)).await
     }
 
-    /// An app whose whole configuration the test may change (auth, CORS, limits).
+    /// An app whose whole configuration the test may change (auth, CORS, limits), on this test
+    /// binary's database ([`crate::POSTGRES`]: a fresh PostgreSQL database, else SQLite).
     pub async fn spawn_config(workers: usize, tune: impl FnOnce(&mut Config)) -> Self {
+        let database = if crate::POSTGRES && postgres_available().await {
+            Some(Arc::new(TestDatabase::create().await))
+        } else {
+            None
+        };
+        Self::spawn_on(database, workers, tune).await
+    }
+
+    /// Another API node on this app's database (used by the PostgreSQL binary's tests) (PostgreSQL; on SQLite, `None`).
+    #[allow(dead_code, reason = "api_postgres's scale-out tests; the SQLite binary has one node")]
+    pub async fn second_node(&self, workers: usize) -> Option<Self> {
+        let database = self.database.clone()?;
+        Some(Self::spawn_on(Some(database), workers, |_| {}).await)
+    }
+
+    /// The PostgreSQL database of this app, if it runs on one.
+    pub fn database(&self) -> Option<&TestDatabase> {
+        self.database.as_deref()
+    }
+
+    async fn spawn_on(
+        database: Option<Arc<TestDatabase>>,
+        workers: usize,
+        tune: impl FnOnce(&mut Config),
+    ) -> Self {
         let dir = tempfile::tempdir().expect("temp dir");
         let mut config = Config::for_tests(dir.path(), workers);
+        if let Some(database) = &database {
+            config.database = database.url.clone();
+        }
         tune(&mut config);
         let app = avrecon::app::build(config, test_registry()).await.expect("app builds");
         let base = format!("http://127.0.0.1:{}", app.port());
@@ -59,6 +91,7 @@ impl TestApp {
             client: reqwest::Client::new(),
             service,
             _dir: dir,
+            database,
             stop: Some(stop),
             server: Some(server),
         }
