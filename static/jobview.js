@@ -80,12 +80,14 @@ async function showOutputs(job, mine) {
   const picked = el('div', { class: 'picked', id: 'picked', 'aria-live': 'polite' },
     el('p', { class: 'muted' }, 'Click an element in the model to see its details.'));
   const evaluation = el('div', { id: 'evaluation' });
+  const plan = el('div', { id: 'floor-plan' });
   const gallery = el('div', { id: 'artifacts' }, el('p', { class: 'muted' }, 'loading artifacts…'));
   body.append(downloads,
     el('div', { class: 'viewer-wrap' },
       el('div', {}, stage, el('p', { class: 'help' },
         'Drag to orbit, right-drag to pan, scroll to zoom, click an element for its details. With the model focused: arrows pan, Shift+arrows orbit, + and − zoom, Esc clears the selection.')),
       el('div', { class: 'viewer-side' }, toggles, fit, picked)),
+    plan,
     el('h3', {}, 'Evaluation against the truth'), evaluation,
     el('h3', {}, 'Artifacts'), gallery);
 
@@ -113,6 +115,7 @@ async function showOutputs(job, mine) {
   evaluation.replaceChildren(result.status === 'fulfilled'
     ? evaluationBlock(result.value.evaluation)
     : el('p', { class: 'error' }, `Cannot load the result: ${result.reason.message}`));
+  if (artifacts.status === 'fulfilled') plan.replaceChildren(...floorPlanBlock(job, artifacts.value, mine));
   gallery.replaceChildren(artifacts.status === 'fulfilled'
     ? artifactsBlock(job, artifacts.value, mine)
     : el('p', { class: 'error' }, `Cannot list the artifacts: ${artifacts.reason.message}`));
@@ -190,6 +193,21 @@ async function thumbnail(href, img, link, mine) {
   } catch (e) {
     img.replaceWith(el('span', { class: 'error' }, `${img.alt}: ${e.message}`));
   }
+}
+
+// A room job's floor plan (the result seen from above), large, with the legend of its colours.
+function floorPlanBlock(job, artifacts, mine) {
+  const a = artifacts.find((x) => x.name === 'floor_plan.png');
+  if (!a) return [];
+  const href = `${job.links.artifacts}/floor_plan.png`;
+  const viaFetch = Boolean(token());
+  const img = el('img', { src: viaFetch ? null : href, alt: 'floor plan: the result seen from above', class: 'floor-plan' });
+  const link = el('a', { href, target: '_blank', rel: 'noopener' }, img);
+  if (viaFetch) thumbnail(href, img, link, mine);
+  return [el('h3', {}, 'Floor plan'),
+    el('figure', { class: 'floor-plan' }, link,
+      el('figcaption', { class: 'muted' },
+        'Seen from above, +x right, +y up, grid 1 m. Walls: green seen, orange heard, purple both, grey placed; dark lines object planes, tan cuboids; black camera, blue array, red loudspeaker, orange dots reflection points.'))];
 }
 
 function artifactsBlock(job, artifacts, mine) {

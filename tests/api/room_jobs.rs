@@ -9,7 +9,9 @@ use avrecon::synth::room_audio::RoomAudioScene;
 use avrecon::synth::room_files;
 
 use super::oracle::{self, SIDES, assert_boundaries_within, judge_reflectors, vec3};
-use super::support::{TestApp, form, glb_node_names, room_boundary, validate_glb};
+use super::support::{
+    TestApp, floor_plan_pixels, form, glb_node_names, room_boundary, validate_glb,
+};
 
 fn example(name: &str) -> Vec<(String, Vec<u8>)> {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -35,6 +37,7 @@ async fn the_papers_ur2_room_is_measured_from_its_impulse_responses() {
     let (id, result) = app.succeeded_result(form(&manifest, &parts), "RoomResult").await;
     let job = app.get_json(&format!("/v1/jobs/{id}")).await;
     assert_eq!(job["progress"], 1.0);
+    assert!(floor_plan_pixels(&app, &id, [232, 120, 20]).await > 100, "heard walls drawn orange");
     for stage in ["read_audio", "preprocess", "beamform", "peaks", "reflectors", "export"] {
         assert!(result["timings_ms"][stage].is_u64(), "stage {stage} timed: {result}");
     }

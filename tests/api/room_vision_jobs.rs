@@ -10,7 +10,9 @@ use avrecon::synth::room_audio::RoomAudioScene;
 use avrecon::synth::room_files;
 
 use super::oracle::{SIDES, assert_boundaries_within, best_cuboids, size_relative_errors};
-use super::support::{TestApp, form, glb_node_names, room_boundary, validate_glb};
+use super::support::{
+    TestApp, floor_plan_pixels, form, glb_node_names, room_boundary, validate_glb,
+};
 
 fn file<'f>(files: &'f [(String, Vec<u8>)], name: &str) -> &'f [u8] {
     files.iter().find(|(n, _)| n == name).map(|(_, b)| b.as_slice()).expect(name)
@@ -92,9 +94,11 @@ async fn a_rendered_stereo_pair_gives_the_room_and_its_boxes() {
         "segmentation.png",
         "model.glb",
         "result.json",
+        "floor_plan.png",
     ] {
         assert!(names.contains(&name), "{name} in {names:?}");
     }
+    assert!(floor_plan_pixels(&app, &id, [34, 139, 34]).await > 100, "seen walls drawn green");
     let glb =
         app.get(&format!("/v1/jobs/{id}/model.glb")).await.bytes().await.expect("glb").to_vec();
     let nodes = glb_node_names(&glb);
@@ -185,6 +189,8 @@ async fn combined_result(app: &TestApp, scene: &RoomAudioScene) -> (Value, Value
         ("rir", file(&files, "rir.wav").to_vec()),
     ];
     let (id, result) = app.succeeded_result(form(&manifest, &parts), "RoomResult").await;
+    // Walls both halves measured are purple on the floor plan.
+    assert!(floor_plan_pixels(app, &id, [128, 48, 160]).await > 100, "fused walls drawn");
     let glb = app.get(&format!("/v1/jobs/{id}/model.glb")).await.bytes().await.expect("glb");
     if let Some(report) = validate_glb(&glb) {
         assert_eq!(report["numErrors"], 0, "{report}");
@@ -406,3 +412,62 @@ const SENSOR_TOLERANCE_M: f64 = 0.10;
 /// The fused room's tolerance when the sensors come from pixels: the issue's 5 cm (measured
 /// ≤ 3.4 cm, ±y, where the loudspeaker's 7 cm error along y moves sound's walls).
 const PIXEL_BOUNDARY_TOLERANCE_M: f64 = 0.05;
+
+/// Issue 22 point 4: the real pairs of `../shared/data/stereo360/` (no truth): every number of
+/// the result is finite, every measured side of the room lies 0.5–20 m across, no plane or
+/// cuboid lies beyond 20 m of the camera, and the floor plan shows the walls seen.
+#[tokio::test]
+async fn real_stereo_pairs_give_finite_plausible_rooms() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/stereo360");
+    if !dir.join("room_top.png").exists() {
+        eprintln!("skipped: {} not found", dir.display());
+        return;
+    }
+    let app = TestApp::spawn(0).await;
+    let manifest = serde_json::json!({"kind": "room", "vision": {"baseline_m": 0.2}}).to_string();
+    for name in ["room", "hall"] {
+        let read =
+            |half: &str| std::fs::read(dir.join(format!("{name}_{half}.png"))).expect("pair");
+        let parts = [("top", read("top")), ("bottom", read("bottom"))];
+        let (id, result) = app.succeeded_result(form(&manifest, &parts), "RoomResult").await;
+        fn finite(v: &Value, at: &str, name: &str) {
+            match v {
+                Value::Number(n) => assert!(n.as_f64().is_some_and(f64::is_finite), "{name} {at}"),
+                Value::Array(a) => {
+                    a.iter().enumerate().for_each(|(i, x)| finite(x, &format!("{at}/{i}"), name))
+                }
+                Value::Object(o) => {
+                    o.iter().for_each(|(k, x)| finite(x, &format!("{at}/{k}"), name))
+                }
+                _ => {}
+            }
+        }
+        finite(&result, "", name);
+        for size in
+            result["room"]["size_m"].as_array().expect("size").iter().filter_map(Value::as_f64)
+        {
+            assert!(
+                (0.5..=20.0).contains(&size),
+                "{name}: a side {size} m across: {}",
+                result["room"]
+            );
+        }
+        for plane in result["planes"].as_array().expect("planes") {
+            let offset = plane["offset_m"].as_f64().expect("offset").abs();
+            assert!(offset <= 20.0, "{name}: plane {} at {offset} m", plane["id"]);
+        }
+        for cuboid in result["cuboids"].as_array().expect("cuboids") {
+            for k in ["min_m", "max_m"] {
+                let far = cuboid[k]
+                    .as_array()
+                    .expect("corner")
+                    .iter()
+                    .filter_map(Value::as_f64)
+                    .map(f64::abs);
+                assert!(far.fold(0.0, f64::max) <= 20.0, "{name}: cuboid {cuboid}");
+            }
+        }
+        assert!(floor_plan_pixels(&app, &id, [34, 139, 34]).await > 100, "{name}: walls drawn");
+    }
+    app.stop().await;
+}

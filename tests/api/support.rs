@@ -420,3 +420,15 @@ pub fn room_boundary<'a>(result: &'a Value, side: &str) -> &'a Value {
     let boundaries = result["room"]["boundaries"].as_array();
     boundaries.and_then(|b| b.iter().find(|b| b["side"] == side)).unwrap_or(&NULL)
 }
+
+/// Fetch job `id`'s `floor_plan.png`, check it decodes, and count its pixels of the wall colour
+/// `rgb` (vision green, sound orange or both purple, src/kinds/room/floor_plan.rs).
+pub async fn floor_plan_pixels(app: &TestApp, id: &str, rgb: [u8; 3]) -> usize {
+    let response = app.get(&format!("/v1/jobs/{id}/artifacts/floor_plan.png")).await;
+    assert_eq!(response.status(), 200, "floor_plan.png of {id}");
+    assert_eq!(content_type(&response), "image/png");
+    let png = response.bytes().await.expect("bytes");
+    let img = image::load_from_memory(&png).expect("floor plan decodes").to_rgb8();
+    assert!(img.width() >= 100 && img.height() >= 100, "{:?}", img.dimensions());
+    img.pixels().filter(|p| p.0 == rgb).count()
+}

@@ -3,8 +3,8 @@
 //! For each backend and 1, 2 and 4 workers: the release binary as the service — on SQLite one
 //! `avrecon serve --workers N` (its workers are threads: one process per file), on PostgreSQL one
 //! API node (`serve --workers 0`) and N `avrecon worker --workers 1` processes on a database
-//! created for the run — then `CLUSTER_JOBS` jobs (default 24: sonar prism two views and the S1
-//! room from 6 microphones, in turn) uploaded at once; jobs per minute from the first upload to
+//! created for the run — then `CLUSTER_JOBS` jobs (default 24: the sonar prism from two views and
+//! the UR2 room from 48 microphones, `CLUSTER_ROOM` to change it, in turn) uploaded at once; jobs per minute from the first upload to
 //! the last job's end. Then, with the workers kept busy by another such batch, 50 clients poll
 //! `GET /v1/jobs/{id}` for `CLUSTER_POLL_SECONDS` (default 10): requests and latency p50/p99.
 //!
@@ -47,8 +47,9 @@ fn captures() -> Vec<Capture> {
         .filter(|(n, _)| n.starts_with("frame_"))
         .map(|(_, b)| ("frame", b.clone()))
         .collect();
+    let room_example = std::env::var("CLUSTER_ROOM").unwrap_or_else(|_| "room-audio-ur2".into());
     let room: avrecon::synth::room_audio::RoomAudioScene =
-        serde_json::from_str(&read("room-audio-s1")).expect("scene");
+        serde_json::from_str(&read(&room_example)).expect("scene");
     let room = avrecon::synth::room_files(&room).expect("render");
     vec![
         (get(&sonar, "manifest.json"), frames),

@@ -337,6 +337,10 @@ async function main() {
     }
     const roomTypes = await page.locator('#toggles input:not([disabled])').evaluateAll((xs) => xs.map((x) => x.dataset.prefix));
     check(roomTypes.includes('boundary') && roomTypes.includes('reflector'), 'the room model has boundaries and reflectors', roomTypes.join(','));
+    // The room job's floor plan is shown in the job view, decoded.
+    await page.waitForFunction(() => { const i = document.querySelector('#floor-plan img'); return i && i.complete && i.naturalWidth > 0; }, null, { timeout: TIMEOUT });
+    const planWidth = await page.locator('#floor-plan img').evaluate((i) => i.naturalWidth);
+    check(planWidth >= 200, 'the room job shows its floor plan', `${planWidth} px wide`);
 
     // 6. Keyboard: the controls are reachable with Tab and show a focus ring.
     await page.locator('body').focus();

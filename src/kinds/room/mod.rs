@@ -10,7 +10,8 @@
 //!    [`crate::core::fusion`]);
 //! 3. the result JSON ([`result`]), with its evaluation against the truth when given
 //!    ([`evaluation`]);
-//! 4. the model, `model.glb` ([`model`]).
+//! 4. the model, `model.glb` ([`model`]), and the floor plan, `floor_plan.png` ([`floor_plan`]),
+//!    drawn from the result JSON.
 //!
 //! In an audio-only job the room frame's origin is the array centre (SPEC §3) and its axes are
 //! the array's, which the lab aligns with the walls — or, when `array_rotation` is given
@@ -21,6 +22,7 @@
 
 mod audio;
 mod evaluation;
+pub mod floor_plan;
 mod fuse;
 pub mod manifest;
 mod model;
@@ -127,6 +129,7 @@ impl Pipeline for RoomPipeline {
                 ctx.stage("export")?;
                 let result = seen.result_json(truth);
                 ctx.write_model(model::vision(&seen, &result, &vision_params)?)?;
+                write_floor_plan(ctx, &result)?;
                 ctx.write_result(result)
             }
             (Some(vision), Some(audio)) => {
@@ -140,6 +143,7 @@ impl Pipeline for RoomPipeline {
                 fuse::fuse(&mut seen, &heard, &params, &vision_params);
                 let result = result::fused(&seen, &heard, truth);
                 ctx.write_model(model::fused(&seen, &result, &heard, &params, &vision_params)?)?;
+                write_floor_plan(ctx, &result)?;
                 ctx.write_result(result)
             }
             (None, Some(audio)) => {
@@ -160,13 +164,21 @@ impl Pipeline for RoomPipeline {
                 let evaluation =
                     truth.and_then(|t| evaluation::audio(t, &room, &reflectors, source_m));
                 ctx.write_model(model::audio(&layout, &reflectors, source_m, &params)?)?;
-                ctx.write_result(result::audio(&layout, &reflectors, source_m, evaluation))
+                let result = result::audio(&layout, &reflectors, source_m, evaluation);
+                write_floor_plan(ctx, &result)?;
+                ctx.write_result(result)
             }
             (None, None) => {
                 Err(PipelineError::failed("validate", "the manifest has neither vision nor audio"))
             }
         }
     }
+}
+
+/// `floor_plan.png`: the result seen from above ([`floor_plan`]).
+fn write_floor_plan(ctx: &JobContext<'_>, result: &serde_json::Value) -> Result<(), PipelineError> {
+    let png = floor_plan::render(result).map_err(|e| PipelineError::failed("export", e))?;
+    ctx.artifact("floor_plan.png", "image/png", png)
 }
 
 fn audio_stages(first: &'static str) -> Vec<(&'static str, f64)> {
