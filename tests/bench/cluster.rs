@@ -3,8 +3,9 @@
 //! For each backend and 1, 2 and 4 workers: the release binary as the service — on SQLite one
 //! `avrecon serve --workers N` (its workers are threads: one process per file), on PostgreSQL one
 //! API node (`serve --workers 0`) and N `avrecon worker --workers 1` processes on a database
-//! created for the run — then `CLUSTER_JOBS` jobs (default 24: the sonar prism from two views and
-//! the UR2 room from 48 microphones, `CLUSTER_ROOM` to change it, in turn) uploaded at once; jobs per minute from the first upload to
+//! created for the run — then `CLUSTER_JOBS` jobs (default 48: the sonar prism from two views and
+//! the UR2 room from 48 microphones, `CLUSTER_ROOM` to change it, in turn) uploaded by 8
+//! clients at once; jobs per minute from the first upload to
 //! the last job's end. Then, with the workers kept busy by another such batch, 50 clients poll
 //! `GET /v1/jobs/{id}` for `CLUSTER_POLL_SECONDS` (default 10): requests and latency p50/p99.
 //!
@@ -22,6 +23,7 @@ use sqlx::Connection;
 
 const BIN: &str = env!("CARGO_BIN_EXE_avrecon");
 const POLLERS: usize = 50;
+const UPLOADERS: usize = 8;
 const ADMIN_URL: &str = "postgres://postgres@127.0.0.1:5432/postgres";
 
 type Capture = (Vec<u8>, Vec<(&'static str, Vec<u8>)>);
@@ -143,23 +145,21 @@ async fn ready(client: &reqwest::Client, base: &str) {
     panic!("{base} never became ready");
 }
 
-async fn submit_batch(
-    client: &reqwest::Client,
-    base: &str,
-    captures: &[Capture],
-    n: usize,
-) -> Vec<String> {
-    let mut ids = Vec::with_capacity(n);
-    for i in 0..n {
-        let response = client
-            .post(format!("{base}/v1/jobs"))
-            .multipart(form(&captures[i % captures.len()]))
-            .send()
-            .await;
-        let job: Value = response.expect("upload").json().await.expect("json");
-        ids.push(job["id"].as_str().expect("accepted").to_owned());
-    }
-    ids
+/// Upload `n` jobs, `UPLOADERS` at a time (so the queue fills faster than the workers drain
+/// it); their ids in upload order.
+async fn submit_batch(client: &reqwest::Client, base: &str, captures: &[Capture], n: usize) -> Vec<String> {
+    use futures_util::StreamExt;
+    futures_util::stream::iter(0..n)
+        .map(|i| {
+            let request = client.post(format!("{base}/v1/jobs")).multipart(form(&captures[i % captures.len()]));
+            async move {
+                let job: Value = request.send().await.expect("upload").json().await.expect("json");
+                job["id"].as_str().expect("accepted").to_owned()
+            }
+        })
+        .buffered(UPLOADERS)
+        .collect()
+        .await
 }
 
 async fn wait_all(client: &reqwest::Client, base: &str, ids: &[String]) -> usize {
@@ -232,7 +232,7 @@ async fn poll(
 }
 
 fn main() {
-    let jobs = env_number("CLUSTER_JOBS", 24) as usize;
+    let jobs = env_number("CLUSTER_JOBS", 48) as usize;
     let seconds = env_number("CLUSTER_POLL_SECONDS", 10);
     let runtime =
         tokio::runtime::Builder::new_multi_thread().enable_all().build().expect("runtime");
