@@ -55,8 +55,18 @@ impl TestApp {
     /// Another API node on this app's database (used by the PostgreSQL binary's tests) (PostgreSQL; on SQLite, `None`).
     #[allow(dead_code, reason = "api_postgres's scale-out tests; the SQLite binary has one node")]
     pub async fn second_node(&self, workers: usize) -> Option<Self> {
+        self.second_node_with(workers, |_| {}).await
+    }
+
+    /// Another API node on this app's database, configured by `tune` (PostgreSQL; else `None`).
+    #[allow(dead_code, reason = "api_postgres's scale-out tests; the SQLite binary has one node")]
+    pub async fn second_node_with(
+        &self,
+        workers: usize,
+        tune: impl FnOnce(&mut Config),
+    ) -> Option<Self> {
         let database = self.database.clone()?;
-        Some(Self::spawn_on(Some(database), workers, |_| {}).await)
+        Some(Self::spawn_on(Some(database), workers, tune).await)
     }
 
     /// The PostgreSQL database of this app, if it runs on one.

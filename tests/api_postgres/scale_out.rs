@@ -88,6 +88,49 @@ async fn api_nodes_share_jobs_keys_events_cancels_and_the_cluster_view() {
     }
 }
 
+#[tokio::test]
+async fn owners_and_the_queue_limit_hold_across_nodes() {
+    use avrecon::http::auth::Tokens;
+    let tokens = std::sync::Arc::new(
+        Tokens::parse("alice:alice-secret-0123456789\nbob:bob-secret-9876543210\n")
+            .expect("tokens"),
+    );
+    let auth = |tokens: std::sync::Arc<Tokens>| {
+        move |config: &mut avrecon::config::Config| {
+            config.auth.tokens = Some(tokens);
+            config.limits.max_queue = 2;
+        }
+    };
+    let a = TestApp::spawn_config(0, auth(tokens.clone())).await;
+    let Some(b) = a.second_node_with(0, auth(tokens)).await else {
+        return; // No PostgreSQL here (said on stderr; a failure in CI).
+    };
+    let post = |app: &TestApp, token: &str| {
+        app.client
+            .post(app.url("/v1/jobs"))
+            .bearer_auth(token)
+            .multipart(form(&test_manifest(1, 0, json!({})), &[]))
+            .send()
+    };
+    let job: Value =
+        post(&a, "alice-secret-0123456789").await.expect("post").json().await.expect("json");
+    let id = job["id"].as_str().expect("id");
+    // Alice's job, created on node a, is hers on node b and nobody else's.
+    let as_alice =
+        b.client.get(b.url(&format!("/v1/jobs/{id}"))).bearer_auth("alice-secret-0123456789");
+    assert_eq!(as_alice.send().await.expect("get").status(), 200);
+    let as_bob =
+        b.client.get(b.url(&format!("/v1/jobs/{id}"))).bearer_auth("bob-secret-9876543210");
+    assert_eq!(as_bob.send().await.expect("get").status(), 404);
+    // The queue limit counts the database's queue: a second job on node b fills it, a third on
+    // node a is refused.
+    assert_eq!(post(&b, "bob-secret-9876543210").await.expect("post").status(), 202);
+    let full = post(&a, "bob-secret-9876543210").await.expect("post");
+    assert_problem(full, 429, "").await;
+    b.stop().await;
+    a.stop().await;
+}
+
 /// A TCP relay to the PostgreSQL server that a test can cut (every connection dropped, the port
 /// refusing) and restore on the same port.
 struct Relay {

@@ -147,11 +147,18 @@ async fn ready(client: &reqwest::Client, base: &str) {
 
 /// Upload `n` jobs, `UPLOADERS` at a time (so the queue fills faster than the workers drain
 /// it); their ids in upload order.
-async fn submit_batch(client: &reqwest::Client, base: &str, captures: &[Capture], n: usize) -> Vec<String> {
+async fn submit_batch(
+    client: &reqwest::Client,
+    base: &str,
+    captures: &[Capture],
+    n: usize,
+) -> Vec<String> {
     use futures_util::StreamExt;
     futures_util::stream::iter(0..n)
         .map(|i| {
-            let request = client.post(format!("{base}/v1/jobs")).multipart(form(&captures[i % captures.len()]));
+            let request = client
+                .post(format!("{base}/v1/jobs"))
+                .multipart(form(&captures[i % captures.len()]));
             async move {
                 let job: Value = request.send().await.expect("upload").json().await.expect("json");
                 job["id"].as_str().expect("accepted").to_owned()
