@@ -73,22 +73,37 @@ async fn a_superseded_attempt_writes_nothing_over_the_new_one() {
 
 #[tokio::test]
 async fn a_worker_whose_job_was_taken_over_stops_and_its_outcome_is_dropped() {
-    // One worker runs a slow job; while it runs, its lease is treated as expired and another
-    // claim takes the job and finishes it. The worker must notice, stop, and write nothing.
-    let app = TestApp::spawn(1).await;
+    // One worker runs a job that waits (reporting no progress, so only its heartbeat, every
+    // second with a 3 s lease, can find the lease gone); while it runs, its lease is treated as
+    // expired and another claim takes the job and finishes it. The worker must notice, stop,
+    // and write nothing. (Its own thread cannot take the job back: it is busy until it stops.)
+    let app = TestApp::spawn_with(1, |l| l.lease_seconds = 3).await;
     let store = &app.service.store;
-    let job = app.submit(form(&test_manifest(40, 50, json!({})), &[])).await;
+    let job = app.submit(form(&test_manifest(0, 0, json!({"wait_for_cancel": true})), &[])).await;
     let id_text = job["id"].as_str().expect("id").to_owned();
     let id = JobId::parse(&id_text).expect("job id");
     app.wait_for(&id_text, |s| s == JobStatus::Running).await;
+    // Into its waiting stage (past the artifact it writes first).
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
+    while store.get_job(&id, "").await.expect("db").expect("job").stage != "compute" {
+        assert!(tokio::time::Instant::now() < deadline, "the job never reached compute");
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
     // The reaper, with a clock far in the future, takes every lease back.
     let recovered = store.recover_running(Some(now_ms() + 3_600_000), 3).await.expect("db");
     let recovered: Vec<&JobId> = recovered.iter().map(|j| &j.id).collect();
     assert_eq!(recovered, [&id]);
     let thief = "thief/0/claim";
-    let taken = store.claim_next(thief, now_ms() + 60_000).await.expect("db").expect("job");
+    // SKIP LOCKED passes over a row another statement holds for a moment; look again.
+    let taken = loop {
+        if let Some(job) = store.claim_next(thief, now_ms() + 60_000).await.expect("db") {
+            break job;
+        }
+        assert!(tokio::time::Instant::now() < deadline, "the job was never claimable");
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    };
     assert_eq!(taken.id, id);
-    // The worker's next progress report finds the lease gone, and it stops.
+    // The worker's next heartbeat finds the lease gone, and it stops.
     let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
     while app.service.busy.load(std::sync::atomic::Ordering::SeqCst) > 0 {
         assert!(tokio::time::Instant::now() < deadline, "the old worker never stopped");

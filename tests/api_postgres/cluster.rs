@@ -1,8 +1,8 @@
 //! The cluster, as a lab would run it: 2 API nodes (`avrecon serve --workers 0`) and 3 worker
 //! processes (`avrecon worker`) of the real binary on one PostgreSQL database. 40 jobs (sonar
-//! and room-audio captures) are uploaded to the two nodes in turn; while they run, one worker
-//! is SIGKILLed twice (each time while it holds a job) and one API node once, and each is
-//! started again. Every job must end `succeeded` exactly once (one `succeeded` transition, no
+//! and room-audio captures) are uploaded to the two nodes in turn; while they run, a worker is
+//! SIGKILLed twice while it holds a job (a kill that came just after its job ended is repeated
+//! until one lands) and one API node once, and each is started again. Every job must end `succeeded` exactly once (one `succeeded` transition, no
 //! other final state), every artifact's bytes must match the SHA-256 the listing gives, and the
 //! event stream of each job, read from the node that did not take its upload, must reach the
 //! final state (re-opened when that node was the one killed).
@@ -172,15 +172,28 @@ async fn follow(client: reqwest::Client, base: String, id: String) -> String {
     last
 }
 
-/// The pid of the worker process holding a running job's lease now, if any.
-async fn pid_of_a_busy_worker(db: &mut sqlx::PgConnection) -> Option<i64> {
-    sqlx::query_scalar(
-        "SELECT n.pid FROM jobs j JOIN nodes n ON j.lease_owner LIKE n.id || '/%' \
+/// A worker process holding a running job's lease now, if any: its pid, the job, the lease.
+async fn a_busy_worker(db: &mut sqlx::PgConnection) -> Option<(i64, String, String)> {
+    sqlx::query_as(
+        "SELECT n.pid, j.id, j.lease_owner FROM jobs j JOIN nodes n ON j.lease_owner LIKE n.id || '/%' \
          WHERE j.status = 'running' AND n.role = 'worker' LIMIT 1",
     )
     .fetch_optional(db)
     .await
     .expect("query")
+}
+
+/// Whether `job` is still running under `lease` (its worker died holding it).
+async fn still_held(db: &mut sqlx::PgConnection, job: &str, lease: &str) -> bool {
+    let held: Option<i64> = sqlx::query_scalar(
+        "SELECT CAST(1 AS BIGINT) FROM jobs WHERE id = $1 AND lease_owner = $2 AND status = 'running'",
+    )
+    .bind(job)
+    .bind(lease)
+    .fetch_optional(db)
+    .await
+    .expect("query");
+    held.is_some()
 }
 
 async fn succeeded_count(db: &mut sqlx::PgConnection) -> i64 {
@@ -190,14 +203,14 @@ async fn succeeded_count(db: &mut sqlx::PgConnection) -> i64 {
         .expect("query")
 }
 
-/// Wait until `done` of the jobs succeeded, then until a worker holds a job; its pid.
-async fn busy_worker_after(db: &mut sqlx::PgConnection, done: i64) -> i64 {
+/// Wait until `done` of the jobs succeeded, then until a worker holds a job; that worker.
+async fn busy_worker_after(db: &mut sqlx::PgConnection, done: i64) -> (i64, String, String) {
     let deadline = tokio::time::Instant::now() + Duration::from_secs(300);
     loop {
         if succeeded_count(db).await >= done
-            && let Some(pid) = pid_of_a_busy_worker(db).await
+            && let Some(busy) = a_busy_worker(db).await
         {
-            return pid;
+            return busy;
         }
         assert!(tokio::time::Instant::now() < deadline, "no busy worker after {done} jobs");
         tokio::time::sleep(Duration::from_millis(50)).await;
@@ -252,13 +265,23 @@ async fn two_api_nodes_and_three_workers_survive_sigkill() {
 
     let mut db = sqlx::PgConnection::connect(&url).await.expect("test connection");
     let mut killed = Vec::new();
+    // Jobs killed mid-run: they must have run again.
+    let mut interrupted = Vec::new();
     for (after, target) in [(4, "worker"), (14, "worker"), (24, "api")] {
         if target == "worker" {
-            let pid = busy_worker_after(&mut db, after).await;
-            let worker = workers.iter_mut().find(|w| i64::from(w.child.id()) == pid);
-            let worker = worker.expect("the busy worker is one of ours");
-            worker.kill_and_restart();
-            killed.push(format!("worker pid {pid} after {after} jobs"));
+            // SIGKILL a worker while it holds a job; a job can end between the look and the
+            // kill, so look again (with a fresh process) until a kill lands on a running job.
+            for _ in 0..20 {
+                let (pid, job, lease) = busy_worker_after(&mut db, after).await;
+                let worker = workers.iter_mut().find(|w| i64::from(w.child.id()) == pid);
+                let worker = worker.expect("the busy worker is one of ours");
+                worker.kill_and_restart();
+                killed.push(format!("worker pid {pid} after {after} jobs"));
+                if still_held(&mut db, &job, &lease).await {
+                    interrupted.push(job);
+                    break;
+                }
+            }
         } else {
             busy_worker_after(&mut db, after).await;
             api[1].kill_and_restart();
@@ -266,6 +289,7 @@ async fn two_api_nodes_and_three_workers_survive_sigkill() {
             killed.push(format!("api node 1 after {after} jobs"));
         }
     }
+    assert_eq!(interrupted.len(), 2, "two kills landed on running jobs: {killed:?}");
 
     // Every job ends, succeeded, once.
     let mut last_seen = Vec::new();
@@ -294,11 +318,18 @@ async fn two_api_nodes_and_three_workers_survive_sigkill() {
     for (id, ends) in &by_job {
         assert_eq!(ends, &[("succeeded", 1)], "job {id} ended {ends:?}");
     }
+    for job in &interrupted {
+        let attempts: i64 = sqlx::query_scalar("SELECT attempts FROM jobs WHERE id = $1")
+            .bind(job)
+            .fetch_one(&mut db)
+            .await
+            .expect("query");
+        assert!(attempts >= 2, "job {job}, killed mid-run, ran again ({attempts} attempts)");
+    }
     let retried: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM jobs WHERE attempts > 1")
         .fetch_one(&mut db)
         .await
         .expect("query");
-    assert!(retried >= 2, "each worker kill took a running job back ({retried} retried)");
     eprintln!("cluster: killed {killed:?}; {retried} jobs ran more than once, each ended once");
 
     // Every artifact's bytes match its SHA-256, read from either node.
