@@ -172,15 +172,18 @@ async fn follow(client: reqwest::Client, base: String, id: String) -> String {
     last
 }
 
-/// A worker process holding a running job's lease now, if any: its pid, the job, the lease.
-async fn a_busy_worker(db: &mut sqlx::PgConnection) -> Option<(i64, String, String)> {
-    sqlx::query_as(
+/// A worker process among `live` (pids) holding a running job's lease now, if any: its pid,
+/// the job, the lease. (A job a killed worker still holds, until its lease expires, names a
+/// pid that is gone.)
+async fn a_busy_worker(db: &mut sqlx::PgConnection, live: &[i64]) -> Option<(i64, String, String)> {
+    let held: Vec<(i64, String, String)> = sqlx::query_as(
         "SELECT n.pid, j.id, j.lease_owner FROM jobs j JOIN nodes n ON j.lease_owner LIKE n.id || '/%' \
-         WHERE j.status = 'running' AND n.role = 'worker' LIMIT 1",
+         WHERE j.status = 'running' AND n.role = 'worker'",
     )
-    .fetch_optional(db)
+    .fetch_all(db)
     .await
-    .expect("query")
+    .expect("query");
+    held.into_iter().find(|(pid, _, _)| live.contains(pid))
 }
 
 /// Whether `job` is still running under `lease` (its worker died holding it).
@@ -203,12 +206,17 @@ async fn succeeded_count(db: &mut sqlx::PgConnection) -> i64 {
         .expect("query")
 }
 
-/// Wait until `done` of the jobs succeeded, then until a worker holds a job; that worker.
-async fn busy_worker_after(db: &mut sqlx::PgConnection, done: i64) -> (i64, String, String) {
+/// Wait until `done` of the jobs succeeded, then until a worker of `live` holds a job; that
+/// worker.
+async fn busy_worker_after(
+    db: &mut sqlx::PgConnection,
+    done: i64,
+    live: &[i64],
+) -> (i64, String, String) {
     let deadline = tokio::time::Instant::now() + Duration::from_secs(300);
     loop {
         if succeeded_count(db).await >= done
-            && let Some(busy) = a_busy_worker(db).await
+            && let Some(busy) = a_busy_worker(db, live).await
         {
             return busy;
         }
@@ -272,7 +280,8 @@ async fn two_api_nodes_and_three_workers_survive_sigkill() {
             // SIGKILL a worker while it holds a job; a job can end between the look and the
             // kill, so look again (with a fresh process) until a kill lands on a running job.
             for _ in 0..20 {
-                let (pid, job, lease) = busy_worker_after(&mut db, after).await;
+                let live: Vec<i64> = workers.iter().map(|w| i64::from(w.child.id())).collect();
+                let (pid, job, lease) = busy_worker_after(&mut db, after, &live).await;
                 let worker = workers.iter_mut().find(|w| i64::from(w.child.id()) == pid);
                 let worker = worker.expect("the busy worker is one of ours");
                 worker.kill_and_restart();
@@ -283,7 +292,8 @@ async fn two_api_nodes_and_three_workers_survive_sigkill() {
                 }
             }
         } else {
-            busy_worker_after(&mut db, after).await;
+            let live: Vec<i64> = workers.iter().map(|w| i64::from(w.child.id())).collect();
+            busy_worker_after(&mut db, after, &live).await;
             api[1].kill_and_restart();
             ready(&client, &bases[1]).await;
             killed.push(format!("api node 1 after {after} jobs"));
