@@ -1144,8 +1144,27 @@ components:
       type: object
       description: SPEC §4 sonar result; positions in the world frame of the view poses.
       additionalProperties: false
-      required: [features, correspondences, points, evaluation, timings_ms]
+      required: [views, features, correspondences, points, evaluation, timings_ms]
       properties:
+        views:
+          type: array
+          description: One entry per view, in manifest order, whether or not anything was found in it.
+          items:
+            type: object
+            additionalProperties: false
+            required: [view, features, roi_fraction, roi_threshold, no_feature_reason]
+            properties:
+              view: { type: integer, minimum: 0 }
+              features: { type: integer, minimum: 0, description: Features found in this view. }
+              roi_fraction: { type: number, description: Share of the frame's pixels inside the region of interest. }
+              roi_threshold: { type: number, description: Intensity that defined the region of interest (smoothed image). }
+              no_feature_reason:
+                type: [string, 'null']
+                description: >-
+                  Null when the view has features; else why not, a code and a sentence:
+                  `no-region` (nothing stands out of the background), `region-is-speckle` (the
+                  region of interest grew over most of the fan: no target brighter than the
+                  background), `no-corner` (a region, but no corner on its outline).
         features:
           type: array
           items:

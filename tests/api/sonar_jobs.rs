@@ -43,6 +43,12 @@ async fn run(app: &TestApp, files: &[(String, Vec<u8>)]) -> (Value, Value, Vec<u
     let job = app.get_json(&format!("/v1/jobs/{id}")).await;
     assert_eq!(job["status"], "succeeded", "{job}");
     let result = app.get_json(&format!("/v1/jobs/{id}/result")).await;
+    // The example scenes show their object in every view: each view reports features.
+    let views = result["views"].as_array().expect("views");
+    assert_eq!(views.len(), frames.len());
+    for v in views {
+        assert!(v["features"].as_u64() > Some(0) && v["no_feature_reason"].is_null(), "{v}");
+    }
     let glb =
         app.get(&format!("/v1/jobs/{id}/model.glb")).await.bytes().await.expect("glb").to_vec();
     let artifacts = app.get_json(&format!("/v1/jobs/{id}/artifacts")).await;
@@ -290,5 +296,25 @@ async fn a_real_aris_recording_runs_as_a_sonar_job() {
     let png = overlay.bytes().await.expect("png");
     let img = image::load_from_memory(&png).expect("decodes");
     assert_eq!(img.width() % 48, 0, "one column group per ARIS beam");
+    // Every view is reported, and one with nothing found says why (docs/sonar.md: the sample
+    // holds no target brighter than its speckle).
+    let views = result["views"].as_array().expect("views");
+    assert_eq!(views.len(), 2, "{views:?}");
+    for (k, v) in views.iter().enumerate() {
+        assert_eq!(v["view"], k);
+        let found = v["features"].as_u64().expect("count");
+        let in_view = result["features"]
+            .as_array()
+            .expect("features")
+            .iter()
+            .filter(|f| f["view"] == k)
+            .count();
+        assert_eq!(found as usize, in_view, "{v}");
+        assert_eq!(
+            v["no_feature_reason"].is_null(),
+            found > 0,
+            "a reason exactly when nothing was found: {v}"
+        );
+    }
     app.stop().await;
 }

@@ -1,6 +1,7 @@
-//! The sonar result JSON (SPEC §4 sonar result): every view's features, the correspondences
-//! across views, the triangulated points, and the evaluation against the truth when the
-//! manifest carried one.
+//! The sonar result JSON (SPEC §4 sonar result): what each view held (`views`: its features and
+//! region of interest, and why nothing was found when nothing was), every view's features, the
+//! correspondences across views, the triangulated points, and the evaluation against the truth
+//! when the manifest carried one.
 
 use serde_json::{Value, json};
 
@@ -15,6 +16,8 @@ pub(super) fn result_json(
     points: &[TriangulatedPoint],
     evaluation: Option<Value>,
 ) -> Value {
+    let views: Vec<Value> =
+        features.iter().enumerate().map(|(view, f)| view_json(view, f)).collect();
     let features: Vec<Value> = features
         .iter()
         .enumerate()
@@ -40,5 +43,27 @@ pub(super) fn result_json(
             })
         })
         .collect();
-    json!({"features": features, "correspondences": correspondences, "points": points, "evaluation": evaluation})
+    json!({"views": views, "features": features, "correspondences": correspondences, "points": points, "evaluation": evaluation})
+}
+
+/// One view's summary: how many features, the share of the fan its region of interest covers,
+/// the ROI's threshold, and — when it has no feature — why, read off that region: none at all
+/// (nothing stood out of the background), most of the fan (the region grew over the speckle:
+/// no target brighter than the background), or a region whose outline had no corner.
+fn view_json(view: usize, f: &Features) -> Value {
+    let inside = f.roi_mask.iter().filter(|&&m| m).count();
+    let roi_fraction =
+        if f.roi_mask.is_empty() { 0.0 } else { inside as f64 / f.roi_mask.len() as f64 };
+    let reason = match (f.features.len(), inside) {
+        (n, _) if n > 0 => None,
+        (_, 0) => Some("no-region: nothing in the frame stands out of the background"),
+        _ if roi_fraction > 0.5 => Some(
+            "region-is-speckle: the region of interest grew over most of the fan; no target is brighter than the background",
+        ),
+        _ => Some(
+            "no-corner: a region stands out, but its outline has no corner to use as a feature",
+        ),
+    };
+    json!({"view": view, "features": f.features.len(), "roi_fraction": roi_fraction,
+           "roi_threshold": f.roi_threshold, "no_feature_reason": reason})
 }
