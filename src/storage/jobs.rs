@@ -60,10 +60,6 @@ impl JobRow {
     }
 }
 
-fn record(row: JobRow) -> Result<JobRecord, StorageError> {
-    row.into_record()
-}
-
 /// A job to create, with its inputs already validated and read into memory.
 #[derive(Debug)]
 pub struct NewJob {
@@ -184,7 +180,7 @@ impl Store {
                     .bind(job_id.as_str())
                     .fetch_one(&mut *tx)
                     .await?;
-                    return Ok(CreateOutcome::Existing(record(row)?));
+                    return Ok(CreateOutcome::Existing(row.into_record()?));
                 }
             }
             let depth: i64 =
@@ -209,7 +205,7 @@ impl Store {
             .bind(&job.manifest)
             .fetch_one(&mut *tx)
             .await?;
-            let created = record(row)?;
+            let created = row.into_record()?;
             sqlx::query(INSERT_TRANSITION)
                 .bind(job.id.as_str())
                 .bind(now)
@@ -267,7 +263,7 @@ impl Store {
             .fetch_optional(pool)
             .await?
         });
-        row.map(record).transpose()
+        row.map(JobRow::into_record).transpose()
     }
 
     /// The job whoever owns it (the event hub's view of a change another process announced).
@@ -278,7 +274,7 @@ impl Store {
                 .fetch_optional(pool)
                 .await?
         });
-        row.map(record).transpose()
+        row.map(JobRow::into_record).transpose()
     }
 
     /// The stored manifest of a job.
@@ -312,7 +308,7 @@ impl Store {
             .fetch_all(pool)
             .await?
         });
-        rows.into_iter().map(record).collect()
+        rows.into_iter().map(JobRow::into_record).collect()
     }
 
     /// Every job of every owner, oldest first (`avrecon check`).
@@ -322,7 +318,7 @@ impl Store {
                 .fetch_all(pool)
                 .await?
         });
-        rows.into_iter().map(record).collect()
+        rows.into_iter().map(JobRow::into_record).collect()
     }
 
     /// Take the oldest queued job under the lease `lease_owner` until `lease_until_ms`. The
@@ -346,7 +342,7 @@ impl Store {
             let Some(row) = row else {
                 return Ok(None);
             };
-            let job = record(row)?;
+            let job = row.into_record()?;
             sqlx::query(INSERT_TRANSITION)
                 .bind(job.id.as_str())
                 .bind(now)
@@ -405,7 +401,7 @@ impl Store {
             .fetch_optional(pool)
             .await?
         });
-        row.map(record).transpose()
+        row.map(JobRow::into_record).transpose()
     }
 
     /// End a running job held by `lease_owner` in a final state. Returns `None` if the lease was
@@ -449,7 +445,7 @@ impl Store {
                 .execute(&mut *tx)
                 .await?;
             tx.commit().await?;
-            record(row).map(Some)
+            row.into_record().map(Some)
         })
     }
 
@@ -469,7 +465,7 @@ impl Store {
             let Some(row) = row else {
                 return Ok(CancelOutcome::NotFound);
             };
-            let job = record(row)?;
+            let job = row.into_record()?;
             let now = now_ms();
             let outcome = match job.status {
                 s if s.is_final() => return Ok(CancelOutcome::AlreadyFinal(job)),
@@ -491,7 +487,7 @@ impl Store {
                         .bind("cancelled while queued")
                         .execute(&mut *tx)
                         .await?;
-                    CancelOutcome::Cancelled(record(row)?)
+                    CancelOutcome::Cancelled(row.into_record()?)
                 }
                 _ => {
                     let row: JobRow = sqlx::query_as(concat!(
@@ -501,7 +497,7 @@ impl Store {
                     .bind(id.as_str())
                     .fetch_one(&mut *tx)
                     .await?;
-                    CancelOutcome::Requested(record(row)?)
+                    CancelOutcome::Requested(row.into_record()?)
                 }
             };
             tx.commit().await?;
@@ -588,7 +584,7 @@ impl Store {
                 .await?;
                 // PostgreSQL: its worker may have finished (or renewed) it since the SELECT.
                 let Some(row) = row else { continue };
-                let job = record(row)?;
+                let job = row.into_record()?;
                 sqlx::query(INSERT_TRANSITION)
                     .bind(&id)
                     .bind(now)

@@ -21,6 +21,16 @@ fn artifact(bytes: &[u8]) -> NewArtifact {
     }
 }
 
+/// The final states job `id` was recorded entering, in order.
+async fn final_transitions(app: &TestApp, id: &JobId) -> Vec<String> {
+    let transitions = app.service.store.job_transitions(id).await.expect("db");
+    transitions
+        .into_iter()
+        .map(|(_, status, _)| status)
+        .filter(|s| JobStatus::parse(s).is_some_and(JobStatus::is_final))
+        .collect()
+}
+
 #[tokio::test]
 async fn a_superseded_attempt_writes_nothing_over_the_new_one() {
     let app = TestApp::spawn(0).await;
@@ -59,15 +69,7 @@ async fn a_superseded_attempt_writes_nothing_over_the_new_one() {
     assert_eq!(done.status, JobStatus::Succeeded);
     let meta = store.artifact_meta(&id, "partial.bin").await.expect("db").expect("artifact");
     assert_eq!(meta.sha256, sha256_hex(b"new"));
-    let finals: Vec<String> = store
-        .job_transitions(&id)
-        .await
-        .expect("db")
-        .into_iter()
-        .map(|(_, status, _)| status)
-        .filter(|s| s == "succeeded" || s == "failed")
-        .collect();
-    assert_eq!(finals, ["succeeded"]);
+    assert_eq!(final_transitions(&app, &id).await, ["succeeded"]);
     app.stop().await;
 }
 
@@ -112,14 +114,7 @@ async fn a_worker_whose_job_was_taken_over_stops_and_its_outcome_is_dropped() {
     let still = store.get_job(&id, "").await.expect("db").expect("job");
     assert_eq!(still.status, JobStatus::Running, "the old worker wrote no outcome: {still:?}");
     store.finish_job(&id, thief, JobStatus::Succeeded, None, "{}").await.expect("db").expect("ok");
-    let finals: Vec<String> = store
-        .job_transitions(&id)
-        .await
-        .expect("db")
-        .into_iter()
-        .map(|(_, status, _)| status)
-        .filter(|s| s != "queued" && s != "running")
-        .collect();
+    let finals = final_transitions(&app, &id).await;
     assert_eq!(finals, ["succeeded"], "only the attempt holding the lease ended the job");
     app.stop().await;
 }

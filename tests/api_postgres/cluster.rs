@@ -17,6 +17,9 @@ use serde_json::Value;
 use sha2::Digest;
 use sqlx::Connection;
 
+#[path = "../common/captures.rs"]
+mod captures;
+
 use super::database::{TestDatabase, postgres_available};
 use super::support::form;
 
@@ -107,39 +110,6 @@ async fn ready(client: &reqwest::Client, base: &str) {
         assert!(tokio::time::Instant::now() < deadline, "{base} never became ready");
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
-}
-
-/// The captures the jobs upload: `(manifest, parts)`.
-/// A manifest and the file parts to upload with it.
-type Capture = (String, Vec<(&'static str, Vec<u8>)>);
-
-fn captures() -> Vec<Capture> {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples");
-    let read =
-        |name: &str| std::fs::read_to_string(root.join(name).join("scene.json")).expect("scene");
-    let file = |files: &[(String, Vec<u8>)], name: &str| {
-        files.iter().find(|(n, _)| n == name).map(|(_, b)| b.clone()).expect(name)
-    };
-    let sonar =
-        avrecon::synth::sonar::SonarScene::from_json(&read("sonar-prism-2views")).expect("scene");
-    let sonar =
-        avrecon::synth::sonar::files(&avrecon::synth::sonar::render(&sonar).expect("renders"))
-            .expect("files");
-    let frames = sonar
-        .iter()
-        .filter(|(n, _)| n.starts_with("frame_"))
-        .map(|(_, b)| ("frame", b.clone()))
-        .collect();
-    let room: avrecon::synth::room_audio::RoomAudioScene =
-        serde_json::from_str(&read("room-audio-s1")).expect("scene");
-    let room = avrecon::synth::room_files(&room).expect("renders");
-    vec![
-        (String::from_utf8(file(&sonar, "manifest.json")).expect("utf-8"), frames),
-        (
-            String::from_utf8(file(&room, "manifest.json")).expect("utf-8"),
-            vec![("rir", file(&room, "rir.wav"))],
-        ),
-    ]
 }
 
 /// Follow job `id`'s events on `base` to the final state, re-opening the stream when the node
@@ -250,7 +220,9 @@ async fn two_api_nodes_and_three_workers_survive_sigkill() {
         .map(|k| Process::start(worker_args(&url), &dir.path().join(format!("worker{k}.log"))))
         .collect();
 
-    let captures = tokio::task::spawn_blocking(captures).await.expect("captures");
+    let captures = tokio::task::spawn_blocking(|| captures::sonar_and_room("room-audio-s1"))
+        .await
+        .expect("captures");
     let mut jobs: Vec<(String, usize)> = Vec::new();
     let mut streams = Vec::new();
     for i in 0..JOBS {

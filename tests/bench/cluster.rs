@@ -21,47 +21,22 @@ use std::time::{Duration, Instant};
 use serde_json::Value;
 use sqlx::Connection;
 
+#[path = "../common/captures.rs"]
+mod captures;
+use captures::Capture;
+
 const BIN: &str = env!("CARGO_BIN_EXE_avrecon");
 const POLLERS: usize = 50;
 const UPLOADERS: usize = 8;
 const ADMIN_URL: &str = "postgres://postgres@127.0.0.1:5432/postgres";
 
-type Capture = (Vec<u8>, Vec<(&'static str, Vec<u8>)>);
-
 fn env_number(name: &str, default: u64) -> u64 {
     std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
 }
 
-fn captures() -> Vec<Capture> {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples");
-    let read =
-        |name: &str| std::fs::read_to_string(root.join(name).join("scene.json")).expect("scene");
-    let get = |files: &[(String, Vec<u8>)], name: &str| {
-        files.iter().find(|(n, _)| n == name).map(|(_, b)| b.clone()).expect(name)
-    };
-    let sonar =
-        avrecon::synth::sonar::SonarScene::from_json(&read("sonar-prism-2views")).expect("scene");
-    let sonar =
-        avrecon::synth::sonar::files(&avrecon::synth::sonar::render(&sonar).expect("render"))
-            .expect("files");
-    let frames = sonar
-        .iter()
-        .filter(|(n, _)| n.starts_with("frame_"))
-        .map(|(_, b)| ("frame", b.clone()))
-        .collect();
-    let room_example = std::env::var("CLUSTER_ROOM").unwrap_or_else(|_| "room-audio-ur2".into());
-    let room: avrecon::synth::room_audio::RoomAudioScene =
-        serde_json::from_str(&read(&room_example)).expect("scene");
-    let room = avrecon::synth::room_files(&room).expect("render");
-    vec![
-        (get(&sonar, "manifest.json"), frames),
-        (get(&room, "manifest.json"), vec![("rir", get(&room, "rir.wav"))]),
-    ]
-}
-
 fn form(capture: &Capture) -> reqwest::multipart::Form {
     let mut form = reqwest::multipart::Form::new()
-        .part("manifest", reqwest::multipart::Part::bytes(capture.0.clone()));
+        .part("manifest", reqwest::multipart::Part::text(capture.0.clone()));
     for (name, bytes) in &capture.1 {
         form = form.part(*name, reqwest::multipart::Part::bytes(bytes.clone()).file_name("f"));
     }
@@ -243,7 +218,8 @@ fn main() {
     let seconds = env_number("CLUSTER_POLL_SECONDS", 10);
     let runtime =
         tokio::runtime::Builder::new_multi_thread().enable_all().build().expect("runtime");
-    let captures = captures();
+    let room = std::env::var("CLUSTER_ROOM").unwrap_or_else(|_| "room-audio-ur2".into());
+    let captures = captures::sonar_and_room(&room);
     println!(
         "| backend | workers | jobs | succeeded | jobs/min | status polls | p50 ms | p99 ms | poll errors |"
     );
