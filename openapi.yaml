@@ -909,7 +909,7 @@ components:
             size_m: { $ref: '#/components/schemas/PartialVec3' }
             boundaries:
               type: array
-              description: 'The measured sides, each once, in the order -x, +x, -y, +y, -z, +z. Vision and combined jobs list all six; an audio-only job leaves out a side no reflector measured (its coordinate is null in min_m, max_m and size_m).'
+              description: 'The sides, each once, in the order -x, +x, -y, +y, -z, +z. Vision and combined jobs list all six, a side nothing measured with offset_m null and a reason; an audio-only job leaves out a side no reflector measured. An unmeasured side''s coordinate is null in min_m, max_m and size_m.'
               maxItems: 6
               items: { $ref: '#/components/schemas/RoomBoundary' }
         planes:
@@ -954,9 +954,10 @@ components:
           type: object
           description: Vision jobs only, diagnostics of the stereo half.
           additionalProperties: false
-          required: [valid_disparity_fraction, quarter_turns, pair_rotation_deg, shared_rotation, align_inliers, align_rms_deg, seen_through]
+          required: [valid_disparity_fraction, reliable_range_m, quarter_turns, pair_rotation_deg, shared_rotation, align_inliers, align_rms_deg, seen_through]
           properties:
             valid_disparity_fraction: { type: number, minimum: 0, maximum: 1 }
+            reliable_range_m: { type: number, exclusiveMinimum: 0, description: 'The farthest range the pair measures reliably, for a ray at right angles to the baseline (nearer toward the poles, with the sine of the angle to the baseline): a range whose noise would exceed a tenth of it (a disparity under 2.5 rows at the matcher''s 0.25-row noise) is not a measurement, and no plane, boundary or cuboid is built from it.' }
             quarter_turns: { type: integer, minimum: 0, maximum: 3 }
             pair_rotation_deg: { type: number, minimum: 0, description: Angle between the two images' own alignments. }
             shared_rotation: { type: boolean, description: 'The bottom image was resampled with the top''s rotation (the alignments agreed within 2°).' }
@@ -1121,7 +1122,8 @@ components:
       required: [side, offset_m, sources, materials, confidence]
       properties:
         side: { $ref: '#/components/schemas/Side' }
-        offset_m: { type: number, description: Coordinate of the plane on its axis. }
+        offset_m: { type: [number, 'null'], description: 'Coordinate of the plane on its axis; null when nothing measured the side (vision: no plane within the reliable range bounds it, see `reason`; the model still draws a wall there to close the room, at its `extras.drawn_at_m`).' }
+        reason: { type: string, enum: [no-wall-plane, no-plane], description: 'Why offset_m is null. no-wall-plane: no plane within the reliable range (`vision.reliable_range_m`) bounds the wall (featureless, white, glass, open), though the floor and ceiling run toward it; no-plane: nothing measured the side.' }
         sources: { type: array, items: { type: string, enum: [audio, vision] } }
         placed_from: { type: string, enum: [array_height_m], description: 'Audio: a floor no reflector measured, placed from the manifest (sources is then empty).' }
         materials: { type: array, items: { type: string } }

@@ -471,3 +471,60 @@ async fn real_stereo_pairs_give_finite_plausible_rooms() {
     }
     app.stop().await;
 }
+
+/// Blender Cycles renders (`tests/fixtures/blender`, independent of our renderer) of rooms
+/// with white ceilings, glass walls and sky behind them, where the matcher once found noise at
+/// a fraction of a row of disparity and reported walls 25–300 m away: no boundary, plane or
+/// cuboid may lie beyond the farthest range the pair resolves (a disparity of 2.5 rows at a
+/// noise of 0.25 rows, from the manifest's baseline and the image height alone), a side with no
+/// number says why, and every side it does give is within 0.5 m of the truth.
+#[tokio::test]
+async fn blender_renders_report_nothing_beyond_the_reliable_range() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/blender");
+    let app = TestApp::spawn(0).await;
+    // Seeds whose vision result once held sides 25–300 m away (3, 13, 15) and two that held none.
+    for seed in [3, 13, 15, 8, 16] {
+        let scene = dir.join(format!("seed{seed:03}-1024"));
+        let read = |name: &str| std::fs::read(scene.join(name)).expect("committed render");
+        let manifest: Value = serde_json::from_slice(&read("manifest.json")).expect("manifest");
+        let truth = &manifest["truth"]["room"];
+        let baseline_m = manifest["vision"]["baseline_m"].as_f64().expect("baseline");
+        let top = read("top.png");
+        let height = image::load_from_memory(&top).expect("png").height() as f64;
+        let reach_m = baseline_m / (2.5 * std::f64::consts::PI / height);
+        let parts = [("top", top), ("bottom", read("bottom.png"))];
+        let (_, result) =
+            app.succeeded_result(form(&manifest.to_string(), &parts), "RoomResult").await;
+        let within = |v: &Value, what: &str| {
+            for x in v.as_array().expect("a point").iter().filter_map(Value::as_f64) {
+                assert!(x.abs() <= reach_m, "seed {seed}: {what} at {x} m beyond {reach_m} m");
+            }
+        };
+        let reported = result["vision"]["reliable_range_m"].as_f64().expect("reliable range");
+        assert!((reported - reach_m).abs() < 1e-6 * reach_m, "seed {seed}: {reported}");
+        for (k, side) in ["-x", "+x", "-y", "+y", "-z", "+z"].iter().enumerate() {
+            let boundary = room_boundary(&result, side);
+            let true_m = truth[if k % 2 == 0 { "min_m" } else { "max_m" }][k / 2].as_f64();
+            match boundary["offset_m"].as_f64() {
+                Some(at) => {
+                    assert!(at.abs() <= reach_m, "seed {seed} {side}: {boundary}");
+                    let error = (at - true_m.expect("truth")).abs();
+                    assert!(error <= 0.5, "seed {seed} {side}: {error} m off: {boundary}");
+                }
+                None => {
+                    let reason = boundary["reason"].as_str().unwrap_or("");
+                    assert!(reason.starts_with("no-"), "seed {seed} {side}: {boundary}");
+                }
+            }
+        }
+        for plane in result["planes"].as_array().expect("planes") {
+            within(&plane["bounds_min_m"], "a plane");
+            within(&plane["bounds_max_m"], "a plane");
+        }
+        for cuboid in result["cuboids"].as_array().expect("cuboids") {
+            within(&cuboid["min_m"], "a cuboid");
+            within(&cuboid["max_m"], "a cuboid");
+        }
+    }
+    app.stop().await;
+}

@@ -42,10 +42,28 @@ use wide::{f32x8, i32x8};
 
 use crate::core::vision::equirect::Equirect;
 
+mod sgm;
+pub use sgm::SgmParams;
+
+/// How the pair is matched.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StereoMethod {
+    /// Semi-global matching of census costs (module `sgm`): not yet the default, see
+    /// `docs/room.md` ("Stereo matchers") for what it measured on the Blender family.
+    Sgm,
+    /// Winner-take-all window matching on ZNCC (this module's docs): the default.
+    Zncc,
+}
+
 /// Tunables of the matcher. Rows and columns are pixels of the input images.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct StereoParams {
+    /// The matcher (default [`StereoMethod::Zncc`]).
+    pub method: StereoMethod,
+    /// Semi-global matching's own tunables (with `method: sgm`).
+    pub sgm: SgmParams,
     /// Nearest range to search for (m): sets the largest disparity of each row.
     pub min_range_m: f64,
     /// Upper bound on the disparity searched (rows), on top of `min_range_m`; `None` = none.
@@ -76,6 +94,8 @@ pub struct StereoParams {
 impl Default for StereoParams {
     fn default() -> Self {
         Self {
+            method: StereoMethod::Zncc,
+            sgm: SgmParams::default(),
             min_range_m: 0.5,
             max_disparity_rows: None,
             window_radius_u: 4,
@@ -109,6 +129,12 @@ pub enum PixelStatus {
     Occluded,
     /// The match crosses most of its column neighbours' matches (ordering constraint).
     Unordered,
+    /// The match lies in a small island of similar disparities (semi-global matching's speckle
+    /// filter): the random matches of noise.
+    Speckle,
+    /// The disparity is below the least the pair measures reliably ([`DisparityMap::drop_below`]):
+    /// a range that far is not a measurement at this baseline and resolution.
+    TooFar,
 }
 
 /// Dense disparity of the top image with validity and confidence, row-major `width × height`.
@@ -137,6 +163,17 @@ impl DisparityMap {
     /// Disparity of a pixel as the polar angle difference `θ_b − θ_t` (radians).
     pub fn disparity_rad(&self, index: usize) -> f64 {
         self.disparity_rows[index] as f64 * std::f64::consts::PI / self.height as f64
+    }
+
+    /// Marks valid pixels whose disparity is smaller than `min_rows` (in magnitude) as
+    /// [`PixelStatus::TooFar`]: with a disparity noise of σ rows, a range whose disparity is
+    /// below `σ / f` has a noise above the fraction `f` of itself.
+    pub fn drop_below(&mut self, min_rows: f32) {
+        for (s, d) in self.status.iter_mut().zip(&self.disparity_rows) {
+            if *s == PixelStatus::Valid && d.abs() < min_rows {
+                *s = PixelStatus::TooFar;
+            }
+        }
     }
 
     /// Share of the pixels outside the polar caps that are valid.
@@ -239,8 +276,13 @@ pub fn match_vertical_luma(
     params: &StereoParams,
 ) -> Result<DisparityMap, StereoError> {
     let prepared = Prepared::new(width, height, top, bottom, baseline_m, params)?;
-    let raw = prepared.raw_matches();
-    Ok(prepared.finish(&raw))
+    match params.method {
+        StereoMethod::Sgm => Ok(prepared.sgm()),
+        StereoMethod::Zncc => {
+            let raw = prepared.raw_matches();
+            Ok(prepared.finish(&raw))
+        }
+    }
 }
 
 fn check_params(p: &StereoParams) -> Result<(), StereoError> {
@@ -269,7 +311,7 @@ fn check_params(p: &StereoParams) -> Result<(), StereoError> {
     if p.refine_iterations > 20 {
         return bad("refine_iterations", "must be at most 20");
     }
-    Ok(())
+    sgm::check(&p.sgm)
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -942,12 +984,23 @@ impl<'a> Prepared<'a> {
                 status[i] = PixelStatus::Unordered;
             }
         }
+        self.map(disparity, status, confidence, score)
+    }
+
+    /// The disparity map of this pair from its per-pixel fields.
+    fn map(
+        &self,
+        disparity_rows: Vec<f32>,
+        status: Vec<PixelStatus>,
+        confidence: Vec<f32>,
+        score: Vec<f32>,
+    ) -> DisparityMap {
         let max_disparity_rows =
             (self.row_lo..self.row_hi).map(|v| self.kmax[v]).max().unwrap_or(0);
         DisparityMap {
-            width: w,
-            height: h,
-            disparity_rows: disparity,
+            width: self.width,
+            height: self.height,
+            disparity_rows,
             status,
             confidence,
             score,

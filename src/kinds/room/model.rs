@@ -153,7 +153,11 @@ impl VisionModel {
                 corners.reverse();
             }
             // `room.boundaries` lists the sides in the order of `room.sides`.
-            let extras = result["room"]["boundaries"][k].clone();
+            let mut extras = result["room"]["boundaries"][k].clone();
+            // A side not measured is still drawn, to close the room; where, says so.
+            if extras["offset_m"].is_null() {
+                extras["drawn_at_m"] = serde_json::json!(side.offset_m);
+            }
             scene
                 .add(
                     NodeId::ROOT,

@@ -17,6 +17,7 @@ use super::RoomParams;
 use super::fuse::Heard;
 use super::vision::{AXES, Face, Fusion, VisionModel, vec3};
 use crate::core::audio::reflectors::{AudioRoom, Boundary, Reflector};
+use crate::core::fusion::sides::Outcome;
 use crate::core::geometry::Side;
 use crate::core::vision::cuboids::SIDES;
 use crate::core::vision::labels;
@@ -245,6 +246,14 @@ pub(super) fn element(kind: u32, min_m: &Vector3<f64>, max_m: &Vector3<f64>, fac
     ])
 }
 
+/// Why a room side has no offset: the `reason` of its boundary entry.
+/// `no-wall-plane`: no plane within the reliable range bounds the wall (featureless, glass,
+/// open), though the floor and ceiling are seen to run toward it; `no-plane`: nothing measured
+/// the side.
+fn unmeasured_reason(reached: bool) -> &'static str {
+    if reached { "no-wall-plane" } else { "no-plane" }
+}
+
 /// The result's `fusion` block: per side how audio and vision related.
 pub(super) fn fusion_json(fusion: &Fusion) -> Value {
     let sides: serde_json::Map<String, Value> = fusion
@@ -282,13 +291,36 @@ impl VisionModel {
     pub fn result_json(&self, truth: Option<&Truth>) -> Value {
         let world = &self.world;
         let room = &world.room;
+        // A side no plane bounds was not measured: `null` with the reason (the model still
+        // closes the room where the floor and ceiling reach, or at the points' extent, and says
+        // so). Where the floor and ceiling reach is no bound either: on the Blender family it
+        // lay up to 0.24 m beyond the wall (points at the corner), 8.8 m through glass.
         let mut boundaries = Vec::new();
-        for (side, face) in room.sides.iter().zip(&self.side_faces) {
-            boundaries.push(
-                json!({"side": side.name, "offset_m": side.offset_m, "sources": face.sources,
-                       "materials": face.materials, "confidence": face.confidence}),
-            );
+        let mut min_m: Vec<Option<f64>> = vec![None; 3];
+        let mut max_m: Vec<Option<f64>> = vec![None; 3];
+        for (k, (side, face)) in room.sides.iter().zip(&self.side_faces).enumerate() {
+            let mut b = json!({"side": side.name, "offset_m": null, "sources": face.sources,
+                               "materials": face.materials, "confidence": face.confidence});
+            let measured = match &self.fusion {
+                Some(fusion) => fusion.sides[k].outcome != Outcome::Neither,
+                None => side.plane.is_some(),
+            };
+            if measured {
+                b["offset_m"] = json!(side.offset_m);
+                let a = side.axis.index();
+                if side.name.starts_with('-') {
+                    min_m[a] = Some(side.offset_m)
+                } else {
+                    max_m[a] = Some(side.offset_m)
+                }
+            } else {
+                b["sources"] = json!([]);
+                b["reason"] = json!(unmeasured_reason(side.reach_m.is_some()));
+            }
+            boundaries.push(b);
         }
+        let size_m: Vec<Option<f64>> =
+            min_m.iter().zip(&max_m).map(|(lo, hi)| Some((*hi)? - (*lo)?)).collect();
         let planes: Vec<Value> = world
             .planes
             .iter()
@@ -343,8 +375,7 @@ impl VisionModel {
         json!({
             "schema_version": RESULT_SCHEMA_VERSION,
             "frame": {"origin": "top_camera", "room_from_camera_rotation": rows(&self.pair.top.room_from_camera)},
-            "room": {"min_m": vec3(&room.min_m), "max_m": vec3(&room.max_m),
-                     "size_m": vec3(&(room.max_m - room.min_m)), "boundaries": boundaries},
+            "room": {"min_m": min_m, "max_m": max_m, "size_m": size_m, "boundaries": boundaries},
             "planes": planes,
             "cuboids": cuboids,
             "reflectors": [],
@@ -352,6 +383,7 @@ impl VisionModel {
             "sensors": {"array_centre_m": null, "source_m": null, "top_camera_m": [0.0, 0.0, 0.0],
                         "bottom_camera_m": vec3(&self.bottom_camera_m)},
             "vision": {"valid_disparity_fraction": self.valid_fraction,
+                       "reliable_range_m": self.reliable_range_m,
                        "quarter_turns": self.pair.quarter_turns,
                        "pair_rotation_deg": self.pair.top_from_bottom.angle().to_degrees(),
                        "shared_rotation": self.shared_rotation,

@@ -69,6 +69,13 @@ pub struct VisionParams {
     pub full_confidence_fraction: f64,
     /// Factor on the confidence of a room side bounded by no plane (default 0.5).
     pub fallback_confidence: f64,
+    /// A range is a measurement only when its noise (the matcher's disparity noise,
+    /// [`PlaneParams::disparity_sigma_px`], over its disparity) is at most this fraction of it
+    /// (default 0.1, i.e. a disparity of at least 2.5 rows): farther ranges are dropped
+    /// ([`PixelStatus::TooFar`](crate::core::vision::stereo::PixelStatus::TooFar)), so no plane,
+    /// side or cuboid lies beyond what the pair resolves (the result's
+    /// `vision.reliable_range_m`).
+    pub max_relative_range_noise: f64,
     /// A room side's plane is *seen through* a nearer parallel plane (a window or a mirror in a
     /// wall) when that plane lies at least this much nearer, metres (default 0.3)...
     pub see_through_gap_m: f64,
@@ -103,6 +110,7 @@ impl Default for VisionParams {
             evidence_stride: 2,
             full_confidence_fraction: 0.6,
             fallback_confidence: 0.5,
+            max_relative_range_noise: 0.1,
             see_through_gap_m: 0.3,
             see_through_overlap: 0.5,
             see_through_confidence: 0.25,
@@ -110,6 +118,20 @@ impl Default for VisionParams {
             marker_m: 0.08,
             shared_rotation_max_rad: 2f64.to_radians(),
         }
+    }
+}
+
+impl VisionParams {
+    /// The least disparity (rows) that is a measurement ([`Self::max_relative_range_noise`]).
+    pub fn min_disparity_rows(&self) -> f64 {
+        self.planes.disparity_sigma_px / self.max_relative_range_noise.max(1e-6)
+    }
+
+    /// The farthest range measured reliably, metres, for a ray at right angles to the
+    /// baseline (nearer along rays toward the poles: the disparity falls with sin θ).
+    pub fn reliable_range_m(&self, baseline_m: f64, image_height: usize) -> f64 {
+        let rad = self.min_disparity_rows() * std::f64::consts::PI / image_height.max(1) as f64;
+        baseline_m / rad.max(1e-12)
     }
 }
 
@@ -186,6 +208,8 @@ pub struct VisionModel {
     /// How the pair's range noise grows with distance and toward the baseline.
     pub(super) noise: StereoNoise,
     pub(super) valid_fraction: f64,
+    /// [`VisionParams::reliable_range_m`] of this pair.
+    pub(super) reliable_range_m: f64,
     /// Range of the aligned top image (its rays are room-frame directions).
     pub(super) depth: DepthMap,
     /// The segmentation of the aligned top image (fusion projects reflection points onto it).
@@ -273,8 +297,9 @@ pub fn run(
         Some((top, bottom)) => (top, bottom),
         None => (&aligned_top, &aligned_bottom),
     };
-    let rig_disparity = match_vertical(rig_top, rig_bottom, vision.baseline_m, &params.stereo)
+    let mut rig_disparity = match_vertical(rig_top, rig_bottom, vision.baseline_m, &params.stereo)
         .map_err(|e| PipelineError::failed("stereo", e.to_string()))?;
+    rig_disparity.drop_below(params.min_disparity_rows() as f32);
     drop(tilted);
     // Ranges come from the rig rows; then both maps are read along the aligned rays.
     let rig_range = range_map(&rig_disparity, vision.baseline_m);
@@ -333,6 +358,7 @@ pub fn run(
         bottom_camera_m,
         noise,
         valid_fraction: disparity.valid_fraction(),
+        reliable_range_m: params.reliable_range_m(vision.baseline_m, image.height),
         depth,
         segmentation,
         occupancy,
