@@ -881,9 +881,9 @@ components:
         that frame. Vision `elements` rows list the planes (type 1) then the
         cuboids (type 2); label index table 0 unknown, 1 wall, 2 floor, 3 ceiling, 4 object,
         5 table, 6 cabinet, 7 shelf, 8 sofa. Vision confidences are the valid-disparity fraction
-        of the pixels that see the face (featureless, glass and mirror faces score low). A boundary no
-        reflector was found for is absent from `room.boundaries` and null in the matching coordinates of
-        `room.min_m`, `max_m`, `size_m`. `elements` rows are `[type, x_min, x_max, y_min, y_max,
+        of the pixels that see the face (featureless, glass and mirror faces score low). A boundary nothing
+        measured has `offset_m` null and a `reason` in `room.boundaries`, and is null in the matching
+        coordinates of `room.min_m`, `max_m`, `size_m`. `elements` rows are `[type, x_min, x_max, y_min, y_max,
         z_min, z_max, label, materials]` (type 1 plane, 2 cuboid; label index 0 = unknown;
         material mask bits wood, painted, paper, glass, brick, metal, flat, plastic, textured,
         glossy, shiny from bit 0), one per plane in the order of `planes`.
@@ -909,7 +909,7 @@ components:
             size_m: { $ref: '#/components/schemas/PartialVec3' }
             boundaries:
               type: array
-              description: 'The sides, each once, in the order -x, +x, -y, +y, -z, +z. Vision and combined jobs list all six, a side nothing measured with offset_m null and a reason; an audio-only job leaves out a side no reflector measured. An unmeasured side''s coordinate is null in min_m, max_m and size_m.'
+              description: 'The six sides, each once, in the order -x, +x, -y, +y, -z, +z; a side nothing measured has offset_m null and a reason, and its coordinate is null in min_m, max_m and size_m.'
               maxItems: 6
               items: { $ref: '#/components/schemas/RoomBoundary' }
         planes:
@@ -1123,7 +1123,7 @@ components:
       properties:
         side: { $ref: '#/components/schemas/Side' }
         offset_m: { type: [number, 'null'], description: 'Coordinate of the plane on its axis; null when nothing measured the side (vision: no plane within the reliable range bounds it, see `reason`; the model still draws a wall there to close the room, at its `extras.drawn_at_m`).' }
-        reason: { type: string, enum: [no-wall-plane, no-plane], description: 'Why offset_m is null. no-wall-plane: no plane within the reliable range (`vision.reliable_range_m`) bounds the wall (featureless, white, glass, open), though the floor and ceiling run toward it; no-plane: nothing measured the side.' }
+        reason: { type: string, enum: [no-wall-plane, no-plane, no-echo], description: 'Why offset_m is null. Vision: no-wall-plane, no plane within the reliable range (`vision.reliable_range_m`) bounds the wall (featureless, white, glass, open), though the floor and ceiling run toward it; no-plane, nothing measured the side. Audio only: no-echo, no accepted first-order echo placed this side (absorbent, shadowed, or later than the analysis window).' }
         sources: { type: array, items: { type: string, enum: [audio, vision] } }
         placed_from: { type: string, enum: [array_height_m], description: 'Audio: a floor no reflector measured, placed from the manifest (sources is then empty).' }
         materials: { type: array, items: { type: string } }

@@ -105,7 +105,7 @@ def run_service(binary: str, folder: Path) -> tuple[dict | None, str]:
 
 def score_box(truth: dict, result: dict, c: float) -> dict:
     # Schema 2: a list of {side, offset_m, ...}; a side not measured is absent or null.
-    room = {b["side"]: b for b in result["room"]["boundaries"]}
+    room = {b["side"]: b for b in result["room"]["boundaries"] if b.get("offset_m") is not None}
     planes = result.get("planes", [])
     reflectors = result.get("reflectors", [])
     sides = {}

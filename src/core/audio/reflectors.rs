@@ -402,15 +402,22 @@ pub fn snap_to_axis(
 }
 
 /// Images of the source in sequences of 2…`max_order` planes (no plane twice in a row), with
-/// the sequence.
+/// the sequence; an image that lies where the source or a lower-order image does is left out
+/// (with perpendicular planes A, B the sequence A, B, A is B's own first-order image: a floor's
+/// first echo after a wall's must not be taken for a third-order one).
 fn higher_order_images(
     planes: &[(usize, Plane)],
     source: [f64; 3],
     max_order: usize,
 ) -> Vec<([f64; 3], Vec<usize>)> {
+    // Images within a millimetre are the same image.
+    let key = |p: [f64; 3]| p.map(|x| (x * 1000.0).round() as i64);
+    let mut seen: std::collections::HashSet<[i64; 3]> = std::collections::HashSet::new();
+    seen.insert(key(source));
     let mut out = Vec::new();
     let mut frontier: Vec<([f64; 3], Vec<usize>)> =
         planes.iter().map(|(i, p)| (mirror(p, source), vec![*i])).collect();
+    seen.extend(frontier.iter().map(|(image, _)| key(*image)));
     for _ in 2..=max_order {
         let mut next = Vec::new();
         for (image, seq) in &frontier {
@@ -422,7 +429,12 @@ fn higher_order_images(
                 }
             }
         }
-        out.extend(next.iter().cloned());
+        // Kept in the frontier (a longer sequence may lead somewhere new), reported once.
+        for (image, seq) in &next {
+            if seen.insert(key(*image)) {
+                out.push((*image, seq.clone()));
+            }
+        }
         frontier = next;
     }
     out
@@ -808,6 +820,24 @@ mod tests {
         let off = ReflectorParams { max_order: 1, ..ReflectorParams::default() };
         let out = locate_reflectors(&peaks, &setup(source, None), &off).expect("reflectors");
         assert!(out.iter().all(|r| r.accepted));
+    }
+
+    /// With perpendicular planes the sequence wall, floor, wall is the floor's own image: the
+    /// floor's first echo, after a wall's, is the floor (measured), not a third-order echo of
+    /// the floor placed from `array_height_m`.
+    #[test]
+    fn a_floor_echo_after_a_wall_echo_is_the_floor() {
+        let source = [0.4, -0.9, 0.2];
+        let wall = axis_plane(Side::PosX, 1.0);
+        let floor = axis_plane(Side::NegZ, -1.2);
+        let peaks = vec![peak_of(source, &[wall], false), peak_of(source, &[floor], false)];
+        let known = setup(source, Some(1.2));
+        let params = ReflectorParams::default();
+        let out = locate_reflectors(&peaks, &known, &params).expect("reflectors");
+        assert!(out[0].toa_s < out[1].toa_s && out.iter().all(|r| r.accepted), "{out:#?}");
+        let room = audio_room(&out, &known, &params);
+        let found = room.boundary(Side::NegZ).expect("floor");
+        assert_eq!(found.reflector, Some(1), "measured, not placed: {found:?}");
     }
 
     #[test]

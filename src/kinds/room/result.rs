@@ -24,9 +24,9 @@ use crate::core::vision::labels;
 use crate::core::vision::planes::PlaneRole;
 use crate::spec::Truth;
 
-/// `schema_version` of the room result: 2 since `room.boundaries` is a list of the measured
-/// sides, each naming its `side` (1 keyed them by `-x`, `+x`…, which client generators cannot
-/// represent). An audio-only side no reflector was found for is absent from it, and `null` in
+/// `schema_version` of the room result: 2 since `room.boundaries` is a list of the six sides,
+/// each naming its `side` (1 keyed them by `-x`, `+x`…, which client generators cannot
+/// represent). A side nothing measured has `offset_m: null` and a `reason`, and is `null` in
 /// the matching coordinates of `room.min_m`, `max_m` and `size_m`.
 pub const RESULT_SCHEMA_VERSION: u32 = 2;
 
@@ -165,16 +165,22 @@ pub(super) fn audio(
         layout.planes.iter().any(|p| p.boundary == Some(side) && p.reflector.is_some())
     };
     for side in Side::ALL {
-        let b = layout.sides[side as usize].map(|(offset_m, confidence)| {
-            let mut b = json!({"side": side.as_str(), "offset_m": offset_m, "sources": ["audio"],
-                               "materials": [], "confidence": confidence});
-            if !measured(side) {
-                b["sources"] = json!([]);
-                b["placed_from"] = json!("array_height_m");
+        let b = match layout.sides[side as usize] {
+            Some((offset_m, confidence)) => {
+                let mut b = json!({"side": side.as_str(), "offset_m": offset_m,
+                                   "sources": ["audio"], "materials": [],
+                                   "confidence": confidence});
+                if !measured(side) {
+                    b["sources"] = json!([]);
+                    b["placed_from"] = json!("array_height_m");
+                }
+                b
             }
-            b
-        });
-        boundaries.extend(b);
+            // Not heard: no accepted reflector made this side's boundary.
+            None => json!({"side": side.as_str(), "offset_m": null, "reason": "no-echo",
+                           "sources": [], "materials": [], "confidence": 0.0}),
+        };
+        boundaries.push(b);
     }
     let planes: Vec<Value> = layout
         .planes

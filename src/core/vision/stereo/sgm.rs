@@ -34,9 +34,9 @@ use super::{DisparityMap, PixelStatus, Prepared, StereoError};
 #[serde(deny_unknown_fields, default)]
 pub struct SgmParams {
     /// Penalty for a disparity change of one row between neighbours along a path, per block
-    /// pixel (default 1; multiplied by the block's pixel count).
+    /// pixel (default 8; multiplied by the block's pixel count; a census cost is 0–24 a pixel).
     pub p1_per_px: f32,
-    /// Penalty for a larger jump, per block pixel (default 4).
+    /// Penalty for a larger jump, per block pixel (default 24).
     pub p2_per_px: f32,
     /// Every disparity more than one row from the winner must cost at least `1 + uniqueness`
     /// times the winner's sum (default 0.05).
@@ -54,8 +54,8 @@ pub struct SgmParams {
 impl Default for SgmParams {
     fn default() -> Self {
         Self {
-            p1_per_px: 1.0,
-            p2_per_px: 4.0,
+            p1_per_px: 8.0,
+            p2_per_px: 24.0,
             uniqueness: 0.05,
             speckle_px: 100,
             speckle_range_rows: 1.0,
@@ -130,9 +130,9 @@ struct Search {
     bottom_k: Vec<i32>,
 }
 
-/// A cost too large to win that cannot overflow the paths: where a disparity does not exist
-/// (the bottom row would leave the image, or lie beyond the row's search range).
-const OUT_OF_RANGE: u16 = 8000;
+/// The paths' sentinel beside a row's disparities: larger than any cost, and small enough
+/// that adding a penalty cannot overflow.
+const SENTINEL: u16 = 30_000;
 
 impl Prepared<'_> {
     /// Semi-global matching of the prepared pair (module docs), then the same sub-pixel step
@@ -192,9 +192,11 @@ impl Prepared<'_> {
         let warm = if n == w { 0 } else { p.sgm.warm_up_columns.min(w - n) };
         let span = 2 * rw + 1;
         // Row-window sums of the census cost of the last `span` columns (a ring), and their
-        // sum: the block cost of the current column.
+        // running sum: the block cost of the current column (at most 24 × the block's pixels,
+        // so exact in u16 for every window the parameters allow).
         let mut ring: Vec<Vec<u16>> = vec![vec![0u16; h * d]; span];
         let mut cost = vec![0u16; h * d];
+        let mut scratch = (vec![0u16; h * d], vec![0u16; d]);
         let mut across = vec![0u16; h * stride];
         let mut across_next = vec![0u16; h * stride];
         let mut down = vec![0u16; h * stride];
@@ -210,21 +212,25 @@ impl Prepared<'_> {
         // Fill the ring with the columns before the first one's block centre.
         for (j, slot) in ring.iter_mut().take(span - 1).enumerate() {
             let u = column_of(first - rw as isize + j as isize);
-            self.row_window_cost(ct, cb, u, d, slot);
+            self.row_window_cost(ct, cb, u, d, slot, &mut scratch);
+            for (c, &x) in cost.iter_mut().zip(slot.iter()) {
+                *c += x;
+            }
         }
         let mut fresh = true;
         for (step, offset) in (first..n as isize).enumerate() {
-            // The block's newest column enters the ring; the block cost is the ring's sum.
+            // The block's newest column enters the ring (and the block cost), the oldest leaves.
             let newest = column_of(offset + rw as isize);
             let slot = (step + span - 1) % span;
-            self.row_window_cost(ct, cb, newest, d, &mut ring[slot]);
-            cost.iter_mut().for_each(|c| *c = 0);
-            for column in &ring {
-                for (c, &x) in cost.iter_mut().zip(column) {
-                    *c = c.saturating_add(x);
+            if step > 0 {
+                for (c, &x) in cost.iter_mut().zip(&ring[slot]) {
+                    *c -= x;
                 }
             }
-            cost.iter_mut().for_each(|c| *c = (*c).min(OUT_OF_RANGE));
+            self.row_window_cost(ct, cb, newest, d, &mut ring[slot], &mut scratch);
+            for (c, &x) in cost.iter_mut().zip(&ring[slot]) {
+                *c += x;
+            }
             // Across path from the previous column.
             for v in 0..h {
                 let c = &cost[v * d..(v + 1) * d];
@@ -235,8 +241,8 @@ impl Prepared<'_> {
                     let prev = &across[v * stride..(v + 1) * stride];
                     path_step(prev, c, out, d, p1, p2);
                 }
-                out[0] = OUT_OF_RANGE * 3;
-                out[d + 1] = OUT_OF_RANGE * 3;
+                out[0] = SENTINEL;
+                out[d + 1] = SENTINEL;
             }
             std::mem::swap(&mut across, &mut across_next);
             fresh = false;
@@ -254,8 +260,8 @@ impl Prepared<'_> {
                 } else {
                     path_step(&before[(v - 1) * stride..], c, out, d, p1, p2);
                 }
-                out[0] = OUT_OF_RANGE * 3;
-                out[d + 1] = OUT_OF_RANGE * 3;
+                out[0] = SENTINEL;
+                out[d + 1] = SENTINEL;
                 let a = &across[v * stride + 1..v * stride + 1 + d];
                 let s = &mut sum[v * d..(v + 1) * d];
                 for ((s, &x), &y) in s.iter_mut().zip(a).zip(&out[1..=d]) {
@@ -271,8 +277,8 @@ impl Prepared<'_> {
                 } else {
                     path_step(&up_prev, c, &mut up_row, d, p1, p2);
                 }
-                up_row[0] = OUT_OF_RANGE * 3;
-                up_row[d + 1] = OUT_OF_RANGE * 3;
+                up_row[0] = SENTINEL;
+                up_row[d + 1] = SENTINEL;
                 let s = &mut sum[v * d..(v + 1) * d];
                 for (s, &x) in s.iter_mut().zip(&up_row[1..=d]) {
                     *s = s.saturating_add(x);
@@ -297,14 +303,22 @@ impl Prepared<'_> {
     }
 
     /// For column `u`: per row the census Hamming cost of every disparity `0..d`, summed over
-    /// the block's rows (`2·window_radius_v + 1`); [`OUT_OF_RANGE`] where the disparity leaves
-    /// the image or the row's search range.
-    fn row_window_cost(&self, ct: &[u32], cb: &[u32], u: usize, d: usize, out: &mut [u16]) {
+    /// the block's rows (`2·window_radius_v + 1`); a disparity that leaves the image or the
+    /// row's search range costs every bit (it never wins: the winner is taken within the
+    /// range). `scratch`: `h·d` and `d` values.
+    fn row_window_cost(
+        &self,
+        ct: &[u32],
+        cb: &[u32],
+        u: usize,
+        d: usize,
+        out: &mut [u16],
+        (pixel, running): &mut (Vec<u16>, Vec<u16>),
+    ) {
         let h = self.height;
         let rh = self.params.window_radius_v;
         let (top, bottom) = (&ct[u * h..(u + 1) * h], &cb[u * h..(u + 1) * h]);
         // Per-pixel costs row by row, then the running sum over the window's rows.
-        let mut pixel = vec![0u16; h * d];
         for v in 0..h {
             let row = &mut pixel[v * d..(v + 1) * d];
             let t = top[v];
@@ -314,7 +328,7 @@ impl Prepared<'_> {
             }
             row[reach + 1..].iter_mut().for_each(|x| *x = CENSUS_BITS as u16);
         }
-        let mut running = vec![0u16; d];
+        running.iter_mut().for_each(|x| *x = 0);
         let clamp = |v: isize| v.clamp(0, h as isize - 1) as usize;
         for dv in -(rh as isize)..=(rh as isize) {
             let r = clamp(dv);
@@ -323,10 +337,7 @@ impl Prepared<'_> {
             }
         }
         for v in 0..h {
-            let row = &mut out[v * d..(v + 1) * d];
-            row.copy_from_slice(&running);
-            let reach = self.kmax[v].min(v).min(d - 1);
-            row[reach + 1..].iter_mut().for_each(|x| *x = OUT_OF_RANGE);
+            out[v * d..(v + 1) * d].copy_from_slice(running);
             let (leaving, entering) =
                 (clamp(v as isize - rh as isize), clamp((v + rh + 1) as isize));
             let (a, b) = (leaving * d, entering * d);
