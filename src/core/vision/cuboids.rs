@@ -43,7 +43,7 @@ pub struct CuboidParams {
     /// a wall with no plane at all)...
     pub floor_overrun_m: f64,
     /// ...and the plane covers less than this share of the wall the floor and ceiling span
-    /// (default 0.5).
+    /// (default 0.5; with only one of them seen, less than this share of its width).
     pub overrun_max_wall_share: f64,
     /// Planes this close to a boundary, facing the same way, are part of it; points this close
     /// to a boundary do not count as object occupancy.
@@ -110,7 +110,7 @@ pub struct RoomSide {
     /// Ids of all planes that are part of this boundary.
     pub planes: Vec<usize>,
     /// A wall's: how far the floor's and the ceiling's planes reach toward it (the farther of
-    /// the two), when both sides have one.
+    /// the two), when either has one.
     pub reach_m: Option<f64>,
 }
 
@@ -218,17 +218,24 @@ pub fn room_box(
         // wall vision cannot see (a featureless one): the wall is where they reach. (A large
         // one stays: a mirror in it shows the floor running on.)
         let a = axis.index();
-        if let (true, Some(floor), Some(ceiling)) = (a < 2, bounding[4], bounding[5]) {
-            let reach = |z: &Plane| if sign > 0.0 { z.bounds_max_m[a] } else { z.bounds_min_m[a] };
-            let reach = sign * (sign * reach(floor)).max(sign * reach(ceiling));
+        let horizontal: Vec<&Plane> = [bounding[4], bounding[5]].into_iter().flatten().collect();
+        if a < 2 && !horizontal.is_empty() {
+            let reach = |z: &&Plane| if sign > 0.0 { z.bounds_max_m[a] } else { z.bounds_min_m[a] };
+            let reach = sign * horizontal.iter().map(|z| sign * reach(z)).fold(f64::MIN, f64::max);
             reach_to[k] = Some(reach);
             let across = 1 - a; // the other horizontal axis
-            let wall_m2 = (floor.bounds_max_m[across] - floor.bounds_min_m[across])
-                * (ceiling.offset_m - floor.offset_m);
-            overrun[k] = farthest.is_some_and(|p| {
-                p.area_m2() < params.overrun_max_wall_share * wall_m2
-                    && sign * (reach - p.offset_m) > params.floor_overrun_m
-            });
+            let span = |p: &Plane| p.bounds_max_m[across] - p.bounds_min_m[across];
+            let share = params.overrun_max_wall_share;
+            // Small against the wall: by area between floor and ceiling when both are seen,
+            // else by its width against the one that is (a white ceiling often has no plane).
+            let small = |p: &Plane| match (bounding[4], bounding[5]) {
+                (Some(floor), Some(ceiling)) => {
+                    p.area_m2() < share * span(floor) * (ceiling.offset_m - floor.offset_m)
+                }
+                _ => span(p) < share * span(horizontal[0]),
+            };
+            overrun[k] = farthest
+                .is_some_and(|p| small(p) && sign * (reach - p.offset_m) > params.floor_overrun_m);
         }
         bounding[k] = farthest.filter(|_| !overrun[k]);
     }
@@ -474,6 +481,13 @@ mod tests {
             p.id = id;
         }
         let world = block_world(&planes, &[], &CuboidParams::default()).expect("closed room");
+        assert_eq!((world.room.max_m.y, world.room.sides[3].plane), (2.0, None));
+
+        // The same with no ceiling plane (a white ceiling): the floor alone runs on past the
+        // table front, which is narrow against the floor's width.
+        let planes: Vec<Plane> = planes.into_iter().filter(|p| p.id != 4).collect();
+        let points = [Vector3::new(-1.9, -1.9, -1.9), Vector3::new(1.9, 1.9, 0.9)];
+        let world = block_world(&planes, &points, &CuboidParams::default()).expect("a room");
         assert_eq!((world.room.max_m.y, world.room.sides[3].plane), (2.0, None));
     }
 
