@@ -1031,7 +1031,7 @@ components:
                   normal: { $ref: '#/components/schemas/Vec3' }
                   offset_m: { type: number }
               accepted: { type: boolean }
-              reason: { oneOf: [ { type: 'null' }, { type: string, enum: [second_order, third_order, behind_array, degenerate] } ], description: 'Why a reflector was rejected (null when accepted).' }
+              reason: { oneOf: [ { type: 'null' }, { type: string, enum: [second_order, third_order, behind_array, degenerate, beyond_boundary] } ], description: 'Why a reflector was rejected (null when accepted): second_order / third_order, a multiple of the accepted planes or of the walls the room fit chose; behind_array; degenerate; beyond_boundary, read as a plane beyond the room''s wall on its axis that no image of the walls explains.' }
         elements:
           type: array
           items: { type: array, items: { type: number } }
@@ -1126,6 +1126,7 @@ components:
         reason: { type: string, enum: [no-wall-plane, no-plane, no-echo], description: 'Why offset_m is null. Vision: no-wall-plane, no plane within the reliable range (`vision.reliable_range_m`) bounds the wall (featureless, white, glass, open), though the floor and ceiling run toward it; no-plane, nothing measured the side. Audio only: no-echo, no accepted first-order echo placed this side (absorbent, shadowed, or later than the analysis window).' }
         sources: { type: array, items: { type: string, enum: [audio, vision] } }
         placed_from: { type: string, enum: [array_height_m], description: 'Audio: a floor no reflector measured, placed from the manifest (sources is then empty).' }
+        echo_order: { type: integer, enum: [2, 3], description: 'Audio-only jobs: the side was placed from a multiple of this order between it and the opposite side (its own first-order echo came within the direct sound); absent when its own echo placed it.' }
         materials: { type: array, items: { type: string } }
         confidence: { type: number, minimum: 0, maximum: 1 }
     Side:

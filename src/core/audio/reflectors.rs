@@ -14,10 +14,11 @@
 //!   right only when the loudspeaker sits at the array centre.
 //! - **Manhattan snap** (`snap_to_axes`, default on): the delay is measured far better than the
 //!   direction (a planar array's elevation near its own plane is off by degrees, which tilts the
-//!   plane and moves where it crosses its axis by centimetres). A plane within
-//!   `axis_tolerance_rad` of an axis is therefore re-placed exactly perpendicular to it: its
-//!   image is the source with that one coordinate changed, `|I| = c · toa` fixes that
-//!   coordinate ([`snap_to_axis`]), and the direction only chose the axis and side.
+//!   plane and moves where it crosses its axis by centimetres). An echo whose direction lies
+//!   within `axis_direction_tolerance_rad` of an axis-aligned plane's image ([`aligned_snap`])
+//!   is therefore given that plane, exactly perpendicular to the axis: its image is the source
+//!   with that one coordinate changed, `|I| = c · toa` fixes that coordinate
+//!   ([`snap_to_axis`]), and the direction only chose the axis and side.
 //! - **Reflection point**: the specular point of the path `S → X → R` (receiver `R` = array
 //!   centre). For `X` on the plane `|S − X| = |I − X|`, so the path length `|I − X| + |X − R|`
 //!   is least, and the law of reflection holds, where the segment `R → I` crosses the plane:
@@ -28,14 +29,29 @@
 //!   planes is kept with `accepted: false` and reason `second_order` / `third_order`, and builds
 //!   no geometry. With `array_height_m` the floor at `−array_height_m` counts as such a plane
 //!   even when no floor reflection was picked (a table may shadow it).
-//! - **Up/down**: a planar array gives `|el|` only. Of the two candidates, the one whose plane
-//!   is axis-aligned (within `axis_tolerance_rad`) wins when only one is, the less tilted one
-//!   when both are near the same wall axis (the room's axes are the array's); for two horizontal
+//! - **Up/down**: a planar array gives `|el|` only. Of the two candidates, the one that snaps
+//!   to an axis wins when only one does, the one nearer its snapped image when both snap to a
+//!   wall axis (the room's axes are the array's); for two horizontal
 //!   candidates `array_height_m` decides (the downward one is the floor if it lands at
 //!   `−array_height_m`, impossible if below it); otherwise the upward one is kept and the
 //!   reflector is marked [`ElevationSign::Ambiguous`].
-//! - **Room** ([`audio_room`]): per axis direction the farthest accepted axis-aligned plane is
-//!   the boundary, nearer or unaligned ones are object planes.
+//! - **Room** ([`audio_room`]): per axis, the two walls that best explain every echo read
+//!   straight along that axis (snapped to it, accepted or not). Along an axis with walls `a <
+//!   0 < b` and the loudspeaker at `s`, the images are `2a − s`, `2b − s` (first order), `s ±
+//!   2L` (second, `L = b − a`), `2b − s + 2L`, `2a − s − 2L` (third). Each pair of candidate
+//!   walls — from first-order readings, the floor at `−array_height_m`, or one wall inferred
+//!   from a multiple with the other (its own echo hidden in the direct sound) — scores one per
+//!   other reflector a multiple explains, minus a half per reflector read as a plane beyond a
+//!   wall that nothing explains (no echo comes from behind a wall), minus one for an inferred
+//!   wall whose own echo would have been clear of the direct sound yet was not picked. The
+//!   best pair wins (ties: fewer inferred walls, a measured floor, the farther walls); a wall
+//!   from a reading of unknown elevation sign only when it scores strictly better than every
+//!   pair without one. Verdicts follow: readings a multiple explains become `second_order` /
+//!   `third_order`, a reading beyond a wall that nothing explains `beyond_boundary`, and a
+//!   planar array's floor/ceiling reading takes the sign the fit chose. Accepted reflectors
+//!   that are not walls are object planes. (Taking each side's farthest plane, as before, took
+//!   a floor–ceiling multiple for the ceiling whenever the ceiling's own echo came within a
+//!   millisecond of the direct sound.)
 //!
 //! Not here: beamforming, peak picking, the room frame transform (the caller rotates and
 //! translates to the room frame).
@@ -75,9 +91,19 @@ pub struct ReflectorParams {
     pub max_order: usize,
     /// A plane is axis-aligned when its normal is within this of an axis, radians (default 10°).
     pub axis_tolerance_rad: f64,
+    /// An echo is an axis-aligned plane's when its direction is within this of that plane's
+    /// image, radians (default 5°; see [`aligned_snap`]).
+    pub axis_direction_tolerance_rad: f64,
+    /// For a planar array, the elevation tolerance of that test at the array's plane, radians
+    /// (default 12°; it is a tolerance on `cos el`, so much tighter away from the plane).
+    pub planar_elevation_tolerance_rad: f64,
     /// How close a downward horizontal plane must be to `−array_height_m` to be the floor,
-    /// metres (default 0.10).
+    /// metres (default 0.10); also how far past a wall a plane must lie to be beyond it.
     pub floor_tolerance_m: f64,
+    /// An echo arriving within this of the direct sound may be hidden in it, seconds (default
+    /// 1.5 ms: twice the peak picker's suppression radius); a wall whose own echo would have
+    /// come that early may be placed from its multiples alone (see [`audio_room`]).
+    pub direct_masking_s: f64,
     /// Re-place an axis-aligned plane from the delay alone (module docs, "Manhattan snap";
     /// default true). Applies to [`PlaneModel::Bisector`].
     pub snap_to_axes: bool,
@@ -92,7 +118,10 @@ impl Default for ReflectorParams {
             order_elevation_tolerance_rad: 20.0_f64.to_radians(),
             max_order: 3,
             axis_tolerance_rad: 10.0_f64.to_radians(),
+            axis_direction_tolerance_rad: 5.0_f64.to_radians(),
+            planar_elevation_tolerance_rad: 12.0_f64.to_radians(),
             floor_tolerance_m: 0.10,
+            direct_masking_s: 1.5e-3,
             snap_to_axes: true,
         }
     }
@@ -106,6 +135,9 @@ pub struct Setup {
     pub speed_of_sound_mps: f64,
     /// Height of the array centre above the floor, metres (SPEC §3), if known.
     pub array_height_m: Option<f64>,
+    /// A planar array: it measures the direction's projection onto its plane (see
+    /// [`aligned_snap`]).
+    pub planar_array: bool,
 }
 
 /// A plane `normal · p = offset_m`, `normal` a unit vector.
@@ -127,6 +159,9 @@ pub enum Reason {
     BehindArray,
     /// The image source coincides with the loudspeaker.
     Degenerate,
+    /// Read as a plane beyond the room's boundary on its axis that no image of the room's
+    /// walls explains (see [`audio_room`]).
+    BeyondBoundary,
 }
 
 impl Reason {
@@ -136,6 +171,7 @@ impl Reason {
             Self::ThirdOrder => "third_order",
             Self::BehindArray => "behind_array",
             Self::Degenerate => "degenerate",
+            Self::BeyondBoundary => "beyond_boundary",
         }
     }
 }
@@ -152,6 +188,8 @@ pub enum ElevationSign {
     ByArrayHeight,
     /// Matched as a higher-order image with that sign.
     ByHigherOrderMatch,
+    /// Settled by the room fit: that sign's image is one of the room's (see [`audio_room`]).
+    ByRoomFit,
     /// Not settled; the upward candidate is reported.
     Ambiguous,
 }
@@ -232,7 +270,6 @@ fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
 fn norm(a: [f64; 3]) -> f64 {
     dot(a, a).sqrt()
 }
-#[cfg(test)]
 fn angle(a: [f64; 3], b: [f64; 3]) -> f64 {
     let n = norm(a) * norm(b);
     if n > 0.0 { (dot(a, b) / n).clamp(-1.0, 1.0).acos() } else { PI }
@@ -317,10 +354,6 @@ fn direction_matches(measured: [f64; 3], predicted: [f64; 3], params: &Reflector
         && (el_m - el_p).abs() <= params.order_elevation_tolerance_rad
 }
 
-fn axis_index(normal: [f64; 3], tolerance_rad: f64) -> Option<usize> {
-    (0..3).find(|&i| normal[i].abs() >= tolerance_rad.cos())
-}
-
 /// One candidate reading of a peak (one elevation sign).
 #[derive(Debug, Clone, Copy)]
 struct Candidate {
@@ -329,10 +362,10 @@ struct Candidate {
     image_m: [f64; 3],
     /// The image source as measured (`c · toa · u`).
     measured_image_m: [f64; 3],
-    /// The plane from the measured direction (the up/down tests read its tilt).
-    measured_plane: Option<Plane>,
-    /// The plane the reflector reports: `measured_plane`, or its axis-aligned snap.
+    /// The plane the reflector reports: from the measured direction, or its axis-aligned snap.
     plane: Option<Plane>,
+    /// The axis of the snap, when the echo matched an axis-aligned plane ([`aligned_snap`]).
+    axis: Option<usize>,
 }
 
 fn candidate(
@@ -347,27 +380,62 @@ fn candidate(
         PlaneModel::Bisector => bisector_plane(setup.source_m, image),
         PlaneModel::MidpointToArray => midpoint_plane(image),
     };
+    let planar = setup.planar_array || peak.elevation_ambiguous;
     let snapped = (params.snap_to_axes && params.plane_model == PlaneModel::Bisector)
-        .then_some(measured_plane)
-        .flatten()
-        .and_then(|p| axis_index(p.normal, params.axis_tolerance_rad))
-        .and_then(|axis| snap_to_axis(setup.source_m, image, axis));
+        .then(|| aligned_snap(setup.source_m, image, planar, params))
+        .flatten();
     match snapped {
-        Some((image_m, plane)) => Candidate {
+        Some((axis, image_m, plane)) => Candidate {
             elevation_rad,
             image_m,
             measured_image_m: image,
-            measured_plane,
             plane: Some(plane),
+            axis: Some(axis),
         },
         None => Candidate {
             elevation_rad,
             image_m: image,
             measured_image_m: image,
-            measured_plane,
             plane: measured_plane,
+            axis: None,
         },
     }
+}
+
+/// The axis-aligned plane an echo comes from, if any, tested where the error is measured: per
+/// axis the snapped image ([`snap_to_axis`]: as far from the array centre as the measured one,
+/// on its side of the source), kept when its direction matches the measured one: within
+/// `axis_direction_tolerance_rad` in azimuth (as arc) and in elevation — for a planar array,
+/// which measures the direction's projection onto its plane, in the length of that projection
+/// (`cos el`), within what `planar_elevation_tolerance_rad` is at the plane (an elevation read
+/// 8.6° for 0° near the plane is 1 % of the projection; the same 1 % is under 1.5° at 60°).
+/// Of several axes, the nearest in angle. (Testing the bisector plane's normal instead
+/// magnifies the direction error by `|I| / |I − S|`, 2.7–4× when the loudspeaker stands
+/// between the array and the wall: it dropped walls whose echo came in 3° off, and took
+/// multiples through floor or ceiling for walls.)
+fn aligned_snap(
+    source_m: [f64; 3],
+    image_m: [f64; 3],
+    planar: bool,
+    params: &ReflectorParams,
+) -> Option<(usize, [f64; 3], Plane)> {
+    let tol = params.axis_direction_tolerance_rad;
+    let (az_m, el_m) = super::beamformer::direction_angles(image_m);
+    let matches = |snapped: [f64; 3]| {
+        let (az_p, el_p) = super::beamformer::direction_angles(snapped);
+        let d_az = (az_m - az_p + PI).rem_euclid(2.0 * PI) - PI;
+        let in_azimuth = (d_az * el_m.cos()).abs() <= tol;
+        let in_elevation = if planar {
+            (el_m.cos() - el_p.cos()).abs() <= 1.0 - params.planar_elevation_tolerance_rad.cos()
+        } else {
+            (el_m - el_p).abs() <= tol
+        };
+        in_azimuth && in_elevation
+    };
+    (0..3)
+        .filter_map(|axis| snap_to_axis(source_m, image_m, axis).map(|(i, p)| (axis, i, p)))
+        .filter(|(_, snapped, _)| matches(*snapped))
+        .min_by(|a, b| angle(image_m, a.1).total_cmp(&angle(image_m, b.1)))
 }
 
 /// The image of `source_m` in the plane perpendicular to `axis` that lies as far from the
@@ -553,10 +621,7 @@ fn resolve_sign(
     params: &ReflectorParams,
 ) -> (Candidate, ElevationSign) {
     let (up, down) = (cands[0], cands[1]);
-    let axis = |c: &Candidate| {
-        c.measured_plane.and_then(|p| axis_index(p.normal, params.axis_tolerance_rad))
-    };
-    match (axis(&up), axis(&down)) {
+    match (up.axis, down.axis) {
         (Some(_), None) => (up, ElevationSign::ByAxisAlignment),
         (None, Some(_)) => (down, ElevationSign::ByAxisAlignment),
         (Some(2), Some(2)) => {
@@ -571,13 +636,10 @@ fn resolve_sign(
                 (up, ElevationSign::Ambiguous)
             }
         }
-        // Both near the same vertical-plane axis: the right sign gives the exact normal.
+        // Both snap: the right sign's snapped image lies nearer the measured direction.
         (Some(_), Some(_)) => {
-            let tilt = |c: &Candidate| {
-                c.measured_plane
-                    .map_or(PI, |p| p.normal.iter().map(|v| v.abs()).fold(0.0, f64::max).acos())
-            };
-            if tilt(&down) < tilt(&up) {
+            let off = |c: &Candidate| angle(c.measured_image_m, c.image_m);
+            if off(&down) < off(&up) {
                 (down, ElevationSign::ByAxisAlignment)
             } else {
                 (up, ElevationSign::ByAxisAlignment)
@@ -597,6 +659,10 @@ pub struct Boundary {
     pub offset_m: f64,
     /// The reflector it comes from; `None` for a floor placed from `array_height_m`.
     pub reflector: Option<usize>,
+    /// The order of that reflector's echo: 1 when the side's own first-order echo placed it,
+    /// 2 or 3 when it was placed from a multiple between it and the opposite side (its own
+    /// echo hidden in the direct sound), 0 for the placed floor.
+    pub echo_order: usize,
 }
 
 /// The room as audio alone sees it.
@@ -631,43 +697,410 @@ impl AudioRoom {
     }
 }
 
-/// The audio-only room: per axis direction the farthest accepted axis-aligned plane (module
-/// docs). A missing floor is placed at `−array_height_m` when that is known.
-pub fn audio_room(reflectors: &[Reflector], setup: &Setup, params: &ReflectorParams) -> AudioRoom {
+/// One echo read as coming straight along an axis: its image differs from the loudspeaker in
+/// that coordinate only.
+#[derive(Debug, Clone, Copy)]
+struct AxisReading {
+    reflector: usize,
+    /// The image's coordinate on the axis.
+    image: f64,
+    /// The other elevation sign of a planar array's floor/ceiling reading.
+    flipped: bool,
+    /// The reading's elevation sign was not settled ([`ElevationSign::Ambiguous`]).
+    unsettled: bool,
+}
+
+/// One wall of an axis hypothesis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct AxisWall {
+    coordinate: f64,
+    reflector: Option<usize>,
+    /// See [`Boundary::echo_order`].
+    order: usize,
+    flipped: bool,
+    /// Placed by a reading whose elevation sign was not settled.
+    unsettled: bool,
+}
+
+/// An image of the loudspeaker in an axis's two walls: its coordinate, its order and the walls
+/// it reflects in, in order (0 the lower wall, 1 the upper).
+fn axis_images(lo: Option<f64>, hi: Option<f64>, s: f64) -> Vec<(f64, Vec<usize>)> {
+    let mut out = Vec::new();
+    if let Some(a) = lo {
+        out.push((2.0 * a - s, vec![0]));
+    }
+    if let Some(b) = hi {
+        out.push((2.0 * b - s, vec![1]));
+    }
+    if let (Some(a), Some(b)) = (lo, hi) {
+        let l = b - a;
+        out.push((s + 2.0 * l, vec![0, 1]));
+        out.push((s - 2.0 * l, vec![1, 0]));
+        out.push((2.0 * b - s + 2.0 * l, vec![1, 0, 1]));
+        out.push((2.0 * a - s - 2.0 * l, vec![0, 1, 0]));
+    }
+    out
+}
+
+/// How a hypothesis accounts for an axis's readings.
+#[derive(Debug, Clone)]
+struct AxisScore {
+    /// Per reading: the matched image's wall sequence, if any.
+    matched: Vec<Option<Vec<usize>>>,
+    score: f64,
+}
+
+/// Score walls `lo`, `hi` on an axis: each reflector other than the walls' own that a
+/// multiple of the two walls explains counts one; a reflector read as a plane beyond a wall that no
+/// image explains counts minus a half (no echo comes from behind a wall); a wall placed from a
+/// multiple whose own first-order echo would have arrived clear of the direct sound and within
+/// the analysed echoes, yet was not picked, counts minus one.
+fn score_axis(
+    readings: &[AxisReading],
+    lo: Option<AxisWall>,
+    hi: Option<AxisWall>,
+    geometry: &AxisGeometry,
+) -> AxisScore {
+    let images = axis_images(lo.map(|w| w.coordinate), hi.map(|w| w.coordinate), geometry.source);
+    let matched: Vec<Option<Vec<usize>>> = readings
+        .iter()
+        .map(|r| {
+            images
+                .iter()
+                .filter(|(image, _)| {
+                    (geometry.delay(*image) - geometry.delay(r.image)).abs() <= geometry.tolerance_s
+                        && (image - geometry.source) * (r.image - geometry.source) > 0.0
+                })
+                .min_by_key(|(_, seq)| seq.len())
+                .map(|(_, seq)| seq.clone())
+        })
+        .collect();
+    let mut explained: Vec<usize> = Vec::new();
+    let mut beyond: Vec<usize> = Vec::new();
+    for (r, m) in readings.iter().zip(&matched) {
+        if let Some(seq) = m {
+            if seq.len() >= 2 {
+                explained.push(r.reflector);
+            }
+            continue;
+        }
+        let plane = 0.5 * (r.image + geometry.source);
+        let past_lo = lo.is_some_and(|w| plane < w.coordinate - geometry.wall_tolerance_m);
+        let past_hi = hi.is_some_and(|w| plane > w.coordinate + geometry.wall_tolerance_m);
+        if past_lo || past_hi {
+            beyond.push(r.reflector);
+        }
+    }
+    explained.sort_unstable();
+    explained.dedup();
+    // The echoes that place the walls explain themselves: only the others are evidence.
+    let defining: Vec<usize> = [lo, hi].into_iter().flatten().filter_map(|w| w.reflector).collect();
+    // A reflector with a matched reading is not also beyond.
+    let matched_any: Vec<usize> = readings
+        .iter()
+        .zip(&matched)
+        .filter(|(_, m)| m.is_some())
+        .map(|(r, _)| r.reflector)
+        .collect();
+    beyond.retain(|i| !matched_any.contains(i));
+    beyond.sort_unstable();
+    beyond.dedup();
+    let unheard = [lo, hi]
+        .into_iter()
+        .flatten()
+        .filter(|w| w.order >= 2)
+        .filter(|w| {
+            let t = geometry.delay(2.0 * w.coordinate - geometry.source);
+            t > geometry.direct_s + geometry.masking_s && t <= geometry.last_s
+        })
+        .count();
+    let evidence = explained.iter().filter(|i| !defining.contains(i)).count();
+    // A multiple the box predicts is strong evidence (a chance reading lands within the delay
+    // tolerance of it rarely); a reading beyond a wall is weak evidence against (a multiple
+    // through a third wall can pass the axis test).
+    let score = evidence as f64 - 0.5 * beyond.len() as f64 - unheard as f64;
+    AxisScore { matched, score }
+}
+
+/// What the axis fit needs to know about the setup.
+struct AxisGeometry {
+    /// The loudspeaker's coordinate on the axis.
+    source: f64,
+    /// Squared distance of the loudspeaker from the axis through the array centre.
+    off_axis_sq: f64,
+    speed_of_sound_mps: f64,
+    tolerance_s: f64,
+    wall_tolerance_m: f64,
+    direct_s: f64,
+    masking_s: f64,
+    last_s: f64,
+}
+
+impl AxisGeometry {
+    /// Arrival time of an image on the axis, from the emission.
+    fn delay(&self, image: f64) -> f64 {
+        (image * image + self.off_axis_sq).sqrt() / self.speed_of_sound_mps
+    }
+}
+
+/// The walls of one axis that best explain its readings (module docs, "Room").
+fn fit_axis(
+    readings: &[AxisReading],
+    floor: Option<AxisWall>,
+    geometry: &AxisGeometry,
+) -> (Option<AxisWall>, Option<AxisWall>, AxisScore) {
+    let s = geometry.source;
+    let first_order = |r: &AxisReading| AxisWall {
+        coordinate: 0.5 * (r.image + s),
+        reflector: Some(r.reflector),
+        order: 1,
+        flipped: r.flipped,
+        unsettled: r.unsettled,
+    };
+    // With `array_height_m` known the floor is there: a lower wall elsewhere is not the floor.
+    let lo_ok = |w: &AxisWall| {
+        w.coordinate < s.min(0.0)
+            && floor
+                .is_none_or(|f| (w.coordinate - f.coordinate).abs() <= geometry.wall_tolerance_m)
+    };
+    let hi_ok = |w: &AxisWall| w.coordinate > s.max(0.0);
+    let mut los: Vec<AxisWall> = readings.iter().map(first_order).filter(lo_ok).collect();
+    los.extend(floor);
+    let his: Vec<AxisWall> = readings.iter().map(first_order).filter(hi_ok).collect();
+    // A wall inferred from a multiple with the opposite one: images above the source are
+    // s + 2L (order 2) and 2b − s + 2L (order 3), below s − 2L and 2a − s − 2L.
+    let inferred = |anchor: &AxisWall, upper: bool| -> Vec<AxisWall> {
+        let mut out = Vec::new();
+        for r in readings {
+            let z = r.image;
+            let mut push = |coordinate: f64, order: usize| {
+                out.push(AxisWall {
+                    coordinate,
+                    reflector: Some(r.reflector),
+                    order,
+                    flipped: r.flipped,
+                    unsettled: r.unsettled,
+                })
+            };
+            let a_or_b = anchor.coordinate;
+            if upper {
+                let a = a_or_b;
+                if z > s {
+                    push(a + 0.5 * (z - s), 2);
+                    push(0.25 * (z + s + 2.0 * a), 3);
+                } else {
+                    push(a + 0.5 * (s - z), 2);
+                    push(a + 0.5 * (2.0 * a - s - z), 3);
+                }
+            } else {
+                let b = a_or_b;
+                if z < s {
+                    push(b - 0.5 * (s - z), 2);
+                    push(0.25 * (z + s + 2.0 * b), 3);
+                } else {
+                    push(b - 0.5 * (z - s), 2);
+                    push(b - 0.5 * (z - (2.0 * b - s)), 3);
+                }
+            }
+        }
+        out
+    };
+    let mut hypotheses: Vec<(Option<AxisWall>, Option<AxisWall>)> = Vec::new();
+    let lo_options: Vec<Option<AxisWall>> = std::iter::once(None)
+        .filter(|_| floor.is_none())
+        .chain(los.iter().copied().map(Some))
+        .collect();
+    for lo in &lo_options {
+        hypotheses.push((*lo, None));
+        for hi in &his {
+            hypotheses.push((*lo, Some(*hi)));
+        }
+        if let Some(a) = lo {
+            for hi in inferred(a, true).into_iter().filter(hi_ok) {
+                hypotheses.push((*lo, Some(hi)));
+            }
+        }
+    }
+    for hi in &his {
+        for lo in inferred(hi, false).into_iter().filter(lo_ok) {
+            if floor.is_none() {
+                hypotheses.push((Some(lo), Some(*hi)));
+            }
+        }
+    }
+    // Ties: fewer walls from multiples, then a measured floor over the placed one, then the
+    // farther walls (a nearer plane may be an object in front of the wall).
+    let key = |lo: &Option<AxisWall>, hi: &Option<AxisWall>| {
+        let walls = [lo, hi].into_iter().flatten();
+        let inferred = walls.clone().filter(|w| w.order >= 2).count() * 2
+            + walls.clone().filter(|w| w.order == 0).count();
+        let reach: f64 = walls.map(|w| w.coordinate.abs()).sum();
+        (inferred, reach)
+    };
+    // One echo places one wall.
+    hypotheses.retain(|(lo, hi)| {
+        !matches!((lo, hi), (Some(l), Some(h)) if l.reflector.is_some() && l.reflector == h.reflector)
+    });
+    let scored: Vec<(Option<AxisWall>, Option<AxisWall>, AxisScore)> = hypotheses
+        .into_iter()
+        .map(|(lo, hi)| {
+            let score = score_axis(readings, lo, hi, geometry);
+            (lo, hi, score)
+        })
+        .collect();
+    let best = |settled_only: bool| {
+        scored
+            .iter()
+            .filter(|(lo, hi, _)| {
+                !settled_only || ![lo, hi].into_iter().flatten().any(|w| w.unsettled)
+            })
+            .max_by(|a, b| {
+                let (ia, ra) = key(&a.0, &a.1);
+                let (ib, rb) = key(&b.0, &b.1);
+                a.2.score.total_cmp(&b.2.score).then(ib.cmp(&ia)).then(ra.total_cmp(&rb))
+            })
+    };
+    // A wall from a reading of unknown elevation sign only where its multiples decide it:
+    // the box must explain strictly more than any box without such a wall.
+    let chosen = match (best(false), best(true)) {
+        (Some(any), Some(settled)) if any.2.score <= settled.2.score => Some(settled),
+        (any, settled) => any.or(settled),
+    };
+    match chosen {
+        Some((lo, hi, score)) => (*lo, *hi, score.clone()),
+        None => (None, None, score_axis(readings, None, None, geometry)),
+    }
+}
+
+/// Flip a planar array's floor/ceiling reading to its other elevation sign.
+fn flip_vertical(r: &mut Reflector, source_m: [f64; 3]) {
+    r.elevation_rad = -r.elevation_rad;
+    r.image_source_m[2] = -r.image_source_m[2];
+    let side = if r.image_source_m[2] >= source_m[2] { 1.0 } else { -1.0 };
+    let wall = 0.5 * (r.image_source_m[2] + source_m[2]);
+    r.plane = Plane { normal: [0.0, 0.0, side], offset_m: side * wall };
+    r.point_m = specular_point(&r.plane, [0.0; 3], r.image_source_m);
+}
+
+/// The audio-only room (module docs, "Room"): per axis, the two walls that best explain every
+/// echo read along that axis, first-order and multiple alike; the reflectors' verdicts
+/// (`accepted`, `reason`, a planar array's elevation sign) are brought in line with it. A
+/// missing floor is placed at `−array_height_m` when that is known.
+pub fn audio_room(
+    reflectors: &mut [Reflector],
+    setup: &Setup,
+    params: &ReflectorParams,
+) -> AudioRoom {
     let mut boundaries: [Option<Boundary>; 6] = [None; 6];
-    let mut aligned: Vec<(usize, Side, f64)> = Vec::new();
+    let c = setup.speed_of_sound_mps;
+    let direct_s = norm(setup.source_m) / c;
+    let last_s = reflectors.iter().map(|r| r.toa_s).fold(direct_s, f64::max);
+    let usable =
+        |r: &Reflector| !matches!(r.reason, Some(Reason::BehindArray | Reason::Degenerate));
+    for axis in 0..3 {
+        let mut readings = Vec::new();
+        for (i, r) in reflectors.iter().enumerate().filter(|(_, r)| usable(r)) {
+            // Snapped to this axis ([`aligned_snap`]); a plane only near it is another echo.
+            if (r.plane.normal[axis].abs() - 1.0).abs() > 1e-9 {
+                continue;
+            }
+            let image = 2.0 * r.plane.offset_m / r.plane.normal[axis] - setup.source_m[axis];
+            let unsettled = r.elevation_sign == ElevationSign::Ambiguous;
+            readings.push(AxisReading { reflector: i, image, flipped: false, unsettled });
+            if axis == 2 && r.elevation_sign != ElevationSign::Measured {
+                readings.push(AxisReading {
+                    reflector: i,
+                    image: -image,
+                    flipped: true,
+                    unsettled,
+                });
+            }
+        }
+        let off_axis_sq: f64 =
+            (0..3).filter(|&b| b != axis).map(|b| setup.source_m[b].powi(2)).sum();
+        let geometry = AxisGeometry {
+            source: setup.source_m[axis],
+            off_axis_sq,
+            speed_of_sound_mps: c,
+            tolerance_s: params.order_delay_tolerance_s,
+            wall_tolerance_m: params.floor_tolerance_m,
+            direct_s,
+            masking_s: params.direct_masking_s,
+            last_s,
+        };
+        let floor = (axis == 2).then_some(setup.array_height_m).flatten().map(|h| AxisWall {
+            coordinate: -h,
+            reflector: None,
+            order: 0,
+            flipped: false,
+            unsettled: false,
+        });
+        let (lo, hi, fit) = fit_axis(&readings, floor, &geometry);
+        let walls = [lo, hi];
+        let wall_index = |k: usize| walls[k].and_then(|w| w.reflector).unwrap_or(ASSUMED_FLOOR);
+        // Verdicts: a reading matched by a wall's own image is that wall (or a repeat of it),
+        // one matched by a multiple is that order, one beyond a wall unexplained is rejected.
+        let mut settled: Vec<usize> = Vec::new();
+        for (reading, matched) in readings.iter().zip(&fit.matched) {
+            let i = reading.reflector;
+            if settled.contains(&i) {
+                continue;
+            }
+            let Some(seq) = matched else { continue };
+            settled.push(i);
+            let r = &mut reflectors[i];
+            if reading.flipped {
+                flip_vertical(r, setup.source_m);
+                r.elevation_sign = ElevationSign::ByRoomFit;
+            } else if r.elevation_sign == ElevationSign::Ambiguous {
+                r.elevation_sign = ElevationSign::ByRoomFit;
+            }
+            if seq.len() == 1 {
+                r.accepted = true;
+                r.reason = None;
+                r.explained_by.clear();
+            } else {
+                r.accepted = false;
+                r.reason =
+                    Some(if seq.len() == 2 { Reason::SecondOrder } else { Reason::ThirdOrder });
+                r.explained_by = seq.iter().map(|&k| wall_index(k)).collect();
+            }
+        }
+        let beyond = |image: f64| {
+            let plane = 0.5 * (image + geometry.source);
+            lo.is_some_and(|w| plane < w.coordinate - geometry.wall_tolerance_m)
+                || hi.is_some_and(|w| plane > w.coordinate + geometry.wall_tolerance_m)
+        };
+        for reading in readings.iter().filter(|r| !r.flipped) {
+            let i = reading.reflector;
+            if !settled.contains(&i) && reflectors[i].accepted && beyond(reading.image) {
+                reflectors[i].accepted = false;
+                reflectors[i].reason = Some(Reason::BeyondBoundary);
+            }
+        }
+        for (k, wall) in walls.into_iter().enumerate() {
+            let Some(w) = wall else { continue };
+            let side = Side::ALL[2 * axis + k];
+            boundaries[side as usize] = Some(Boundary {
+                side,
+                offset_m: w.coordinate,
+                reflector: w.reflector,
+                echo_order: w.order,
+            });
+        }
+    }
+    let is_boundary = |i: usize| boundaries.iter().flatten().any(|b| b.reflector == Some(i));
     let mut object_planes = Vec::new();
     let mut ambiguous = Vec::new();
     for (i, r) in reflectors.iter().enumerate().filter(|(_, r)| r.accepted) {
+        if is_boundary(i) {
+            continue;
+        }
         if r.elevation_sign == ElevationSign::Ambiguous {
             ambiguous.push(i);
-            continue;
-        }
-        let n = r.plane.normal;
-        let Some(axis) = axis_index(n, params.axis_tolerance_rad) else {
-            object_planes.push(i);
-            continue;
-        };
-        let side = Side::ALL[2 * axis + usize::from(n[axis] > 0.0)];
-        // Where the plane crosses its axis.
-        let coordinate = r.plane.offset_m / n[axis];
-        aligned.push((i, side, coordinate));
-        let slot = &mut boundaries[side as usize];
-        if slot.is_none_or(|b| coordinate.abs() > b.offset_m.abs()) {
-            *slot = Some(Boundary { side, offset_m: coordinate, reflector: Some(i) });
-        }
-    }
-    for (i, side, _) in aligned {
-        if boundaries[side as usize].and_then(|b| b.reflector) != Some(i) {
+        } else {
             object_planes.push(i);
         }
-    }
-    object_planes.sort_unstable();
-    if boundaries[Side::NegZ as usize].is_none()
-        && let Some(h) = setup.array_height_m
-    {
-        boundaries[Side::NegZ as usize] =
-            Some(Boundary { side: Side::NegZ, offset_m: -h, reflector: None });
     }
     AudioRoom { boundaries, object_planes, ambiguous }
 }
@@ -703,7 +1136,7 @@ mod tests {
     }
 
     fn setup(source_m: [f64; 3], array_height_m: Option<f64>) -> Setup {
-        Setup { source_m, speed_of_sound_mps: C, array_height_m }
+        Setup { source_m, speed_of_sound_mps: C, array_height_m, planar_array: false }
     }
 
     #[test]
@@ -767,12 +1200,12 @@ mod tests {
         let source = [0.3, -1.2, 0.1];
         let wall = axis_plane(Side::PosX, 2.0);
         let image = mirror(&wall, source);
-        // The direction read 6° too high (a planar array near its own plane), the delay exact.
+        // The direction read 4° too high (a planar array near its own plane), the delay exact.
         let (az, el) = direction_angles(image);
-        let measured = scale(direction_vector(az, el + 6.0_f64.to_radians()), norm(image));
+        let measured = scale(direction_vector(az, el + 4.0_f64.to_radians()), norm(image));
         let tilted = bisector_plane(source, measured).expect("plane");
         let crossing = tilted.offset_m / tilted.normal[0];
-        assert!((crossing - 2.0).abs() > 0.01, "the tilted plane is off: {crossing}");
+        assert!((crossing - 2.0).abs() > 0.005, "the tilted plane is off: {crossing}");
         let (snapped, plane) = snap_to_axis(source, measured, 0).expect("snap");
         assert!((plane.offset_m - 2.0).abs() < 1e-9 && plane.normal == [1.0, 0.0, 0.0]);
         assert!(norm(sub(snapped, image)) < 1e-9);
@@ -783,13 +1216,19 @@ mod tests {
         assert!(snap_to_axis(source, [0.1, 0.0, 0.0], 0).is_none());
         // Through the whole chain: the tilted reading gives the exact wall.
         let mut peak = peak_of(source, &[wall], false);
-        peak.elevation_rad += 6.0_f64.to_radians();
+        peak.elevation_rad += 4.0_f64.to_radians();
         let out = locate_reflectors(&[peak], &setup(source, None), &ReflectorParams::default())
             .expect("reflectors");
         assert!((out[0].plane.offset_m - 2.0).abs() < 1e-9, "{:?}", out[0].plane);
         let off = ReflectorParams { snap_to_axes: false, ..ReflectorParams::default() };
         let out = locate_reflectors(&[peak], &setup(source, None), &off).expect("reflectors");
-        assert!((out[0].plane.offset_m / out[0].plane.normal[0] - 2.0).abs() > 0.01);
+        assert!((out[0].plane.offset_m / out[0].plane.normal[0] - 2.0).abs() > 0.005);
+        // An echo 8° off the wall's image is not that wall's (a multiple through the floor).
+        let mut far = peak_of(source, &[wall], false);
+        far.elevation_rad += 8.0_f64.to_radians();
+        let out = locate_reflectors(&[far], &setup(source, None), &ReflectorParams::default())
+            .expect("reflectors");
+        assert!(out[0].plane.normal[0] < 1.0 - 1e-6, "{:?}", out[0].plane);
     }
 
     #[test]
@@ -833,11 +1272,48 @@ mod tests {
         let peaks = vec![peak_of(source, &[wall], false), peak_of(source, &[floor], false)];
         let known = setup(source, Some(1.2));
         let params = ReflectorParams::default();
-        let out = locate_reflectors(&peaks, &known, &params).expect("reflectors");
+        let mut out = locate_reflectors(&peaks, &known, &params).expect("reflectors");
         assert!(out[0].toa_s < out[1].toa_s && out.iter().all(|r| r.accepted), "{out:#?}");
-        let room = audio_room(&out, &known, &params);
+        let room = audio_room(&mut out, &known, &params);
         let found = room.boundary(Side::NegZ).expect("floor");
         assert_eq!(found.reflector, Some(1), "measured, not placed: {found:?}");
+    }
+
+    /// A ceiling whose own echo arrives half a millisecond after the direct sound is not
+    /// picked; its floor–ceiling multiples are. Taking the farthest plane made the first of
+    /// them a ceiling 2.1 m too high; the room fit places the ceiling from them instead.
+    #[test]
+    fn a_ceiling_hidden_in_the_direct_sound_is_placed_from_its_multiples() {
+        let source = [6.0, 0.5, 0.3];
+        let floor = axis_plane(Side::NegZ, -1.2);
+        let ceiling = axis_plane(Side::PosZ, 0.9);
+        let wall = axis_plane(Side::PosX, 7.0);
+        let direct = norm(source) / C;
+        assert!(norm(mirror(&ceiling, source)) / C - direct < 1.0e-3);
+        let peaks = vec![
+            peak_of(source, &[floor], false),
+            peak_of(source, &[wall], false),
+            peak_of(source, &[floor, ceiling], false),
+            peak_of(source, &[ceiling, floor], false),
+        ];
+        let known = setup(source, Some(1.2));
+        let params = ReflectorParams::default();
+        let mut out = locate_reflectors(&peaks, &known, &params).expect("reflectors");
+        let room = audio_room(&mut out, &known, &params);
+        let top = room.boundary(Side::PosZ).expect("ceiling");
+        assert!((top.offset_m - 0.9).abs() < 1e-6, "{top:?}");
+        assert_eq!(top.echo_order, 2);
+        assert!((room.boundary(Side::NegZ).expect("floor").offset_m + 1.2).abs() < 1e-6);
+        assert!((room.boundary(Side::PosX).expect("wall").offset_m - 7.0).abs() < 1e-6);
+        let multiples: Vec<&Reflector> =
+            out.iter().filter(|r| r.reason == Some(Reason::SecondOrder)).collect();
+        assert_eq!(multiples.len(), 2, "{out:#?}");
+        assert!(room.object_planes.is_empty(), "{:?}", room.object_planes);
+        // Without the second multiple nothing tells the two readings apart: the first is then
+        // the ceiling as heard (the fit never invents a wall it has no evidence for).
+        let mut out = locate_reflectors(&peaks[..3], &known, &params).expect("reflectors");
+        let room = audio_room(&mut out, &known, &params);
+        assert_eq!(room.boundary(Side::PosZ).expect("ceiling").echo_order, 1);
     }
 
     #[test]
@@ -856,8 +1332,8 @@ mod tests {
             room.iter().map(|&(s, o)| peak_of(source, &[axis_plane(s, o)], false)).collect();
         peaks.push(peak_of(source, &[table], false));
         let params = ReflectorParams::default();
-        let out = locate_reflectors(&peaks, &setup(source, None), &params).expect("r");
-        let found = audio_room(&out, &setup(source, None), &params);
+        let mut out = locate_reflectors(&peaks, &setup(source, None), &params).expect("r");
+        let found = audio_room(&mut out, &setup(source, None), &params);
         for (side, coord) in room {
             let b = found.boundary(side).expect("boundary");
             assert!((b.offset_m - coord).abs() < 1e-9, "{side:?}: {}", b.offset_m);
@@ -885,8 +1361,8 @@ mod tests {
         // The wall: only the right sign gives a vertical plane.
         // With the array height, floor and ceiling are settled.
         let known = setup(source, Some(1.2));
-        let out = locate_reflectors(&peaks, &known, &params).expect("r");
-        let room = audio_room(&out, &known, &params);
+        let mut out = locate_reflectors(&peaks, &known, &params).expect("r");
+        let room = audio_room(&mut out, &known, &params);
         assert!((room.boundary(Side::NegZ).expect("floor").offset_m + 1.2).abs() < 1e-9);
         assert!((room.boundary(Side::PosZ).expect("ceiling").offset_m - 1.6).abs() < 1e-9);
         assert!((room.boundary(Side::PosX).expect("wall").offset_m - 2.5).abs() < 1e-9);
@@ -895,8 +1371,8 @@ mod tests {
         assert!(signs.contains(&ElevationSign::ByAxisAlignment));
         // Without it, floor and ceiling are reported, not guessed.
         let unknown = setup(source, None);
-        let out = locate_reflectors(&peaks, &unknown, &params).expect("r");
-        let room = audio_room(&out, &unknown, &params);
+        let mut out = locate_reflectors(&peaks, &unknown, &params).expect("r");
+        let room = audio_room(&mut out, &unknown, &params);
         assert_eq!(room.ambiguous.len(), 2);
         assert!(room.boundary(Side::NegZ).is_none() && room.boundary(Side::PosZ).is_none());
         assert!(room.boundary(Side::PosX).is_some());
@@ -910,8 +1386,12 @@ mod tests {
         // An echo 4 ms after the direct sound arrives d/c + 4 ms after the emission.
         assert!((toa_from_direct_reference_s(0.004, d, c) - (0.004 + d / c)).abs() < 1e-15);
         assert!(bisector_plane([1.0, 0.0, 0.0], [1.0, 0.0, 0.0]).is_none());
-        let bad =
-            Setup { source_m: [f64::NAN, 0.0, 0.0], speed_of_sound_mps: c, array_height_m: None };
+        let bad = Setup {
+            source_m: [f64::NAN, 0.0, 0.0],
+            speed_of_sound_mps: c,
+            array_height_m: None,
+            planar_array: false,
+        };
         assert!(locate_reflectors(&[], &bad, &ReflectorParams::default()).is_err());
     }
 }
@@ -942,10 +1422,15 @@ mod chain_tests {
         let map = bf.energy_map(&rirs).expect("map");
         let tz = TimeZero::Emission { emission_s: 0.0 };
         let set = pick_peaks(&map, Some((&bf, &rirs)), tz, &PeakParams::default()).expect("peaks");
-        let setup = Setup { source_m: source, speed_of_sound_mps: c, array_height_m: Some(1.0) };
+        let setup = Setup {
+            source_m: source,
+            speed_of_sound_mps: c,
+            array_height_m: Some(1.0),
+            planar_array: true,
+        };
         let params = ReflectorParams::default();
-        let found = locate_reflectors(&set.reflections, &setup, &params).expect("reflectors");
-        let room = audio_room(&found, &setup, &params);
+        let mut found = locate_reflectors(&set.reflections, &setup, &params).expect("reflectors");
+        let room = audio_room(&mut found, &setup, &params);
         for (side, coord) in walls {
             let b = room.boundary(side).unwrap_or_else(|| panic!("{side:?}: {found:#?}"));
             assert!(b.reflector.is_some(), "{side:?} from a reflector");

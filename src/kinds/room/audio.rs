@@ -141,12 +141,17 @@ pub(super) fn run(
     ctx.artifact("elevation_profiles.json", "application/json", to_json_bytes(&profiles)?)?;
 
     ctx.stage("reflectors")?;
-    let setup = Setup { source_m, speed_of_sound_mps: c, array_height_m };
+    let setup = Setup {
+        source_m,
+        speed_of_sound_mps: c,
+        array_height_m,
+        planar_array: map.elevation_mirrored,
+    };
     let reflections: Vec<Peak> =
         peaks.reflections.iter().map(|p| rotate_peak(p, room_from_array)).collect();
-    let reflectors = locate_reflectors(&reflections, &setup, &params.reflectors)
+    let mut reflectors = locate_reflectors(&reflections, &setup, &params.reflectors)
         .map_err(|e| PipelineError::failed("reflectors", e.to_string()))?;
-    let room = audio_room(&reflectors, &setup, &params.reflectors);
+    let room = audio_room(&mut reflectors, &setup, &params.reflectors);
     Ok((room, reflectors))
 }
 

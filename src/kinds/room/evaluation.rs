@@ -353,7 +353,12 @@ mod evaluation_tests {
         let at = [-2.0, 3.03, -1.5, 2.5, f64::NAN, 1.8];
         let boundaries = Side::ALL.map(|side| {
             let offset_m = at[side as usize];
-            (!offset_m.is_nan()).then_some(Boundary { side, offset_m, reflector: Some(0) })
+            (!offset_m.is_nan()).then_some(Boundary {
+                side,
+                offset_m,
+                reflector: Some(0),
+                echo_order: 1,
+            })
         });
         AudioRoom { boundaries, object_planes: Vec::new(), ambiguous: Vec::new() }
     }

@@ -73,6 +73,8 @@ pub(super) struct PlaneOut {
 pub(super) struct Layout {
     /// Per side (in [`Side::ALL`] order), the coordinate and confidence when found.
     pub(super) sides: [Option<(f64, f64)>; 6],
+    /// Per side, the order of the echo that placed it ([`Boundary::echo_order`]; 0 when none).
+    pub(super) echo_orders: [usize; 6],
     pub(super) planes: Vec<PlaneOut>,
 }
 
@@ -83,9 +85,11 @@ impl Layout {
             b.reflector.and_then(|i| reflectors.get(i)).map_or(0.5, |r| r.amplitude.clamp(0.0, 1.0))
         };
         let mut sides = [None; 6];
+        let mut echo_orders = [0; 6];
         for side in Side::ALL {
             if let Some(b) = room.boundary(side) {
                 sides[side as usize] = Some((b.offset_m, confidence_of(b)));
+                echo_orders[side as usize] = b.echo_order;
             }
         }
         // Extent of the model along each axis: the found walls, else ± unknown_extent_m.
@@ -141,7 +145,7 @@ impl Layout {
                 reflector: Some(i),
             });
         }
-        Self { sides, planes }
+        Self { sides, echo_orders, planes }
     }
 }
 
@@ -173,6 +177,9 @@ pub(super) fn audio(
                 if !measured(side) {
                     b["sources"] = json!([]);
                     b["placed_from"] = json!("array_height_m");
+                }
+                if layout.echo_orders[side as usize] >= 2 {
+                    b["echo_order"] = json!(layout.echo_orders[side as usize]);
                 }
                 b
             }
