@@ -35,6 +35,7 @@ fn main() {
         source_m: source,
         speed_of_sound_mps: C,
         array_height_m: Some(c[2] - scene.room.min_m[2]),
+        planar_array: mics.iter().all(|m| (m[2] - mics[0][2]).abs() < 1e-9),
     };
     let rir = Rir::new(audio.sample_rate_hz, audio.channels).expect("rir");
     println!(
@@ -69,9 +70,9 @@ fn main() {
         let t_peaks = t.elapsed().as_secs_f64();
         let t = Instant::now();
         let params = ReflectorParams::default();
-        let reflectors =
+        let mut reflectors =
             locate_reflectors(&peaks.reflections, &setup, &params).expect("reflectors");
-        let room = audio_room(&reflectors, &setup, &params);
+        let room = audio_room(&mut reflectors, &setup, &params);
         let t_refl = t.elapsed().as_secs_f64();
         times.push([t_hp, t_design, t_map, t_peaks, t_refl]);
         last = Some((bf, map, reflectors.len(), room.boundaries.iter().flatten().count()));
