@@ -784,10 +784,7 @@ fn score_axis(
             }
             continue;
         }
-        let plane = 0.5 * (r.image + geometry.source);
-        let past_lo = lo.is_some_and(|w| plane < w.coordinate - geometry.wall_tolerance_m);
-        let past_hi = hi.is_some_and(|w| plane > w.coordinate + geometry.wall_tolerance_m);
-        if past_lo || past_hi {
+        if geometry.beyond(r.image, lo, hi) {
             beyond.push(r.reflector);
         }
     }
@@ -840,6 +837,12 @@ impl AxisGeometry {
     /// Arrival time of an image on the axis, from the emission.
     fn delay(&self, image: f64) -> f64 {
         (image * image + self.off_axis_sq).sqrt() / self.speed_of_sound_mps
+    }
+    /// Whether a reading, as a first-order plane, lies beyond one of the walls.
+    fn beyond(&self, image: f64, lo: Option<AxisWall>, hi: Option<AxisWall>) -> bool {
+        let plane = 0.5 * (image + self.source);
+        lo.is_some_and(|w| plane < w.coordinate - self.wall_tolerance_m)
+            || hi.is_some_and(|w| plane > w.coordinate + self.wall_tolerance_m)
     }
 }
 
@@ -1066,14 +1069,12 @@ pub fn audio_room(
                 r.explained_by = seq.iter().map(|&k| wall_index(k)).collect();
             }
         }
-        let beyond = |image: f64| {
-            let plane = 0.5 * (image + geometry.source);
-            lo.is_some_and(|w| plane < w.coordinate - geometry.wall_tolerance_m)
-                || hi.is_some_and(|w| plane > w.coordinate + geometry.wall_tolerance_m)
-        };
         for reading in readings.iter().filter(|r| !r.flipped) {
             let i = reading.reflector;
-            if !settled.contains(&i) && reflectors[i].accepted && beyond(reading.image) {
+            if !settled.contains(&i)
+                && reflectors[i].accepted
+                && geometry.beyond(reading.image, lo, hi)
+            {
                 reflectors[i].accepted = false;
                 reflectors[i].reason = Some(Reason::BeyondBoundary);
             }
