@@ -832,7 +832,7 @@ components:
           type: object
           additionalProperties: false
           properties:
-            audio_window_ms: { type: number, minimum: 5, maximum: 500, default: 25, description: 'Audio: the part of the response after the direct sound that is analysed; a hall needs its far walls'' round trip (e.g. 70 ms for walls 10 m away).' }
+            audio_window_ms: { type: number, minimum: 5, maximum: 500, description: 'Audio: the part of the response after the direct sound that is analysed, fixed. Absent (the default), the window follows the response: as long as its echoes stand within 30 dB of the direct sound, from 25 ms to 80 ms (a 12 m room''s far walls); a response must hold at least 25 ms after the direct sound. Set it for a hall over 12 m: the fixed window is then taken to hold the room''s first-order echoes (a wall found late in it needs no multiple to confirm it).' }
             min_amplitude: { type: number, exclusiveMinimum: 0, maximum: 1, default: 0.5, description: 'Audio: normalised amplitude below which a reflection is dropped.' }
     SonarManifest:
       type: object
@@ -1031,7 +1031,7 @@ components:
                   normal: { $ref: '#/components/schemas/Vec3' }
                   offset_m: { type: number }
               accepted: { type: boolean }
-              reason: { oneOf: [ { type: 'null' }, { type: string, enum: [second_order, third_order, behind_array, degenerate, beyond_boundary] } ], description: 'Why a reflector was rejected (null when accepted): second_order / third_order, a multiple of the accepted planes or of the walls the room fit chose; behind_array; degenerate; beyond_boundary, read as a plane beyond the room''s wall on its axis that no image of the walls explains.' }
+              reason: { oneOf: [ { type: 'null' }, { type: string, enum: [second_order, third_order, higher_order, behind_array, degenerate, beyond_boundary] } ], description: 'Why a reflector was rejected (null when accepted): second_order / third_order / higher_order (fourth or more), a multiple of the accepted planes or of the walls the room fit chose; behind_array; degenerate; beyond_boundary, read as a plane beyond the room''s wall on its axis that no image of the walls explains.' }
         elements:
           type: array
           items: { type: array, items: { type: number } }

@@ -83,6 +83,19 @@ pub enum AnalysisWindow {
     /// Around the direct sound, found as the first sample whose channel-summed energy reaches
     /// `onset_fraction` of its maximum: from `before_s` before it to `after_s` after it.
     AfterDirectSound { before_s: f64, after_s: f64, onset_fraction: f64 },
+    /// From `before_s` before the direct sound (found as above) to where the response's echoes
+    /// end: the last frame (`frame_s`) whose channel-summed energy stands within `floor_db` of
+    /// the direct sound's frame, past which no echo can clear the peak picker's floor of the
+    /// same depth. The end is held between `min_after_s` and `max_after_s` after the direct
+    /// sound and within the responses, so a large room's far walls are analysed without an
+    /// option and a dry or short response is not padded (the default).
+    FollowResponse {
+        before_s: f64,
+        min_after_s: f64,
+        max_after_s: f64,
+        onset_fraction: f64,
+        floor_db: f64,
+    },
     /// A fixed span, seconds from sample 0.
     Fixed { start_s: f64, duration_s: f64 },
 }
@@ -132,10 +145,12 @@ impl Default for BeamformerParams {
             design: Design::SuperDirective(Regularisation::Diagonal { mu: 0.01 }),
             scale: MapScale::Matched,
             grid: DirectionGrid::default(),
-            window: AnalysisWindow::AfterDirectSound {
+            window: AnalysisWindow::FollowResponse {
                 before_s: 1.0e-3,
-                after_s: 25.0e-3,
+                min_after_s: 25.0e-3,
+                max_after_s: 80.0e-3,
                 onset_fraction: 0.5,
+                floor_db: -30.0,
             },
             frame_s: 1.5e-3,
             hop_fraction: 0.25,
@@ -809,6 +824,23 @@ impl Beamformer {
                     .ok_or(BeamformError::Silent)?;
                 (t - before_s, t + after_s)
             }
+            AnalysisWindow::FollowResponse {
+                before_s,
+                min_after_s,
+                max_after_s,
+                onset_fraction,
+                floor_db,
+            } => {
+                let t = direct_sound_onset_s(rirs, self.sample_rate_hz, onset_fraction)
+                    .ok_or(BeamformError::Silent)?;
+                let last_frame_s = (len.saturating_sub(self.frame_len)) as f64 / fs;
+                let echoes_end_s =
+                    echoes_end_s(rirs, self.sample_rate_hz, t, self.frame_len, floor_db);
+                let after_s = (echoes_end_s - t).clamp(min_after_s, max_after_s);
+                // The shortest span must fit (else `TooShort`); a longer one is cut to the data.
+                let end_s = (t + after_s).min(last_frame_s).max(t + min_after_s);
+                (t - before_s, end_s)
+            }
         };
         let start = (start_s * fs).round().max(0.0) as usize;
         let end = ((end_s * fs).round().max(0.0) as usize).max(start + self.frame_len);
@@ -1193,6 +1225,33 @@ pub fn direct_sound_onset_s(rirs: &[Vec<f64>], sample_rate_hz: u32, fraction: f6
     }
     let n = power.iter().position(|&p| p >= fraction.clamp(0.0, 1.0) * max)?;
     Some(n as f64 / f64::from(sample_rate_hz))
+}
+
+/// The end of the last frame of `frame_len` samples at or after `onset_s` whose channel-summed
+/// energy is within `floor_db` of the strongest such frame within 2 frames of the onset (the
+/// direct sound), seconds from sample 0.
+fn echoes_end_s(
+    rirs: &[Vec<f64>],
+    sample_rate_hz: u32,
+    onset_s: f64,
+    frame_len: usize,
+    floor_db: f64,
+) -> f64 {
+    let fs = f64::from(sample_rate_hz);
+    let len = rirs.iter().map(Vec::len).min().unwrap_or(0);
+    let onset = ((onset_s * fs).round().max(0.0) as usize).min(len);
+    let frame_len = frame_len.max(1);
+    let frames: Vec<f64> = (onset..len)
+        .step_by(frame_len)
+        .map(|n0| {
+            let n1 = (n0 + frame_len).min(len);
+            rirs.iter().map(|r| r[n0..n1].iter().map(|v| v * v).sum::<f64>()).sum()
+        })
+        .collect();
+    let direct = frames.iter().take(2).copied().fold(0.0, f64::max);
+    let floor = direct * 10f64.powf(floor_db / 10.0);
+    let last = frames.iter().rposition(|&e| e >= floor && e > 0.0).unwrap_or(0);
+    (onset + (last + 1) * frame_len).min(len) as f64 / fs
 }
 
 /// Tunables of the Fig. 5 rendering.
@@ -1610,6 +1669,33 @@ mod tests {
                 assert!(wng >= min_db - 0.01, "{f} Hz, {el_deg}°: WNG {wng:.2} dB");
             }
         }
+    }
+
+    #[test]
+    fn the_default_window_lasts_as_long_as_the_echoes() {
+        let mics = dual_circle_48();
+        let bf = Beamformer::new(&mics, FS, C, &BeamformerParams::default()).expect("bf");
+        let fs = f64::from(FS);
+        let end_after_direct = |echo_s: f64, echo_amplitude: f64, len: usize| {
+            let waves = [(0.3, 0.0, 0.005, 1.0), (2.0, 0.1, echo_s, echo_amplitude)];
+            let rirs = plane_wave_rirs(&mics, FS, C, len, &waves, 0.0, 1);
+            let (start, end) = bf.analysis_span(&rirs).expect("span");
+            // The direct sound's onset is 1 ms after the start.
+            let onset_s = start as f64 / fs + 1.0e-3;
+            (onset_s, end as f64 / fs - onset_s)
+        };
+        // An echo 14 dB below the direct sound 45 ms after it: the window reaches past it.
+        let (onset, after) = end_after_direct(0.050, 0.2, 8000);
+        assert!((onset - 0.005).abs() < 5e-4, "{onset}");
+        assert!((0.045..0.050).contains(&(onset + after - 0.005)), "{after}");
+        // 40 dB below: no echo could clear the floor, the window is the shortest.
+        let (_, after) = end_after_direct(0.050, 0.01, 8000);
+        assert!((after - 0.025).abs() < 1e-4, "{after}");
+        // Far and strong: held at the longest; and never past the response's end.
+        let (_, after) = end_after_direct(0.120, 0.5, 8000);
+        assert!((after - 0.080).abs() < 1e-4, "{after}");
+        let (_, after) = end_after_direct(0.050, 0.2, 2000);
+        assert!((after - 0.025).abs() < 1e-4, "{after}");
     }
 
     #[test]

@@ -42,8 +42,11 @@ pub struct PeakParams {
     pub nms_angle_rad: f64,
     /// Suppression radius in time, seconds (default 0.75 ms).
     pub nms_time_s: f64,
-    /// At most this many peaks are kept, strongest first (default 64).
+    /// At most this many peaks are kept in each `peak_slice_s` of the analysed response,
+    /// strongest first (default 64), so a longer window keeps the same early echoes.
     pub max_peaks: usize,
+    /// See `max_peaks`, seconds (default 25 ms).
+    pub peak_slice_s: f64,
     /// A direct-sound candidate's level relative to the strongest peak (default 0.3).
     pub direct_min_level: f64,
     /// Normalised amplitude below which a reflection is dropped (default 0.5, the paper's).
@@ -70,6 +73,7 @@ impl Default for PeakParams {
             nms_angle_rad: 15.0_f64.to_radians(),
             nms_time_s: 0.75e-3,
             max_peaks: 64,
+            peak_slice_s: 25.0e-3,
             direct_min_level: 0.3,
             min_amplitude: 0.5,
             compensate_spreading: true,
@@ -179,6 +183,7 @@ pub fn find_peaks(map: &EnergyMap, params: &PeakParams) -> Result<Vec<Peak>, Pea
     check("nms_angle_rad", params.nms_angle_rad > 0.0, "must be positive")?;
     check("nms_time_s", params.nms_time_s > 0.0, "must be positive")?;
     check("threshold_window_s", params.threshold_window_s > 0.0, "must be positive")?;
+    check("peak_slice_s", params.peak_slice_s > 0.0, "must be positive")?;
     let max = map.energy().iter().copied().fold(0.0_f32, f32::max);
     if max.is_nan() || max <= 0.0 {
         return Err(PeakError::EmptyMap);
@@ -220,10 +225,14 @@ pub fn find_peaks(map: &EnergyMap, params: &PeakParams) -> Result<Vec<Peak>, Pea
         .collect();
     candidates.sort_by(|a, b| b.3.total_cmp(&a.3));
 
+    let slice_of = |t: usize| {
+        ((map.frame_times_s[t] - map.frame_times_s[0]) / params.peak_slice_s).floor() as usize
+    };
+    let mut per_slice = vec![0_usize; slice_of(n_t - 1) + 1];
     let mut kept: Vec<(usize, usize, usize, f64)> = Vec::new();
     for c in candidates {
-        if kept.len() >= params.max_peaks {
-            break;
+        if per_slice[slice_of(c.2)] >= params.max_peaks {
+            continue;
         }
         let u = direction_vector(map.azimuths_rad[c.1], map.elevations_rad[c.0]);
         let t = map.frame_times_s[c.2];
@@ -233,6 +242,7 @@ pub fn find_peaks(map: &EnergyMap, params: &PeakParams) -> Result<Vec<Peak>, Pea
                 && angle_between(u, v) <= params.nms_angle_rad
         });
         if !suppressed {
+            per_slice[slice_of(c.2)] += 1;
             kept.push(c);
         }
     }

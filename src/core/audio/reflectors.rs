@@ -38,16 +38,21 @@
 //! - **Room** ([`audio_room`]): per axis, the two walls that best explain every echo read
 //!   straight along that axis (snapped to it, accepted or not). Along an axis with walls `a <
 //!   0 < b` and the loudspeaker at `s`, the images are `2a − s`, `2b − s` (first order), `s ±
-//!   2L` (second, `L = b − a`), `2b − s + 2L`, `2a − s − 2L` (third). Each pair of candidate
+//!   2L` (second, `L = b − a`), `2b − s + 2L`, `2a − s − 2L` (third), in general `s + 2kL`
+//!   and `2a − s + 2kL`, every order the analysed echoes reach. Each pair of candidate
 //!   walls — from first-order readings, the floor at `−array_height_m`, or one wall inferred
 //!   from a multiple with the other (its own echo hidden in the direct sound) — scores one per
 //!   other reflector a multiple explains, minus a half per reflector read as a plane beyond a
 //!   wall that nothing explains (no echo comes from behind a wall), minus one for an inferred
-//!   wall whose own echo would have been clear of the direct sound yet was not picked. The
+//!   wall whose own echo would have been clear of the direct sound yet no echo was picked at
+//!   its delay and azimuth. The
 //!   best pair wins (ties: fewer inferred walls, a measured floor, the farther walls); a wall
 //!   from a reading of unknown elevation sign only when it scores strictly better than every
-//!   pair without one. Verdicts follow: readings a multiple explains become `second_order` /
-//!   `third_order`, a reading beyond a wall that nothing explains `beyond_boundary`, and a
+//!   pair without one. The walls are fitted from the first `early_echoes_s` (25 ms) of echoes
+//!   first; a side left open is sought among all of them with the found walls held, and kept
+//!   only when another echo confirms it as one of its multiples (later echoes are mostly
+//!   multiples, many through a third wall). Verdicts follow: readings a multiple explains
+//!   become `second_order` / `third_order` / `higher_order`, a reading beyond a wall that nothing explains `beyond_boundary`, and a
 //!   planar array's floor/ceiling reading takes the sign the fit chose. Accepted reflectors
 //!   that are not walls are object planes. (Taking each side's farthest plane, as before, took
 //!   a floor–ceiling multiple for the ceiling whenever the ceiling's own echo came within a
@@ -107,6 +112,15 @@ pub struct ReflectorParams {
     /// Re-place an axis-aligned plane from the delay alone (module docs, "Manhattan snap";
     /// default true). Applies to [`PlaneModel::Bisector`].
     pub snap_to_axes: bool,
+    /// The room fit first uses only the echoes within this of the direct sound, where
+    /// first-order echoes dominate, seconds (default 25 ms); a side it leaves open is then
+    /// sought among all echoes with the walls it found held, and kept only when another echo
+    /// confirms it as one of its multiples (see [`audio_room`]). Later echoes are mostly
+    /// multiples, many through a third wall that the axis fit cannot model.
+    pub early_echoes_s: f64,
+    /// Whether a wall found only after `early_echoes_s` needs a multiple to confirm it
+    /// (default true; off where the manifest fixed the window to span the room's echoes).
+    pub confirm_late_walls: bool,
 }
 
 impl Default for ReflectorParams {
@@ -123,6 +137,8 @@ impl Default for ReflectorParams {
             floor_tolerance_m: 0.10,
             direct_masking_s: 1.5e-3,
             snap_to_axes: true,
+            early_echoes_s: 25.0e-3,
+            confirm_late_walls: true,
         }
     }
 }
@@ -155,6 +171,8 @@ pub enum Reason {
     SecondOrder,
     /// Explained as a third-order image.
     ThirdOrder,
+    /// Explained by the room fit as an image of order four or more of one axis's walls.
+    HigherOrder,
     /// The plane would put the array centre behind the reflector.
     BehindArray,
     /// The image source coincides with the loudspeaker.
@@ -169,6 +187,7 @@ impl Reason {
         match self {
             Self::SecondOrder => "second_order",
             Self::ThirdOrder => "third_order",
+            Self::HigherOrder => "higher_order",
             Self::BehindArray => "behind_array",
             Self::Degenerate => "degenerate",
             Self::BeyondBoundary => "beyond_boundary",
@@ -722,22 +741,39 @@ struct AxisWall {
     unsettled: bool,
 }
 
-/// An image of the loudspeaker in an axis's two walls: its coordinate, its order and the walls
-/// it reflects in, in order (0 the lower wall, 1 the upper).
-fn axis_images(lo: Option<f64>, hi: Option<f64>, s: f64) -> Vec<(f64, Vec<usize>)> {
+/// The images of the loudspeaker at `s` in an axis's two walls `a < b` that lie within `reach`
+/// of the array centre: its coordinate and the walls it reflects in, in order (0 the lower
+/// wall, 1 the upper; the order is the sequence's length). With both walls (`L = b − a`) they
+/// are `s + 2kL` (order `2|k|`, k ≠ 0) and `2a − s + 2kL` (order `|2k − 1|`); with one wall
+/// only its own image.
+fn axis_images(lo: Option<f64>, hi: Option<f64>, s: f64, reach: f64) -> Vec<(f64, Vec<usize>)> {
+    let (a, b) = match (lo, hi) {
+        (Some(a), Some(b)) => (a, b),
+        (one_lo, one_hi) => {
+            let single = one_lo.map(|a| (2.0 * a - s, vec![0]));
+            return single.into_iter().chain(one_hi.map(|b| (2.0 * b - s, vec![1]))).collect();
+        }
+    };
+    let l = b - a;
+    // Alternating walls: `n` reflections starting at wall `first`.
+    let alternate = |first: usize, n: usize| (0..n).map(|i| (first + i) % 2).collect::<Vec<_>>();
     let mut out = Vec::new();
-    if let Some(a) = lo {
-        out.push((2.0 * a - s, vec![0]));
-    }
-    if let Some(b) = hi {
-        out.push((2.0 * b - s, vec![1]));
-    }
-    if let (Some(a), Some(b)) = (lo, hi) {
-        let l = b - a;
-        out.push((s + 2.0 * l, vec![0, 1]));
-        out.push((s - 2.0 * l, vec![1, 0]));
-        out.push((2.0 * b - s + 2.0 * l, vec![1, 0, 1]));
-        out.push((2.0 * a - s - 2.0 * l, vec![0, 1, 0]));
+    // Every image of step k lies at least 2(k − 1)L − |2a − s| from the centre; the step cap
+    // keeps a degenerate (near-zero) L finite.
+    for k in 1..=16 {
+        if 2.0 * (k as f64 - 1.0) * l - (2.0 * a - s).abs() - s.abs() > reach {
+            break;
+        }
+        for (image, walls) in [
+            (s + 2.0 * k as f64 * l, alternate(0, 2 * k)),
+            (s - 2.0 * k as f64 * l, alternate(1, 2 * k)),
+            (2.0 * a - s + 2.0 * k as f64 * l, alternate(1, 2 * k - 1)),
+            (2.0 * a - s - 2.0 * (k - 1) as f64 * l, alternate(0, 2 * k - 1)),
+        ] {
+            if image.abs() <= reach {
+                out.push((image, walls));
+            }
+        }
     }
     out
 }
@@ -761,7 +797,12 @@ fn score_axis(
     hi: Option<AxisWall>,
     geometry: &AxisGeometry,
 ) -> AxisScore {
-    let images = axis_images(lo.map(|w| w.coordinate), hi.map(|w| w.coordinate), geometry.source);
+    let images = axis_images(
+        lo.map(|w| w.coordinate),
+        hi.map(|w| w.coordinate),
+        geometry.source,
+        geometry.reach(),
+    );
     let matched: Vec<Option<Vec<usize>>> = readings
         .iter()
         .map(|r| {
@@ -807,8 +848,11 @@ fn score_axis(
         .flatten()
         .filter(|w| w.order >= 2)
         .filter(|w| {
-            let t = geometry.delay(2.0 * w.coordinate - geometry.source);
-            t > geometry.direct_s + geometry.masking_s && t <= geometry.last_s
+            let image = 2.0 * w.coordinate - geometry.source;
+            let t = geometry.delay(image);
+            t > geometry.direct_s + geometry.masking_s
+                && t <= geometry.last_s
+                && !geometry.heard(image)
         })
         .count();
     let evidence = explained.iter().filter(|i| !defining.contains(i)).count();
@@ -821,6 +865,12 @@ fn score_axis(
 
 /// What the axis fit needs to know about the setup.
 struct AxisGeometry {
+    axis: usize,
+    source_m: [f64; 3],
+    /// Every picked echo, snapped or not: time of arrival and azimuth.
+    echoes: Vec<(f64, f64)>,
+    /// Azimuth tolerance of [`Self::heard`], radians of arc.
+    heard_azimuth_rad: f64,
     /// The loudspeaker's coordinate on the axis.
     source: f64,
     /// Squared distance of the loudspeaker from the axis through the array centre.
@@ -838,6 +888,25 @@ impl AxisGeometry {
     fn delay(&self, image: f64) -> f64 {
         (image * image + self.off_axis_sq).sqrt() / self.speed_of_sound_mps
     }
+    /// Whether some picked echo, snapped to an axis or not, arrives when and (in azimuth)
+    /// where the image at `image` on the axis would: a wall's own echo heard with its
+    /// direction read too far off to be snapped was still heard.
+    fn heard(&self, image: f64) -> bool {
+        let mut p = self.source_m;
+        p[self.axis] = image;
+        let (azimuth, elevation) = super::beamformer::direction_angles(p);
+        let t = self.delay(image);
+        self.echoes.iter().any(|&(toa, az)| {
+            let d_az = (az - azimuth + PI).rem_euclid(2.0 * PI) - PI;
+            (toa - t).abs() <= self.tolerance_s
+                && (d_az * elevation.cos()).abs() <= self.heard_azimuth_rad
+        })
+    }
+    /// How far from the array centre an image can lie and still arrive within the analysed
+    /// echoes.
+    fn reach(&self) -> f64 {
+        (self.last_s + self.tolerance_s) * self.speed_of_sound_mps
+    }
     /// Whether a reading, as a first-order plane, lies beyond one of the walls.
     fn beyond(&self, image: f64, lo: Option<AxisWall>, hi: Option<AxisWall>) -> bool {
         let plane = 0.5 * (image + self.source);
@@ -850,6 +919,7 @@ impl AxisGeometry {
 fn fit_axis(
     readings: &[AxisReading],
     floor: Option<AxisWall>,
+    held: (Option<AxisWall>, Option<AxisWall>),
     geometry: &AxisGeometry,
 ) -> (Option<AxisWall>, Option<AxisWall>, AxisScore) {
     let s = geometry.source;
@@ -940,10 +1010,16 @@ fn fit_axis(
         let reach: f64 = walls.map(|w| w.coordinate.abs()).sum();
         (inferred, reach)
     };
-    // One echo places one wall.
+    // One echo places one wall; a held wall stays.
     hypotheses.retain(|(lo, hi)| {
         !matches!((lo, hi), (Some(l), Some(h)) if l.reflector.is_some() && l.reflector == h.reflector)
     });
+    if held.0.is_some() || held.1.is_some() {
+        hypotheses.retain(|(lo, hi)| {
+            held.0.is_none_or(|w| *lo == Some(w)) && held.1.is_none_or(|w| *hi == Some(w))
+        });
+        hypotheses.push(held);
+    }
     let scored: Vec<(Option<AxisWall>, Option<AxisWall>, AxisScore)> = hypotheses
         .into_iter()
         .map(|(lo, hi)| {
@@ -1000,6 +1076,7 @@ pub fn audio_room(
     let last_s = reflectors.iter().map(|r| r.toa_s).fold(direct_s, f64::max);
     let usable =
         |r: &Reflector| !matches!(r.reason, Some(Reason::BehindArray | Reason::Degenerate));
+    let echoes: Vec<(f64, f64)> = reflectors.iter().map(|r| (r.toa_s, r.azimuth_rad)).collect();
     for axis in 0..3 {
         let mut readings = Vec::new();
         for (i, r) in reflectors.iter().enumerate().filter(|(_, r)| usable(r)) {
@@ -1021,7 +1098,11 @@ pub fn audio_room(
         }
         let off_axis_sq: f64 =
             (0..3).filter(|&b| b != axis).map(|b| setup.source_m[b].powi(2)).sum();
-        let geometry = AxisGeometry {
+        let geometry_until = |last_s: f64| AxisGeometry {
+            axis,
+            source_m: setup.source_m,
+            echoes: echoes.clone(),
+            heard_azimuth_rad: 2.0 * params.axis_direction_tolerance_rad,
             source: setup.source_m[axis],
             off_axis_sq,
             speed_of_sound_mps: c,
@@ -1031,6 +1112,7 @@ pub fn audio_room(
             masking_s: params.direct_masking_s,
             last_s,
         };
+        let geometry = geometry_until(last_s);
         let floor = (axis == 2).then_some(setup.array_height_m).flatten().map(|h| AxisWall {
             coordinate: -h,
             reflector: None,
@@ -1038,7 +1120,31 @@ pub fn audio_room(
             flipped: false,
             unsettled: false,
         });
-        let (lo, hi, fit) = fit_axis(&readings, floor, &geometry);
+        // The early echoes first; a side left open from all of them, the found walls held.
+        let early_s = (direct_s + params.early_echoes_s).min(last_s);
+        let early: Vec<AxisReading> =
+            readings.iter().copied().filter(|r| reflectors[r.reflector].toa_s <= early_s).collect();
+        let (lo, hi, _) = fit_axis(&early, floor, (None, None), &geometry_until(early_s));
+        let (lo, hi, fit) = if lo.is_some() && hi.is_some() {
+            (lo, hi, score_axis(&readings, lo, hi, &geometry))
+        } else {
+            let held = (lo, hi);
+            let (lo, hi, fit) = fit_axis(&readings, floor, held, &geometry);
+            // A wall found only among the later echoes, most of them multiples, must be
+            // confirmed by one: another echo that one of its images explains.
+            let confirmed = |k: usize, wall: Option<AxisWall>| {
+                !params.confirm_late_walls
+                    || wall.is_none_or(|w| {
+                        readings.iter().zip(&fit.matched).any(|(r, m)| {
+                            Some(r.reflector) != w.reflector
+                                && m.as_ref().is_some_and(|seq| seq.len() >= 2 && seq.contains(&k))
+                        })
+                    })
+            };
+            let lo = if held.0.is_none() && !confirmed(0, lo) { None } else { lo };
+            let hi = if held.1.is_none() && !confirmed(1, hi) { None } else { hi };
+            (lo, hi, score_axis(&readings, lo, hi, &geometry))
+        };
         let walls = [lo, hi];
         let wall_index = |k: usize| walls[k].and_then(|w| w.reflector).unwrap_or(ASSUMED_FLOOR);
         // Verdicts: a reading matched by a wall's own image is that wall (or a repeat of it),
@@ -1064,8 +1170,11 @@ pub fn audio_room(
                 r.explained_by.clear();
             } else {
                 r.accepted = false;
-                r.reason =
-                    Some(if seq.len() == 2 { Reason::SecondOrder } else { Reason::ThirdOrder });
+                r.reason = Some(match seq.len() {
+                    2 => Reason::SecondOrder,
+                    3 => Reason::ThirdOrder,
+                    _ => Reason::HigherOrder,
+                });
                 r.explained_by = seq.iter().map(|&k| wall_index(k)).collect();
             }
         }
@@ -1224,12 +1333,16 @@ mod tests {
         let off = ReflectorParams { snap_to_axes: false, ..ReflectorParams::default() };
         let out = locate_reflectors(&[peak], &setup(source, None), &off).expect("reflectors");
         assert!((out[0].plane.offset_m / out[0].plane.normal[0] - 2.0).abs() > 0.005);
-        // An echo 8° off the wall's image is not that wall's (a multiple through the floor).
-        let mut far = peak_of(source, &[wall], false);
-        far.elevation_rad += 8.0_f64.to_radians();
-        let out = locate_reflectors(&[far], &setup(source, None), &ReflectorParams::default())
-            .expect("reflectors");
-        assert!(out[0].plane.normal[0] < 1.0 - 1e-6, "{:?}", out[0].plane);
+        // An echo 10° off the wall's image in elevation, or 7° in azimuth, is not that wall's
+        // (a multiple through the floor or another wall).
+        for (d_az, d_el) in [(0.0_f64, 10.0_f64), (7.0, 0.0)] {
+            let mut far = peak_of(source, &[wall], false);
+            far.elevation_rad += d_el.to_radians();
+            far.azimuth_rad += d_az.to_radians() / far.elevation_rad.cos();
+            let out = locate_reflectors(&[far], &setup(source, None), &ReflectorParams::default())
+                .expect("reflectors");
+            assert!(out[0].plane.normal[0] < 1.0 - 1e-6, "{d_az} {d_el}: {:?}", out[0].plane);
+        }
     }
 
     #[test]
@@ -1315,6 +1428,33 @@ mod tests {
         let mut out = locate_reflectors(&peaks[..3], &known, &params).expect("reflectors");
         let room = audio_room(&mut out, &known, &params);
         assert_eq!(room.boundary(Side::PosZ).expect("ceiling").echo_order, 1);
+    }
+
+    #[test]
+    fn a_long_window_s_fourth_order_echoes_are_multiples_not_walls() {
+        // Walls 3.5 m apart: the loudspeaker's images 4L away arrive 40 ms after the direct
+        // sound, inside the default window; read as first-order planes they lay 7 m out.
+        let source = [0.5, 0.8, 0.3];
+        let (lo, hi) = (axis_plane(Side::NegX, -1.5), axis_plane(Side::PosX, 2.0));
+        let peaks = vec![
+            peak_of(source, &[lo], false),
+            peak_of(source, &[hi], false),
+            peak_of(source, &[lo, hi, lo, hi], false),
+            peak_of(source, &[hi, lo, hi, lo], false),
+            peak_of(source, &[hi, lo, hi, lo, hi], false),
+        ];
+        let known = setup(source, None);
+        let params = ReflectorParams::default();
+        let mut out = locate_reflectors(&peaks, &known, &params).expect("reflectors");
+        let room = audio_room(&mut out, &known, &params);
+        assert!((room.boundary(Side::NegX).expect("-x").offset_m + 1.5).abs() < 1e-6);
+        assert!((room.boundary(Side::PosX).expect("+x").offset_m - 2.0).abs() < 1e-6);
+        let multiples: Vec<&Reflector> =
+            out.iter().filter(|r| r.reason == Some(Reason::HigherOrder)).collect();
+        let mut orders: Vec<usize> = multiples.iter().map(|r| r.explained_by.len()).collect();
+        orders.sort_unstable();
+        assert_eq!(orders, [4, 4, 5], "{out:#?}");
+        assert!(room.object_planes.is_empty(), "{:?}", room.object_planes);
     }
 
     #[test]

@@ -124,8 +124,9 @@ pub enum TimeZero {
 #[derive(Debug, Clone, Default, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RoomOptions {
-    /// Audio: how much of the response after the direct sound is analysed, milliseconds
-    /// (default 25; a large hall needs its far walls' round trip, e.g. 70 for 10 m).
+    /// Audio: how much of the response after the direct sound is analysed, milliseconds. By
+    /// default the window follows the response (from 25 ms to 80 ms after the direct sound, as
+    /// long as its echoes last, `AnalysisWindow::FollowResponse`); a value here fixes it.
     #[serde(default)]
     pub audio_window_ms: Option<f64>,
     /// Audio: normalised amplitude below which a reflection is dropped (default 0.5).
@@ -133,11 +134,12 @@ pub struct RoomOptions {
     pub min_amplitude: Option<f64>,
 }
 
-/// Default of [`RoomOptions::audio_window_ms`].
+/// The shortest default window after the direct sound: a response must hold at least this
+/// much ([`RoomOptions::audio_window_ms`]).
 pub const DEFAULT_AUDIO_WINDOW_MS: f64 = 25.0;
 
 impl RoomOptions {
-    /// The analysed span after the direct sound, seconds.
+    /// The analysed span after the direct sound a response must hold, seconds.
     pub fn audio_window_s(&self) -> f64 {
         self.audio_window_ms.unwrap_or(DEFAULT_AUDIO_WINDOW_MS) * 1e-3
     }

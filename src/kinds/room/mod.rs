@@ -92,8 +92,15 @@ impl RoomParams {
     /// for a recording with a known `sweep_band_hz`, Farina's inverse filter.
     pub fn for_manifest(m: &RoomManifest) -> Self {
         let mut params = Self::default();
-        if let AnalysisWindow::AfterDirectSound { after_s, .. } = &mut params.beamformer.window {
-            *after_s = m.options.audio_window_s();
+        // A window the manifest sets is fixed, and taken to hold the room's first-order echoes
+        // (a wall the fit finds late in it needs no multiple to confirm it); by default the
+        // window follows the response.
+        if let (Some(ms), AnalysisWindow::FollowResponse { before_s, onset_fraction, .. }) =
+            (m.options.audio_window_ms, params.beamformer.window)
+        {
+            params.beamformer.window =
+                AnalysisWindow::AfterDirectSound { before_s, after_s: ms * 1e-3, onset_fraction };
+            params.reflectors.confirm_late_walls = false;
         }
         if let Some(a) = m.options.min_amplitude {
             params.peaks.min_amplitude = a;
