@@ -1160,7 +1160,7 @@ components:
               view: { type: integer, minimum: 0 }
               features: { type: integer, minimum: 0, description: Features found in this view. }
               roi_fraction: { type: number, description: Share of the frame's pixels inside the region of interest. }
-              roi_threshold: { type: number, description: Intensity that defined the region of interest (smoothed image). }
+              roi_threshold: { type: number, description: "Intensity that defined the region of interest (smoothed image): the median over the range rows of each row's threshold." }
               no_feature_reason:
                 type: [string, 'null']
                 description: >-

@@ -11,8 +11,11 @@ Per scene, with C = the truth vertices *seen as corners* in at least two views (
 * error: distance of each matched point, split by how many views the point was measured from
   (2, or 3 and more) and, separately, by how many views the scene has;
 * wrong: result points more than 3 cm from every truth vertex;
+* nearest vertex: the distance of *every* result point to its nearest truth vertex, without the
+  3 cm association gate (median and 90th percentile): how far the wrong points are, and whether
+  a change moves points towards the vertices though they are still outside the gate;
 * empty views: views in which the service found no feature (a failed run counts all its
-  views).
+  views), with the reason the result gives for each (`no_feature_reason`).
 
 Usage (the scenes are rendered first when --render is given):
 
@@ -86,7 +89,7 @@ def score(scene_dir, result, error):
         "error": error,
     }
     if result is None:
-        row.update(measured=0, points=0, wrong=0, err2=[], err3=[], empty_views=n_views, empty_list=list(range(n_views)))
+        row.update(measured=0, points=0, wrong=0, err2=[], err3=[], nearest=[], empty_views=n_views, empty_list=list(range(n_views)), empty_reasons=["failed"] * n_views)
         return row
     found = [p["position_m"] for p in result["points"]]
     match = match_one_to_one(vertices, found, WRONG_M)
@@ -95,17 +98,24 @@ def score(scene_dir, result, error):
     for j, p in enumerate(result["points"]):
         if j in by_found:
             (err2 if len(p["views"]) <= 2 else err3).append(by_found[j][1])
-    wrong = sum(1 for f in found if all(math.dist(f, v) > WRONG_M for v in vertices))
+    nearest = [min(math.dist(f, v) for v in vertices) for f in found] if vertices else []
+    wrong = sum(1 for d in nearest if d > WRONG_M)
     with_features = {f["view"] for f in result["features"]}
     empty = [k for k in range(n_views) if k not in with_features]
+    # Why each empty view is empty, as the result says it (the code before the colon); a view
+    # missing from the result's `views` list is one dropped in silence.
+    reported = {v["view"]: v.get("no_feature_reason") for v in result.get("views", [])}
+    reasons = [(reported[k] or "unexplained").split(":")[0] if k in reported else "not-reported" for k in empty]
     row.update(
         measured=sum(1 for i in c_set if i in match),
         points=len(found),
         wrong=wrong,
         err2=err2,
         err3=err3,
+        nearest=nearest,
         empty_views=len(empty),
         empty_list=empty,
+        empty_reasons=reasons,
         features=len(result["features"]),
     )
     return row
@@ -113,6 +123,14 @@ def score(scene_dir, result, error):
 
 def rmse(values):
     return math.sqrt(sum(v * v for v in values) / len(values)) * 1000 if values else float("nan")
+
+
+def percentile(values, q):
+    """The q-quantile (0..1) of values, nearest rank; NaN when there are none."""
+    if not values:
+        return float("nan")
+    v = sorted(values)
+    return v[min(len(v) - 1, max(0, math.ceil(q * len(v)) - 1))]
 
 
 def summarise(rows, label):
@@ -125,10 +143,13 @@ def summarise(rows, label):
     views = sum(r["views"] for r in rows)
     empty = sum(r["empty_views"] for r in rows)
     failed = sum(1 for r in rows if r["error"])
+    near = [d for r in rows for d in r["nearest"]]
     frac = f"{m}/{c} ({100 * m / c:.0f} %)" if c else "0/0"
+    wrong_pct = f" ({100 * wrong / pts:.0f} %)" if pts else ""
     return (
         f"| {label} | {len(rows)} | {frac} | {rmse(e2):.1f} (n={len(e2)}) | {rmse(e3):.1f} (n={len(e3)}) "
-        f"| {wrong}/{pts} | {empty}/{views} | {failed} |"
+        f"| {wrong}/{pts}{wrong_pct} | {1000 * percentile(near, 0.5):.0f} / {1000 * percentile(near, 0.9):.0f} "
+        f"| {empty}/{views} | {failed} |"
     )
 
 
@@ -152,13 +173,14 @@ def main(argv=None):
         print(
             f"{r['scene']}: {r['views']} views {r['sensor']} seabed {r['seabed']} {r['display']} {r['objects']} "
             f"at {r['range_m']:.2f} m: measured {r['measured']}/{r['corner_vertices']}, points {r['points']}, "
-            f"wrong {r['wrong']}, empty views {r['empty_list']}" + (f", FAILED: {error}" if error else ""),
+            f"wrong {r['wrong']}, empty views {list(zip(r['empty_list'], r['empty_reasons']))}"
+            + (f", FAILED: {error}" if error else ""),
             file=sys.stderr,
         )
     os.makedirs(args.out, exist_ok=True)
     json.dump(rows, open(os.path.join(args.out, "scores.json"), "w"), indent=1)
-    print("| family | scenes | corner vertices (≥2 views) measured | RMSE mm, 2-view points | RMSE mm, ≥3-view points | wrong/points | views with no feature | failed runs |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| family | scenes | corner vertices (≥2 views) measured | RMSE mm, 2-view points | RMSE mm, ≥3-view points | wrong/points | nearest vertex mm, median / p90 (no gate) | views with no feature | failed runs |")
+    print("|---|---|---|---|---|---|---|---|---|")
     print(summarise(rows, "all"))
     groups = [
         ("2 views", lambda r: r["views"] == 2),
@@ -177,6 +199,12 @@ def main(argv=None):
         sub = [r for r in rows if pred(r)]
         if sub:
             print(summarise(sub, label))
+    reasons = {}
+    for r in rows:
+        for why in r["empty_reasons"]:
+            reasons[why] = reasons.get(why, 0) + 1
+    print()
+    print("views with no feature, by the reason the result gives: " + (", ".join(f"{k} {v}" for k, v in sorted(reasons.items())) or "none"))
 
 
 if __name__ == "__main__":

@@ -1,9 +1,11 @@
 //! Feature points of a polar sonar image (paper §IV.A) and the overlay drawn for the
 //! `features_view{k}.png` artifact.
 //!
-//! Steps: optionally the per-range background (median over beams) subtracted; region of interest
-//! (ROI) = the brightest connected regions of the smoothed image, holes filled, grown into the
-//! dimmer pixels connected to it (the edge region); Canny edges of the image (smoothed as much
+//! Steps: region of interest (ROI) = the connected regions of the smoothed image that stand out
+//! of their own range row's background ([`RoiThreshold::Background`]), holes filled, grown into
+//! the dimmer pixels connected to it (the edge region); the seabed's front predicted from the
+//! view's pose ([`super::seabed`]) or found in the image, and the seabed's return past it
+//! subtracted when a region starts on it; Canny edges of the image (smoothed as much
 //! as its speckle needs) kept where their bright side lies in the edge region, so that steps
 //! inside it (faces adding up in the same range bins) are edges and the seabed's or background's
 //! are not, each moved to its sub-pixel position along the gradient; edges near the border of
@@ -24,6 +26,7 @@ use serde::{Deserialize, Serialize};
 
 use super::geometry::{PolarImage, SonarGeometry};
 use super::hough::{EdgeMap, HoughParams, PixelPoint, Segment, probabilistic_hough_with_support};
+use super::seabed::{SeabedFrontParams, beam_rises, fit_front};
 
 /// Smallest image side the extractor accepts, pixels.
 pub const MIN_SIDE_PX: usize = 8;
@@ -69,8 +72,34 @@ impl Feature {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case", tag = "rule")]
 pub enum RoiThreshold {
+    /// Per range row, above that row's own background (the default): the row's `level`
+    /// percentile (0..1) over the beams plus `spreads` × its spread (the `spread_high` minus
+    /// the `spread_low` percentile), and never below `fraction` × the `percentile` value of
+    /// the rest of the frame (the other rows). A forward-looking sonar's background changes
+    /// with range (gain, time-varied gain, spreading, the seabed's return past its front) but
+    /// hardly across the beams of one range, so each row is judged against its own speckle: a
+    /// rolled view whose near rows are lit by water or seabed clutter does not raise the
+    /// threshold of the far rows, nor do the far rows' dark pixels let the ROI grow over the
+    /// near rows' speckle. The floor keeps a frame of speckle only (every row its own
+    /// background) from yielding regions. The default percentiles (25th; 5th to 25th) read the
+    /// background off the darker beams, so a target may cover up to three quarters of a row
+    /// without raising its threshold; the darker side's spread understates that of speckle's
+    /// long bright tail, which the 4 spreads allow for. A row more than three quarters covered
+    /// by one target or by the seabed judges it against itself (its level is the target's)
+    /// and leaves it out: the seabed's band seen square across the fan, but also an object
+    /// filling the fan's width.
+    Background {
+        level: f64,
+        spread_low: f64,
+        spread_high: f64,
+        spreads: f64,
+        percentile: f64,
+        fraction: f64,
+    },
     /// The larger of Otsu's threshold and `fraction` × the `percentile` value (0..1) of the
-    /// smoothed image: half the peak puts the ROI border at the half-height of an edge.
+    /// smoothed image: half the peak puts the ROI border at the half-height of an edge. One
+    /// threshold for the whole frame: where the background brightens with range or with the
+    /// seabed, the ROI grows over its speckle.
     Auto { percentile: f64, fraction: f64 },
     /// Otsu's threshold alone.
     Otsu,
@@ -161,6 +190,14 @@ pub struct FeatureParams {
     /// keeps Canny's positions. Canny's wider blur merges steps a pixel or two apart — a face
     /// seen nearly edge-on beside a bright one — into one edge between them.
     pub edge_profile_sigma_px: Option<f32>,
+    /// With the view's pose known (see [`extract_features_seen_from`]), the seabed's front is
+    /// predicted from it and fitted to the rises along the beams (see
+    /// [`super::seabed::fit_front`]) before the front is looked for in the image alone; the
+    /// seabed's return is subtracted only when a region of the ROI starts on that front (see
+    /// `subtract_lit_seabed`). `None`: the image alone, as without a pose. The image alone finds
+    /// the front only beside an object and as a slowly varying curve across the beams; a rolled
+    /// view's seabed enters the fan from one side, along a front the pose predicts.
+    pub seabed_from_pose: Option<SeabedFrontParams>,
 }
 
 impl Default for FeatureParams {
@@ -168,7 +205,14 @@ impl Default for FeatureParams {
         Self {
             roi_smoothing_sigma_px: 1.5,
             edge_smoothing_sigma_px: None,
-            roi_threshold: RoiThreshold::Auto { percentile: 0.999, fraction: 0.5 },
+            roi_threshold: RoiThreshold::Background {
+                level: 0.25,
+                spread_low: 0.05,
+                spread_high: 0.25,
+                spreads: 4.0,
+                percentile: 0.999,
+                fraction: 0.5,
+            },
             roi_min_peak: 0.05,
             roi_max_components: 8,
             roi_min_area_px: 16,
@@ -189,6 +233,7 @@ impl Default for FeatureParams {
             max_features: 64,
             seabed_band_px: 3.0,
             edge_profile_sigma_px: Some(0.5),
+            seabed_from_pose: Some(SeabedFrontParams::default()),
         }
     }
 }
@@ -206,8 +251,14 @@ pub struct Features {
     pub roi_mask: Vec<bool>,
     /// Row-major Canny edges that survived the fan mask.
     pub edge_mask: Vec<bool>,
-    /// Intensity threshold that defined the ROI (on the smoothed image).
+    /// Intensity threshold that defined the ROI (on the smoothed image): the median over the
+    /// range rows of `roi_row_thresholds`.
     pub roi_threshold: f32,
+    /// The threshold of each range row (see [`RoiThreshold`]).
+    pub roi_row_thresholds: Vec<f32>,
+    /// Row of the seabed's front in every beam (NaN where a beam never meets it), when one was
+    /// predicted from the pose or found in the image.
+    pub seabed_front: Option<Vec<f64>>,
 }
 
 /// Why an image cannot be searched for features.
@@ -251,6 +302,39 @@ pub fn extract_features(
     geometry: &SonarGeometry,
     params: &FeatureParams,
 ) -> Result<Features, FeatureError> {
+    extract_features_seen_from(image, geometry, None, params)
+}
+
+/// [`extract_features`] of a view whose orientation `world_from_sonar` (world +z up) is known:
+/// the seabed's front is then predicted from it (see [`FeatureParams::seabed_from_pose`]).
+///
+/// # Errors
+/// As [`extract_features`].
+///
+/// ```
+/// use avrecon::core::geometry::pose::rotation_from_ypr_deg;
+/// use avrecon::core::sonar::features::{extract_features_seen_from, FeatureParams};
+/// use avrecon::core::sonar::{PolarImage, SonarGeometry};
+/// let geometry = SonarGeometry::uniform(0.5, 3.0, 120, 96, 0.52, 0.24);
+/// let mut image = PolarImage::zeros(120, 96);
+/// for row in 40..80 {
+///     for col in 30..70 {
+///         image.set(row, col, 0.8);
+///     }
+/// }
+/// let down = rotation_from_ypr_deg([0.0, -30.0, 20.0]);
+/// let found =
+///     extract_features_seen_from(&image, &geometry, Some(&down), &FeatureParams::default())
+///         .unwrap();
+/// assert_eq!(found.features.len(), 4);
+/// assert!(found.seabed_front.is_none());
+/// ```
+pub fn extract_features_seen_from(
+    image: &PolarImage,
+    geometry: &SonarGeometry,
+    world_from_sonar: Option<&nalgebra::Rotation3<f64>>,
+    params: &FeatureParams,
+) -> Result<Features, FeatureError> {
     let (rows, cols) = (image.rows, image.cols);
     if rows != geometry.rows || cols != geometry.beams() {
         return Err(FeatureError::SizeMismatch {
@@ -269,9 +353,31 @@ pub fn extract_features(
     let mut clean: Vec<f32> =
         image.data.iter().map(|&v| if v.is_finite() { v.clamp(0.0, 1.0) } else { 0.0 }).collect();
     let mut smoothed = gaussian(rows, cols, clean.clone(), params.roi_smoothing_sigma_px);
-    let (mut roi_mask, mut roi_threshold) = region_of_interest(rows, cols, &smoothed, params);
+    let (mut roi_mask, mut roi_rows, mut levels) =
+        region_of_interest(rows, cols, &smoothed, params);
     let mut front = None;
-    if params.seabed_band_px > 0.0 {
+    let predicted = match (world_from_sonar, &params.seabed_from_pose) {
+        (Some(rotation), Some(p)) if params.seabed_band_px > 0.0 => {
+            fit_front(geometry, rotation, &beam_rises(rows, cols, &smoothed), p)
+                .map(|f| (f.rows, p.tolerance_px))
+        }
+        _ => None,
+    };
+    if let Some((rows_of_front, tolerance_px)) = predicted {
+        // Only a region that starts on the front is the seabed's band (an object standing on
+        // the seabed starts nearer); its return is then subtracted, the object's left.
+        if params.subtract_lit_seabed
+            && starts_on_front(rows, cols, &roi_mask, &rows_of_front, 2.0 * tolerance_px)
+        {
+            let background = seabed_background(rows, cols, &smoothed, &rows_of_front);
+            for ((v, s), b) in clean.iter_mut().zip(smoothed.iter_mut()).zip(&background) {
+                *v = (*v - b).max(0.0);
+                *s = (*s - b).max(0.0);
+            }
+            (roi_mask, roi_rows, levels) = region_of_interest(rows, cols, &smoothed, params);
+        }
+        front = Some(rows_of_front);
+    } else if params.seabed_band_px > 0.0 {
         let (objects, bands) = without_seabed_bands(rows, cols, &roi_mask);
         // A band is the seabed's only when the seabed's front is seen beside it too: a large
         // object in open water spans many beams as well, but no front continues past its sides.
@@ -291,10 +397,11 @@ pub fn extract_features(
                 *v = (*v - b).max(0.0);
                 *s = (*s - b).max(0.0);
             }
-            (roi_mask, roi_threshold) = region_of_interest(rows, cols, &smoothed, params);
+            (roi_mask, roi_rows, levels) = region_of_interest(rows, cols, &smoothed, params);
         }
         front = found.map(|f| f.rows);
     }
+    let roi_threshold = quantile(&roi_rows, 0.5);
     let mut found = Features {
         rows,
         cols,
@@ -304,6 +411,8 @@ pub fn extract_features(
         edge_mask: vec![false; rows * cols],
         roi_mask,
         roi_threshold,
+        roi_row_thresholds: roi_rows.clone(),
+        seabed_front: front.clone(),
     };
     if !found.roi_mask.iter().any(|&m| m) {
         return Ok(found);
@@ -318,14 +427,13 @@ pub fn extract_features(
         .filter(|s| s.is_finite() && *s >= 0.0)
         .map(|s| gaussian(rows, cols, clean.clone(), s));
     let for_edges = gaussian(rows, cols, clean, edge_sigma);
-    let region = edge_region(
-        rows,
-        cols,
-        &smoothed,
-        &found.roi_mask,
-        roi_threshold * params.edge_region_fraction.clamp(0.0, 1.0) as f32,
-    );
-    let edges = subpixel_edges(rows, cols, &for_edges, &found.roi_mask, &region, params);
+    let fraction = params.edge_region_fraction.clamp(0.0, 1.0) as f32;
+    // The edge region's threshold lies that fraction of the way from the row's background to its
+    // ROI threshold (the background is 0 but for [`RoiThreshold::Background`]).
+    let region_rows: Vec<f32> =
+        roi_rows.iter().zip(&levels).map(|(t, l)| l + (t - l).max(0.0) * fraction).collect();
+    let region = edge_region(rows, cols, &smoothed, &found.roi_mask, &region_rows);
+    let edges = subpixel_edges(rows, cols, &for_edges, &levels, &found.roi_mask, &region, params);
     found.edge_mask = edges.points.iter().map(Option::is_some).collect();
     // A segment along the seabed's front is the seabed's edge, not the object's: where it meets
     // the outline is where the object hides the seabed, a corner of nothing.
@@ -516,26 +624,59 @@ fn without_seabed_bands(
 }
 
 /// The seabed's return under every pixel: in each beam it depends on how far past the beam's
-/// front (`front`, rows per beam) the range lies, so at each such offset it is the median over
-/// the beams (an object's few beams do not move it).
+/// front (`front`, rows per beam; NaN in a beam that never meets the seabed, whose return is
+/// none) the range lies, so at each such offset it is the median over the beams (an object's
+/// few beams do not move it).
 fn seabed_background(rows: usize, cols: usize, smoothed: &[f32], front: &[f64]) -> Vec<f32> {
-    let start: Vec<isize> = front.iter().map(|r| r.round() as isize).collect();
-    let offsets = |r: usize, c: usize| r as isize - start[c];
-    let (lo, hi) = (0..cols).fold((isize::MAX, isize::MIN), |(lo, hi), c| {
-        (lo.min(offsets(0, c)), hi.max(offsets(rows - 1, c)))
+    let span = rows as f64;
+    let start: Vec<Option<isize>> = front
+        .iter()
+        .map(|r| r.is_finite().then(|| r.clamp(-span, 2.0 * span).round() as isize))
+        .collect();
+    let offsets = |r: usize, c: usize| start[c].map(|s| r as isize - s);
+    let (lo, hi) = (0..cols).fold((isize::MAX, isize::MIN), |(lo, hi), c| match start[c] {
+        Some(s) => (lo.min(-s), hi.max(rows as isize - 1 - s)),
+        None => (lo, hi),
     });
+    if lo > hi {
+        return vec![0.0; rows * cols];
+    }
     let profile: Vec<f32> = (lo..=hi)
         .map(|k| {
             let at: Vec<f32> = (0..cols)
                 .filter_map(|c| {
-                    let r = start[c] + k;
+                    let r = start[c]? + k;
                     (0..rows as isize).contains(&r).then(|| smoothed[r as usize * cols + c])
                 })
                 .collect();
             if at.is_empty() { 0.0 } else { quantile(&at, 0.5) }
         })
         .collect();
-    (0..rows * cols).map(|i| profile[(offsets(i / cols, i % cols) - lo) as usize]).collect()
+    (0..rows * cols)
+        .map(|i| offsets(i / cols, i % cols).map_or(0.0, |k| profile[(k - lo) as usize]))
+        .collect()
+}
+
+/// Whether a component of the ROI starts on the seabed's `front` (rows per beam): in at least
+/// half of its beams, and at least [`MIN_BEAMS_BESIDE_BAND`] (all when it has fewer), its
+/// nearest pixel lies within `tolerance_px` rows of the front.
+fn starts_on_front(
+    rows: usize,
+    cols: usize,
+    roi: &[bool],
+    front: &[f64],
+    tolerance_px: f64,
+) -> bool {
+    components(rows, cols, roi).iter().any(|c| {
+        let mut first = vec![usize::MAX; cols];
+        for &i in c {
+            first[i % cols] = first[i % cols].min(i / cols);
+        }
+        let spanned: Vec<usize> = (0..cols).filter(|&k| first[k] != usize::MAX).collect();
+        let on =
+            spanned.iter().filter(|&&k| (first[k] as f64 - front[k]).abs() <= tolerance_px).count();
+        2 * on >= spanned.len() && on >= MIN_BEAMS_BESIDE_BAND.min(spanned.len())
+    })
 }
 
 /// Width of a beam over the depth of a range bin at the ROI's mean range: how much longer a
@@ -557,18 +698,25 @@ fn metric_aspect(geometry: &SonarGeometry, roi: &[bool], cols: usize) -> f64 {
     if aspect.is_finite() && aspect > 0.0 { aspect } else { 1.0 }
 }
 
-/// The ROI grown into the pixels of `smoothed` at least `threshold` that connect to it, holes
-/// filled: where an edge's bright side must lie.
+/// The ROI grown into the pixels of `smoothed` at least their row's `thresholds` that connect
+/// to it, holes filled: where an edge's bright side must lie.
 fn edge_region(
     rows: usize,
     cols: usize,
     smoothed: &[f32],
     roi: &[bool],
-    threshold: f32,
+    thresholds: &[f32],
 ) -> Vec<bool> {
     let mut region = roi.to_vec();
-    let bright: Vec<bool> =
-        smoothed.iter().zip(roi).map(|(&v, &m)| m || (threshold > 0.0 && v >= threshold)).collect();
+    let bright: Vec<bool> = smoothed
+        .iter()
+        .zip(roi)
+        .enumerate()
+        .map(|(i, (&v, &m))| {
+            let t = thresholds.get(i / cols).copied().unwrap_or(0.0);
+            m || (t > 0.0 && v >= t)
+        })
+        .collect();
     for c in components(rows, cols, &bright) {
         if c.iter().any(|&i| roi[i]) {
             for i in c {
@@ -580,25 +728,47 @@ fn edge_region(
     region
 }
 
-/// The ROI mask and its threshold: bright components of the smoothed image, holes filled.
+/// The ROI mask, its threshold per range row and each row's background level (0 but for
+/// [`RoiThreshold::Background`]): bright components of the smoothed image, holes filled.
 fn region_of_interest(
     rows: usize,
     cols: usize,
     smoothed: &[f32],
     params: &FeatureParams,
-) -> (Vec<bool>, f32) {
+) -> (Vec<bool>, Vec<f32>, Vec<f32>) {
     let peak = smoothed.iter().copied().fold(0.0f32, f32::max);
-    let threshold = match params.roi_threshold {
-        RoiThreshold::Auto { percentile, fraction } => {
-            otsu(smoothed).max(fraction.clamp(0.0, 1.0) as f32 * quantile(smoothed, percentile))
+    let (thresholds, levels) = match params.roi_threshold {
+        RoiThreshold::Background {
+            level,
+            spread_low,
+            spread_high,
+            spreads,
+            percentile,
+            fraction,
+        } => {
+            let rule = BackgroundRule {
+                level,
+                spread: (spread_low, spread_high),
+                spreads,
+                percentile,
+                fraction,
+            };
+            row_background_thresholds(rows, cols, smoothed, &rule)
         }
-        RoiThreshold::Otsu => otsu(smoothed),
-        RoiThreshold::Absolute { value } => value,
+        RoiThreshold::Auto { percentile, fraction } => {
+            let t = otsu(smoothed)
+                .max(fraction.clamp(0.0, 1.0) as f32 * quantile(smoothed, percentile));
+            (vec![t; rows], vec![0.0; rows])
+        }
+        RoiThreshold::Otsu => (vec![otsu(smoothed); rows], vec![0.0; rows]),
+        RoiThreshold::Absolute { value } => (vec![value; rows], vec![0.0; rows]),
     };
-    if peak < params.roi_min_peak || !(threshold.is_finite() && threshold > 0.0) {
-        return (vec![false; rows * cols], threshold);
+    let usable = thresholds.iter().all(|t| t.is_finite() && *t > 0.0);
+    if peak < params.roi_min_peak || !usable {
+        return (vec![false; rows * cols], thresholds, levels);
     }
-    let bright: Vec<bool> = smoothed.iter().map(|&v| v >= threshold).collect();
+    let bright: Vec<bool> =
+        smoothed.iter().enumerate().map(|(i, &v)| v >= thresholds[i / cols]).collect();
     let mut components = components(rows, cols, &bright);
     components.sort_by_key(|c| std::cmp::Reverse(c.len()));
     let largest = components.first().map_or(0, Vec::len) as f64;
@@ -612,7 +782,50 @@ fn region_of_interest(
         }
     }
     fill_holes(rows, cols, &mut mask);
-    (mask, threshold)
+    (mask, thresholds, levels)
+}
+
+/// The percentiles of [`RoiThreshold::Background`].
+struct BackgroundRule {
+    level: f64,
+    spread: (f64, f64),
+    spreads: f64,
+    percentile: f64,
+    fraction: f64,
+}
+
+/// Per range row of `smoothed`, the threshold of [`RoiThreshold::Background`] (the row's
+/// level plus `spreads` spreads, at least `fraction` × the `percentile` value of the other
+/// rows' pixels) and the level.
+fn row_background_thresholds(
+    rows: usize,
+    cols: usize,
+    smoothed: &[f32],
+    rule: &BackgroundRule,
+) -> (Vec<f32>, Vec<f32>) {
+    // The brightest pixels of the frame, with their rows: the `percentile` value of the
+    // frame without row r is the k-th of them not in row r.
+    let rest = (rows - 1) * cols;
+    let k = (((1.0 - rule.percentile.clamp(0.0, 1.0)) * (rest.max(1) - 1) as f64).round() as usize)
+        .min(rest.saturating_sub(1));
+    let mut order: Vec<usize> = (0..rows * cols).collect();
+    let top = (k + cols + 1).min(order.len());
+    if top < order.len() {
+        order.select_nth_unstable_by(top, |&a, &b| smoothed[b].total_cmp(&smoothed[a]));
+        order.truncate(top);
+    }
+    order.sort_by(|&a, &b| smoothed[b].total_cmp(&smoothed[a]));
+    let fraction = rule.fraction.clamp(0.0, 1.0) as f32;
+    (0..rows)
+        .map(|r| {
+            let row = &smoothed[r * cols..(r + 1) * cols];
+            let level = quantile(row, rule.level);
+            let spread = (quantile(row, rule.spread.1) - quantile(row, rule.spread.0)).max(0.0);
+            let floor =
+                order.iter().filter(|&&i| i / cols != r).nth(k).map_or(0.0, |&i| smoothed[i]);
+            ((level + rule.spreads.max(0.0) as f32 * spread).max(fraction * floor), level)
+        })
+        .unzip()
 }
 
 /// Standard deviation over mean of the raw intensities inside the ROI, its border (2 px) left out.
@@ -760,18 +973,25 @@ const CANNY_FULL_STEP: f32 = 8.0 * 255.0 / (2.506_628 * 1.4);
 /// σ of the blur inside imageproc's Canny.
 const CANNY_SIGMA: f32 = 1.4;
 
-/// Canny edges of the image near the edge region whose bright side lies in it, moved to
-/// sub-pixel positions and cleared near the fan border.
+/// Canny edges of the image, above each row's background `levels`, near the edge region whose
+/// bright side lies in it, moved to sub-pixel positions and cleared near the fan border.
 fn subpixel_edges(
     rows: usize,
     cols: usize,
-    smoothed: &[f32],
+    image: &[f32],
+    levels: &[f32],
     roi: &[bool],
     region: &[bool],
     params: &FeatureParams,
 ) -> EdgeMap {
     let margin = params.roi_margin_px.min(32);
     let keep = dilate(rows, cols, region, margin);
+    // Contrast above the background: a full step is from the row's level to the ROI's peak.
+    let smoothed: Vec<f32> = image
+        .iter()
+        .enumerate()
+        .map(|(i, &v)| (v - levels.get(i / cols).copied().unwrap_or(0.0)).max(0.0))
+        .collect();
     let peak = quantile(
         &smoothed.iter().zip(roi).filter(|(_, m)| **m).map(|(v, _)| *v).collect::<Vec<_>>(),
         0.99,
@@ -1240,8 +1460,9 @@ fn intersection(lines: &[Line], min_sin: f64, aspect: f64) -> Option<PixelPoint>
 }
 
 /// The overlay of the `features_view{k}.png` artifact: the frame in grey, enlarged `scale` times
-/// (clamped to 1..=8), with the ROI outline in yellow, Canny edges in blue, segments in green and
-/// features as red circles. Row 0 (nearest range) is at the top.
+/// (clamped to 1..=8), with the ROI outline in yellow, Canny edges in blue, segments in green,
+/// the seabed's front (when one was predicted or found) in magenta and features as red circles.
+/// Row 0 (nearest range) is at the top.
 ///
 /// `found` should come from [`extract_features`] on the same image; masks of another size are not
 /// drawn.
@@ -1275,6 +1496,16 @@ pub fn draw_features(image: &PolarImage, found: &Features, scale: u32) -> RgbIma
     }
     let to_canvas =
         |p: &PixelPoint| (((p.col + 0.5) * s as f64) as f32, ((p.row + 0.5) * s as f64) as f32);
+    if let Some(front) = found.seabed_front.as_ref().filter(|f| same && f.len() == cols) {
+        let inside = |r: f64| r.is_finite() && r >= 0.0 && r <= (rows - 1) as f64;
+        for (c, pair) in front.windows(2).enumerate() {
+            if inside(pair[0]) && inside(pair[1]) {
+                let a = to_canvas(&PixelPoint::new(pair[0], c as f64));
+                let b = to_canvas(&PixelPoint::new(pair[1], (c + 1) as f64));
+                imageproc::drawing::draw_line_segment_mut(&mut out, a, b, Rgb([255, 0, 255]));
+            }
+        }
+    }
     for seg in &found.segments {
         let (a, b) = (to_canvas(&seg.start), to_canvas(&seg.end));
         imageproc::drawing::draw_line_segment_mut(&mut out, a, b, Rgb([0, 230, 0]));
@@ -1377,9 +1608,11 @@ pub(crate) mod tests {
                 }
             }
         }
+        // One threshold for the whole frame (the image-only seabed test is for it: a row's own
+        // background leaves out a band across the fan, see below).
+        let global = FeatureParams { roi_threshold: auto_threshold(), ..FeatureParams::default() };
         let geometry = geometry(rows, cols);
-        let found =
-            extract_features(&img, &geometry, &FeatureParams::default()).expect("valid image");
+        let found = extract_features(&img, &geometry, &global).expect("valid image");
         assert_eq!(found.features.len(), 4, "{:?}", found.features);
         for p in v {
             assert!(nearest(&found.features, p) < 1.0, "{p:?}: {:?}", found.features);
@@ -1389,10 +1622,15 @@ pub(crate) mod tests {
         };
         assert_eq!(beyond_front(&found), 0);
         // Left in, the seabed's band is one more bright region of the ROI.
-        let kept = FeatureParams { subtract_lit_seabed: false, ..FeatureParams::default() };
+        let kept = FeatureParams { subtract_lit_seabed: false, ..global };
         assert!(
             beyond_front(&extract_features(&img, &geometry, &kept).expect("valid image")) > 1000
         );
+    }
+
+    /// The single threshold of the whole frame, as before [`RoiThreshold::Background`].
+    fn auto_threshold() -> RoiThreshold {
+        RoiThreshold::Auto { percentile: 0.999, fraction: 0.5 }
     }
 
     #[test]
@@ -1400,14 +1638,106 @@ pub(crate) mod tests {
         // 105 of 128 beams: a band by its width, but no seabed front continues beside it. (Its
         // corners are fitted in pixels: edges of constant range over 0.4 rad are arcs in the fan
         // plane, no straight 3D edge.)
+        // With one threshold for the frame: judged by its own rows' background (the default),
+        // an object covering more than three quarters of its rows is their background.
         let v = [(60.5, 10.25), (60.5, 115.75), (110.0, 115.75), (110.0, 10.25)];
         let img = polygon_image(400, 128, &v, 0.7);
-        let params = FeatureParams { fan_plane_corners: false, ..FeatureParams::default() };
+        let params = FeatureParams {
+            fan_plane_corners: false,
+            roi_threshold: auto_threshold(),
+            ..FeatureParams::default()
+        };
         let found = extract_features(&img, &geometry(400, 128), &params).expect("valid image");
         assert_eq!(found.features.len(), 4, "{:?}", found.features);
         for p in v {
             assert!(nearest(&found.features, p) < 1.0, "{p:?}: {:?}", found.features);
         }
+    }
+
+    #[test]
+    fn the_seabed_front_predicted_from_a_rolled_pose_is_subtracted_and_drawn() {
+        // A sonar pitched 35° down and rolled 60° over a flat seabed 0.6 m below: the seabed's
+        // band (0.5, 30 rows deep) enters the fan along a slanted front; a rectangle (0.8)
+        // stands nearer than the front. With the pose its front is fitted, the band subtracted,
+        // and only the rectangle's corners remain; left in, the band is one more region.
+        let (rows, cols) = (400, 128);
+        let g = geometry(rows, cols);
+        let rotation = crate::core::geometry::pose::rotation_from_ypr_deg([0.0, -35.0, 60.0]);
+        let up = nalgebra::Vector3::z();
+        let front = super::super::seabed::front_rows(&g, &rotation, &up, 0.6);
+        // The front runs from row 149 in the first beam to row 42 in the last.
+        assert!(front.iter().all(|r| r.is_finite() && (40.0..150.0).contains(r)), "{front:?}");
+        let far = front[5..26].iter().copied().fold(f64::INFINITY, f64::min).floor() - 12.0;
+        let v = [(far - 50.5, 5.25), (far - 50.5, 25.75), (far, 25.75), (far, 5.25)];
+        let mut img = polygon_image(rows, cols, &v, 0.8);
+        for r in 0..rows {
+            for (c, f) in front.iter().enumerate() {
+                let past = r as f64 - f;
+                if (0.0..30.0).contains(&past) {
+                    img.set(r, c, img.get(r, c).max(0.5));
+                }
+            }
+        }
+        let band = |f: &Features| {
+            (0..rows * cols)
+                .filter(|&i| f.roi_mask[i] && (i / cols) as f64 >= front[i % cols] + 3.0)
+                .count()
+        };
+        let params = pixel_params();
+        let found = extract_features_seen_from(&img, &g, Some(&rotation), &params).expect("valid");
+        let fitted = found.seabed_front.as_ref().expect("a front");
+        for (c, (a, b)) in fitted.iter().zip(&front).enumerate() {
+            if b.is_finite() && (0.0..rows as f64).contains(b) {
+                assert!((a - b).abs() < 2.0, "beam {c}: {a:.1} for {b:.1}");
+            }
+        }
+        assert_eq!(band(&found), 0);
+        assert_eq!(found.features.len(), 4, "{:?}", found.features);
+        for p in v {
+            assert!(nearest(&found.features, p) < 1.0, "{p:?}: {:?}", found.features);
+        }
+        let overlay = draw_features(&img, &found, 1);
+        assert!(overlay.pixels().filter(|p| p.0 == [255, 0, 255]).count() > 60, "magenta front");
+        let kept = FeatureParams { subtract_lit_seabed: false, ..params };
+        let found = extract_features_seen_from(&img, &g, Some(&rotation), &kept).expect("valid");
+        assert!(band(&found) > 1000, "{}", band(&found));
+    }
+
+    #[test]
+    fn a_background_brightening_with_range_is_judged_row_by_row() {
+        // A triangle (0.9) over speckle whose mean rises from 0.05 in the near rows to 0.5 in
+        // the far ones (gain and a log display): one threshold for the frame (half the peak)
+        // lets the ROI grow over the far rows' speckle; each row's own background does not.
+        let (rows, cols) = (300, 96);
+        let v = [(60.3, 20.6), (112.7, 34.2), (75.1, 70.4)];
+        let tri = polygon_image(rows, cols, &v, 0.9);
+        let g = geometry(rows, cols);
+        let mut old_shares = Vec::new();
+        for seed in 1..=3 {
+            let mut img = tri.clone();
+            for r in 0..rows {
+                let background = 0.05 + 0.45 * r as f32 / (rows - 1) as f32;
+                for c in 0..cols {
+                    let i = r * cols + c;
+                    img.data[i] = img.data[i].max(background);
+                }
+            }
+            speckle(&mut img, 0.0, seed);
+            let global = FeatureParams { roi_threshold: auto_threshold(), ..pixel_params() };
+            let old = extract_features(&img, &g, &global).expect("valid image");
+            let roi_share = |f: &Features| {
+                f.roi_mask.iter().filter(|&&m| m).count() as f64 / (rows * cols) as f64
+            };
+            old_shares.push(roi_share(&old));
+            let found = extract_features(&img, &g, &pixel_params()).expect("valid image");
+            assert!(roi_share(&found) < 0.05, "seed {seed}: {:.3}", roi_share(&found));
+            assert!(found.roi_row_thresholds[250] > found.roi_row_thresholds[20]);
+            for p in v {
+                let d = nearest(&found.features, p);
+                assert!(d < 2.5, "seed {seed}: {p:?} missed by {d:.2}: {:?}", found.features);
+            }
+        }
+        assert!(old_shares.iter().any(|s| *s > 0.1), "{old_shares:?}");
     }
 
     /// A filled polygon, anti-aliased by 8×8 supersampling, intensity `value` on black.

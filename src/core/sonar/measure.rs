@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use super::associate::{
     AssociationError, AssociationParams, Correspondence, ViewObservation, associate,
 };
-use super::features::{FeatureError, FeatureParams, Features, extract_features};
+use super::features::{FeatureError, FeatureParams, Features, extract_features_seen_from};
 use super::geometry::{PolarImage, SonarGeometry};
 use super::triangulate::{TriangulatedPoint, TriangulationError, TriangulationParams, triangulate};
 use crate::core::geometry::Pose;
@@ -34,11 +34,11 @@ pub struct MeasureParams {
     pub triangulation: TriangulationParams,
     /// With three or more views, a two-view correspondence is dropped when its point projects
     /// into another view's fan where that frame is dark: the mean of the 5 × 3 pixels (range ×
-    /// beams) around it below this fraction of the view's ROI threshold. That view would have
-    /// seen a surface there. A point hidden behind the object's own faces projects into its
-    /// image, or behind it into its acoustic shadow — dark, but a nearer return in the same
-    /// beams (ROI pixels at a smaller range) explains it — and is kept, and so is one on a face
-    /// lit at grazing incidence. `None`: kept always.
+    /// beams) around it below this fraction of the view's ROI threshold at that range. That
+    /// view would have seen a surface there. A point hidden behind the object's own faces
+    /// projects into its image, or behind it into its acoustic shadow — dark, but a nearer
+    /// return in the same beams (ROI pixels at a smaller range) explains it — and is kept, and
+    /// so is one on a face lit at grazing incidence. `None`: kept always.
     pub dark_pair_fraction: Option<f32>,
 }
 
@@ -142,8 +142,13 @@ pub fn measure_observed<O: MeasureObserver>(
         .par_iter()
         .enumerate()
         .map(|(view, v)| {
-            extract_features(&v.image, &v.geometry, &params.features)
-                .map_err(|source| MeasureError::Features { view, source })
+            extract_features_seen_from(
+                &v.image,
+                &v.geometry,
+                Some(&v.pose.rotation()),
+                &params.features,
+            )
+            .map_err(|source| MeasureError::Features { view, source })
         })
         .collect::<Result<_, _>>()?;
     timings_ms.push(("features", clock.elapsed().as_secs_f64() * 1e3));
@@ -198,8 +203,8 @@ pub fn drop_dark_pairs(
 }
 
 /// Whether `p_in_world` lies inside `view`'s fan where its frame is darker than `fraction` of
-/// the ROI threshold (mean over 5 range bins × 3 beams around it) and not in the shadow of a
-/// nearer return (no ROI pixel in those beams more than 2 range bins nearer).
+/// its row's ROI threshold (mean over 5 range bins × 3 beams around it) and not in the shadow
+/// of a nearer return (no ROI pixel in those beams more than 2 range bins nearer).
 fn is_dark_at(
     view: &SonarView,
     found: &Features,
@@ -223,7 +228,9 @@ fn is_dark_at(
             n += 1.0;
         }
     }
-    if n == 0.0 || sum / n >= fraction * found.roi_threshold {
+    let threshold =
+        found.roi_row_thresholds.get(row as usize).copied().unwrap_or(found.roi_threshold);
+    if n == 0.0 || sum / n >= fraction * threshold {
         return false;
     }
     let shadowed = (col - 1..=col + 1).filter(|&c| c >= 0 && (c as usize) < image.cols).any(|c| {
@@ -237,6 +244,7 @@ fn is_dark_at(
 mod tests {
     use super::*;
     use crate::core::sonar::Spherical;
+    use crate::core::sonar::features::extract_features;
     use crate::core::sonar::features::tests::{fan_polygon_image, speckle};
     use crate::core::sonar::triangulate::look_at;
     use nalgebra::Point3;
@@ -348,7 +356,9 @@ mod tests {
             v.image.get(
                 v.geometry.row_of_range(s.range_m + 0.3).round() as usize,
                 v.geometry.col_of_azimuth(s.azimuth_rad).round() as usize
-            ) < 0.3 * found.roi_threshold
+            ) < 0.3
+                * found.roi_row_thresholds
+                    [v.geometry.row_of_range(s.range_m + 0.3).round() as usize]
         );
         assert!(!is_dark_at(v, &found, &v.pose.to_world(&shadowed), 0.3));
     }

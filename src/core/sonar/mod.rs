@@ -10,6 +10,7 @@ pub mod features;
 pub mod geometry;
 pub mod hough;
 pub mod measure;
+pub mod seabed;
 pub mod triangulate;
 
 pub use geometry::{PolarImage, SonarGeometry, Spherical};
