@@ -322,9 +322,10 @@ pub fn extract_features(
 ///         image.set(row, col, 0.8);
 ///     }
 /// }
-/// let down = rotation_from_ypr_deg([0.0, -30.0, 20.0]);
+/// // Looking 30° up: no seabed can enter the fan, so none is predicted.
+/// let up = rotation_from_ypr_deg([0.0, 30.0, 20.0]);
 /// let found =
-///     extract_features_seen_from(&image, &geometry, Some(&down), &FeatureParams::default())
+///     extract_features_seen_from(&image, &geometry, Some(&up), &FeatureParams::default())
 ///         .unwrap();
 /// assert_eq!(found.features.len(), 4);
 /// assert!(found.seabed_front.is_none());
