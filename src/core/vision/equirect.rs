@@ -9,6 +9,7 @@
 //! follow the same formulas, so `u = W(λ+π)/(2π) − 0.5`, `v = Hθ/π − 0.5`.
 
 use nalgebra::{Rotation3, Vector3};
+use rayon::prelude::*;
 
 /// The size of an equirectangular image.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -73,6 +74,39 @@ impl Equirect {
     }
 }
 
+/// The rays through the pixel centres of an image, from tables of the sines and cosines of its
+/// columns' azimuths and its rows' polar angles: [`Rays::ray`] is [`Equirect::ray`] at a whole
+/// pixel, to the last bit, without a sine or a cosine per pixel.
+#[derive(Debug, Clone)]
+pub struct Rays {
+    /// `(sin λ, cos λ)` per column.
+    azimuth: Vec<(f64, f64)>,
+    /// `(sin θ, cos θ)` per row.
+    polar: Vec<(f64, f64)>,
+}
+
+impl Rays {
+    pub fn new(image: Equirect) -> Self {
+        Self {
+            azimuth: (0..image.width).map(|u| image.azimuth(u as f64).sin_cos()).collect(),
+            polar: (0..image.height).map(|v| image.polar(v as f64).sin_cos()).collect(),
+        }
+    }
+
+    /// The unit ray through the centre of pixel `(u, v)`.
+    ///
+    /// ```
+    /// use avrecon::core::vision::equirect::{Equirect, Rays};
+    /// let image = Equirect::new(8, 4);
+    /// assert_eq!(Rays::new(image).ray(5, 1), image.ray(5.0, 1.0));
+    /// ```
+    #[inline]
+    pub fn ray(&self, u: usize, v: usize) -> Vector3<f64> {
+        let ((sl, cl), (st, ct)) = (self.azimuth[u], self.polar[v]);
+        Vector3::new(st * sl, st * cl, ct)
+    }
+}
+
 /// Unit direction of azimuth λ and polar angle θ.
 pub fn direction(azimuth: f64, polar: f64) -> Vector3<f64> {
     let (sl, cl) = azimuth.sin_cos();
@@ -132,15 +166,15 @@ pub fn rotate(
     src_from_dst: &Rotation3<f64>,
 ) -> Vec<f32> {
     assert_eq!(pixels.len(), image.width * image.height * channels, "pixel buffer size");
+    let rays = Rays::new(image);
     let mut out = vec![0.0f32; pixels.len()];
-    for v in 0..image.height {
-        for u in 0..image.width {
-            let d = src_from_dst * image.ray(u as f64, v as f64);
-            let Some((su, sv)) = image.pixel(&d) else { continue };
-            let at = (v * image.width + u) * channels;
-            sample_bilinear(image, pixels, channels, su, sv, &mut out[at..at + channels]);
+    out.par_chunks_mut(image.width * channels).enumerate().for_each(|(v, row)| {
+        for (u, value) in row.chunks_exact_mut(channels).enumerate() {
+            if let Some((su, sv)) = image.pixel(&(src_from_dst * rays.ray(u, v))) {
+                sample_bilinear(image, pixels, channels, su, sv, value);
+            }
         }
-    }
+    });
     out
 }
 
@@ -178,6 +212,15 @@ mod tests {
         for &(u, v) in &[(0.0, 0.0), (10.25, 3.5), (63.0, 31.0), (31.5, 15.5)] {
             let (pu, pv) = image.pixel(&image.ray(u, v)).expect("non-zero ray");
             assert!((pu - u).abs() < 1e-9 && (pv - v).abs() < 1e-9, "({u},{v}) → ({pu},{pv})");
+        }
+    }
+
+    #[test]
+    fn the_ray_table_is_the_ray_of_every_pixel() {
+        let image = Equirect::new(64, 32);
+        let rays = Rays::new(image);
+        for (u, v) in (0..64).flat_map(|u| (0..32).map(move |v| (u, v))) {
+            assert_eq!(rays.ray(u, v), image.ray(u as f64, v as f64), "({u},{v})");
         }
     }
 

@@ -11,6 +11,7 @@
 
 use image::RgbImage;
 use nalgebra::Vector3;
+use rayon::prelude::*;
 
 use super::align::Axis;
 
@@ -155,36 +156,40 @@ pub fn texture_map(image: &RgbImage) -> Vec<f32> {
         .collect();
     let wrap = |u: isize| u.rem_euclid(w as isize) as usize;
     let clamp = |v: isize| v.clamp(0, h as isize - 1) as usize;
+    // Each pass fills its rows in parallel; every value is summed in the same order as one
+    // pass would.
     let mut smooth = vec![0f64; w * h];
-    for v in 0..h as isize {
-        for u in 0..w as isize {
+    smooth.par_chunks_mut(w).enumerate().for_each(|(v, row)| {
+        let v = v as isize;
+        for (u, out) in row.iter_mut().enumerate() {
             let mut sum = 0.0;
             for dv in -1..=1 {
                 for du in -1..=1 {
-                    sum += luma[clamp(v + dv) * w + wrap(u + du)];
+                    sum += luma[clamp(v + dv) * w + wrap(u as isize + du)];
                 }
             }
-            smooth[v as usize * w + u as usize] = sum / 9.0;
+            *out = sum / 9.0;
         }
-    }
-    // Window sums by rows then columns (running sums), of the values and their squares.
+    });
+    // Window sums by rows then columns, of the values and their squares.
     let r = (2 * w / 512).max(2) as isize;
     let n = ((2 * r + 1) * (2 * r + 1)) as f64;
     let mut rows = vec![(0f64, 0f64); w * h];
-    for v in 0..h {
-        for u in 0..w as isize {
+    rows.par_chunks_mut(w).enumerate().for_each(|(v, row)| {
+        for (u, out) in row.iter_mut().enumerate() {
             let (mut s1, mut s2) = (0.0, 0.0);
             for du in -r..=r {
-                let x = smooth[v * w + wrap(u + du)];
+                let x = smooth[v * w + wrap(u as isize + du)];
                 s1 += x;
                 s2 += x * x;
             }
-            rows[v * w + u as usize] = (s1, s2);
+            *out = (s1, s2);
         }
-    }
+    });
     let mut out = vec![0f32; w * h];
-    for v in 0..h as isize {
-        for u in 0..w {
+    out.par_chunks_mut(w).enumerate().for_each(|(v, row)| {
+        let v = v as isize;
+        for (u, out) in row.iter_mut().enumerate() {
             let (mut s1, mut s2) = (0.0, 0.0);
             for dv in -r..=r {
                 let (a, b) = rows[clamp(v + dv) * w + u];
@@ -192,9 +197,9 @@ pub fn texture_map(image: &RgbImage) -> Vec<f32> {
                 s2 += b;
             }
             let mean = s1 / n;
-            out[v as usize * w + u] = (s2 / n - mean * mean).max(0.0).sqrt() as f32;
+            *out = (s2 / n - mean * mean).max(0.0).sqrt() as f32;
         }
-    }
+    });
     out
 }
 

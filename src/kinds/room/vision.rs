@@ -30,6 +30,7 @@ use std::io::Cursor;
 
 use image::RgbImage;
 use nalgebra::{Rotation3, Vector3};
+use rayon::prelude::*;
 use serde_json::Value;
 
 use crate::core::fusion::sides::{FusedSide, VisionSide, either_confidence};
@@ -38,7 +39,7 @@ use crate::core::vision::align::{
 };
 use crate::core::vision::cuboids::{BlockWorld, Cuboid, CuboidParams, block_world};
 use crate::core::vision::depth::{DepthMap, encode_disparity_png, encode_ply, range_map};
-use crate::core::vision::equirect::Equirect;
+use crate::core::vision::equirect::{Equirect, Rays};
 use crate::core::vision::labels::{self, FaceEvidence, LabelParams};
 use crate::core::vision::planes::{Plane, PlaneParams, PlaneRole, StereoNoise, fit_planes};
 use crate::core::vision::segment::{
@@ -377,13 +378,11 @@ fn rig_lookup(image: Equirect, rig_from_room: &Rotation3<f64>) -> Option<Vec<usi
     if rig_from_room.angle() <= 1e-9 {
         return None;
     }
-    let w = image.width;
+    let (w, rays) = (image.width, Rays::new(image));
     Some(
         (0..w * image.height)
-            .map(|i| {
-                let d = rig_from_room * image.ray((i % w) as f64, (i / w) as f64);
-                image.nearest_index(&d).unwrap_or(i)
-            })
+            .into_par_iter()
+            .map(|i| image.nearest_index(&(rig_from_room * rays.ray(i % w, i / w))).unwrap_or(i))
             .collect(),
     )
 }
@@ -430,6 +429,8 @@ pub(super) fn normalise_cuboids(world: &mut BlockWorld) {
 /// Which pixels of the aligned top image see a rectangle, and how many of them have a range.
 pub(super) struct Evidence<'a> {
     pub(super) image: Equirect,
+    /// The rays of `image`'s pixels.
+    pub(super) rays: Rays,
     pub(super) depth: &'a DepthMap,
     /// [`labels::texture_map`] of the aligned top image.
     pub(super) texture: &'a [f32],
@@ -450,34 +451,38 @@ impl Evidence<'_> {
         let crop = self.params.stereo.pole_crop_deg.to_radians();
         let margin = self.params.evidence_margin_m;
         let stride = self.params.evidence_stride.max(1);
-        let mut valid = 0usize;
-        // One contrast value per pixel that sees the rectangle.
-        let mut contrast: Vec<f32> = Vec::new();
-        for v in (0..self.image.height).step_by(stride) {
-            let polar = self.image.polar(v as f64);
-            if polar < crop || polar > std::f64::consts::PI - crop {
-                continue;
-            }
-            for u in (0..self.image.width).step_by(stride) {
-                let d = self.image.ray(u as f64, v as f64);
+        let rows: Vec<usize> = (0..self.image.height)
+            .step_by(stride)
+            .filter(|&v| {
+                let polar = self.image.polar(v as f64);
+                polar >= crop && polar <= std::f64::consts::PI - crop
+            })
+            .collect();
+        // Per pixel that sees the rectangle: whether it has a range, and its contrast.
+        let seen_by_row = |v: usize| {
+            (0..self.image.width).step_by(stride).filter_map(move |u| {
+                let d = self.rays.ray(u, v);
                 if d[axis].abs() < 1e-9 {
-                    continue;
+                    return None;
                 }
                 let t = offset / d[axis];
                 if t <= 0.0 {
-                    continue;
+                    return None;
                 }
                 let p = d * t;
                 let inside = (0..3)
                     .filter(|&a| a != axis)
                     .all(|a| p[a] >= min_m[a] - margin && p[a] <= max_m[a] + margin);
-                if inside {
-                    let i = v * self.image.width + u;
-                    valid += usize::from(self.depth.range_m[i].is_finite());
-                    contrast.push(self.texture.get(i).copied().unwrap_or(0.0));
-                }
-            }
-        }
+                let i = v * self.image.width + u;
+                inside.then(|| {
+                    (self.depth.range_m[i].is_finite(), self.texture.get(i).copied().unwrap_or(0.0))
+                })
+            })
+        };
+        let seen_pixels: Vec<(bool, f32)> =
+            rows.into_par_iter().flat_map_iter(seen_by_row).collect();
+        let valid = seen_pixels.iter().filter(|(ranged, _)| *ranged).count();
+        let mut contrast: Vec<f32> = seen_pixels.into_iter().map(|(_, c)| c).collect();
         let seen = contrast.len();
         if seen == 0 {
             return FaceEvidence::default();
@@ -635,8 +640,10 @@ impl VisionModel {
     }
 
     pub(super) fn evidence<'a>(&'a self, params: &'a VisionParams) -> Evidence<'a> {
+        let image = Equirect::new(self.depth.width, self.depth.height);
         Evidence {
-            image: Equirect::new(self.depth.width, self.depth.height),
+            image,
+            rays: Rays::new(image),
             depth: &self.depth,
             texture: &self.texture,
             params,
