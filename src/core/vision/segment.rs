@@ -9,12 +9,11 @@
 //! stage reuses. Not here: the plane fits ([`super::planes`]).
 
 use image::{Rgb, RgbImage};
-use imageproc::union_find::DisjointSetForest;
 use nalgebra::Vector3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::equirect::Equirect;
+use super::equirect::{Equirect, Rays};
 
 /// Tunables of [`segment`]. Dissimilarities are unitless: colour in [0, 1] per channel,
 /// angles in radians, off-plane distances as a fraction of the range.
@@ -114,12 +113,12 @@ impl Segmentation {
 /// assert!((points[1].expect("valid").norm() - 2.0).abs() < 1e-6);
 /// ```
 pub fn points_from_range(image: Equirect, range_m: &[f32]) -> Vec<Option<Vector3<f64>>> {
+    let rays = Rays::new(image);
     (0..image.width * image.height)
         .into_par_iter()
         .map(|i| {
             let r = f64::from(*range_m.get(i)?);
-            (r.is_finite() && r > 0.0)
-                .then(|| image.ray((i % image.width) as f64, (i / image.width) as f64) * r)
+            (r.is_finite() && r > 0.0).then(|| rays.ray(i % image.width, i / image.width) * r)
         })
         .collect()
 }
@@ -366,40 +365,37 @@ pub fn segment(
     let edges = bucket_sort(edges, params.sort_buckets);
 
     let n = w * h;
-    let mut forest = DisjointSetForest::new(n);
-    let mut size = vec![1usize; n];
-    let mut internal = vec![0.0f64; n];
+    let mut forest = Forest::new(n);
     let k = params.k.max(0.0);
-    for &(wt, a, b) in &edges {
-        let (ra, rb) = (forest.root(a as usize), forest.root(b as usize));
+    // The edges not merged here, in order: the only ones the small-segment pass can merge (an
+    // edge within one segment stays within one).
+    let mut unmerged = Vec::new();
+    for (e, &(wt, a, b)) in edges.iter().enumerate() {
+        let (ra, rb) = (forest.root(a), forest.root(b));
         if ra == rb {
             continue;
         }
-        let wt = f64::from(wt);
-        let threshold =
-            (internal[ra] + k / size[ra] as f64).min(internal[rb] + k / size[rb] as f64);
-        if wt <= threshold {
-            forest.union(ra, rb);
-            let root = forest.root(ra);
-            size[root] = size[ra] + size[rb];
+        let threshold = forest.threshold(ra, k).min(forest.threshold(rb, k));
+        if f64::from(wt) <= threshold {
             // Edges arrive in increasing order, so this edge is the largest of the new MST.
-            internal[root] = wt;
+            forest.merge(ra, rb, wt);
+        } else {
+            unmerged.push(e);
         }
     }
     let min_size = params.min_size_px;
-    for &(_, a, b) in &edges {
-        let (ra, rb) = (forest.root(a as usize), forest.root(b as usize));
-        if ra != rb && (size[ra] < min_size || size[rb] < min_size) {
-            forest.union(ra, rb);
-            let root = forest.root(ra);
-            size[root] = size[ra] + size[rb];
+    for e in unmerged {
+        let (_, a, b) = edges[e];
+        let (ra, rb) = (forest.root(a), forest.root(b));
+        if ra != rb && (forest.size(ra) < min_size || forest.size(rb) < min_size) {
+            forest.merge(ra, rb, 0.0);
         }
     }
     let mut label_of_root = vec![u32::MAX; n];
     let mut labels = vec![0u32; n];
     let mut sizes = Vec::new();
     for (i, label) in labels.iter_mut().enumerate() {
-        let root = forest.root(i);
+        let root = forest.root(i as u32) as usize;
         if label_of_root[root] == u32::MAX {
             label_of_root[root] = sizes.len() as u32;
             sizes.push(0);
@@ -408,6 +404,57 @@ pub fn segment(
         sizes[*label as usize] += 1;
     }
     Ok(Segmentation { width: w, height: h, labels, sizes })
+}
+
+/// The segments being grown: a disjoint-set forest over the pixels (union by size, path
+/// halving) whose roots hold their segment's size and internal difference (the largest weight
+/// of its minimum spanning tree), side by side so that looking at a segment touches one place.
+struct Forest {
+    nodes: Vec<Node>,
+}
+
+#[derive(Clone, Copy)]
+struct Node {
+    parent: u32,
+    size: u32,
+    internal: f32,
+}
+
+impl Forest {
+    fn new(n: usize) -> Self {
+        Self { nodes: (0..n as u32).map(|i| Node { parent: i, size: 1, internal: 0.0 }).collect() }
+    }
+
+    fn root(&mut self, mut i: u32) -> u32 {
+        loop {
+            let parent = self.nodes[i as usize].parent;
+            if parent == i {
+                return i;
+            }
+            let grandparent = self.nodes[parent as usize].parent;
+            self.nodes[i as usize].parent = grandparent;
+            i = grandparent;
+        }
+    }
+
+    /// Pixels in the segment of root `r`.
+    fn size(&self, r: u32) -> usize {
+        self.nodes[r as usize].size as usize
+    }
+
+    /// Felzenszwalb's `Int(C) + k / |C|` of the segment of root `r`.
+    fn threshold(&self, r: u32, k: f64) -> f64 {
+        let node = self.nodes[r as usize];
+        f64::from(node.internal) + k / f64::from(node.size)
+    }
+
+    /// Join the segments of the distinct roots `a` and `b`; `internal` is the new segment's.
+    fn merge(&mut self, a: u32, b: u32, internal: f32) {
+        let (na, nb) = (self.nodes[a as usize], self.nodes[b as usize]);
+        let (root, child) = if na.size >= nb.size { (a, b) } else { (b, a) };
+        self.nodes[child as usize].parent = root;
+        self.nodes[root as usize] = Node { parent: root, size: na.size + nb.size, internal };
+    }
 }
 
 /// Orders edges by weight: a counting sort into `buckets` equal-width bins over [0, the 99th
@@ -427,20 +474,24 @@ fn bucket_sort(mut edges: Vec<(f32, u32, u32)>, buckets: usize) -> Vec<(f32, u32
         return edges;
     }
     let scale = buckets as f32 / top;
-    let (mut low, mut high): (Vec<_>, Vec<_>) = edges.into_iter().partition(|e| e.0 < top);
     let bin = |w: f32| ((w.max(0.0) * scale) as usize).min(buckets - 1);
     let mut start = vec![0usize; buckets + 1];
-    for e in &low {
+    for e in edges.iter().filter(|e| e.0 < top) {
         start[bin(e.0) + 1] += 1;
     }
     for k in 0..buckets {
         start[k + 1] += start[k];
     }
-    let mut out = vec![(0.0f32, 0u32, 0u32); low.len()];
-    for e in low.drain(..) {
-        let slot = &mut start[bin(e.0)];
-        out[*slot] = e;
-        *slot += 1;
+    let mut out = vec![(0.0f32, 0u32, 0u32); start[buckets]];
+    let mut high = Vec::new();
+    for e in edges {
+        if e.0 < top {
+            let slot = &mut start[bin(e.0)];
+            out[*slot] = e;
+            *slot += 1;
+        } else {
+            high.push(e);
+        }
     }
     high.par_sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
     out.extend(high);
