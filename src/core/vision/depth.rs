@@ -12,8 +12,9 @@ use std::io::Cursor;
 
 use image::{ImageBuffer, Luma, Rgb, RgbImage};
 use nalgebra::Vector3;
+use rayon::prelude::*;
 
-use crate::core::vision::equirect::{Equirect, range_from_disparity};
+use crate::core::vision::equirect::{Equirect, Rays, range_from_disparity};
 use crate::core::vision::stereo::DisparityMap;
 
 /// Range from the top camera per pixel (m), row-major `width × height`; NaN where unknown.
@@ -93,6 +94,7 @@ pub fn range_from_rows(
 pub fn range_map(disparity: &DisparityMap, baseline_m: f64) -> DepthMap {
     let (w, h) = (disparity.width, disparity.height);
     let range_m = (0..w * h)
+        .into_par_iter()
         .map(|i| {
             if !disparity.is_valid(i) {
                 return f32::NAN;
@@ -184,20 +186,24 @@ impl DepthMap {
         if got != (self.width, self.height) {
             return Err(DepthError::SizeMismatch { got, want: (self.width, self.height) });
         }
-        let stride = stride.max(1);
-        let mut points = Vec::new();
-        for v in (0..self.height).step_by(stride) {
-            for u in (0..self.width).step_by(stride) {
-                if let Some(p) = self.point_in_top(u, v) {
-                    let c = top.get_pixel(u as u32, v as u32).0;
-                    points.push(CloudPoint {
-                        p_in_top_m: [p.x as f32, p.y as f32, p.z as f32],
-                        rgb: c,
-                    });
-                }
-            }
-        }
-        Ok(points)
+        let (stride, rays) = (stride.max(1), Rays::new(self.image()));
+        let rows: Vec<usize> = (0..self.height).step_by(stride).collect();
+        Ok(rows
+            .into_par_iter()
+            .flat_map_iter(|v| {
+                let rays = &rays;
+                (0..self.width).step_by(stride).filter_map(move |u| {
+                    let r = self.range_m[v * self.width + u];
+                    r.is_finite().then(|| {
+                        let p = rays.ray(u, v) * f64::from(r);
+                        CloudPoint {
+                            p_in_top_m: [p.x as f32, p.y as f32, p.z as f32],
+                            rgb: top.get_pixel(u as u32, v as u32).0,
+                        }
+                    })
+                })
+            })
+            .collect())
     }
 
     /// 16-bit greyscale PNG of the range in millimetres (0 = invalid, saturating at 65.535 m).
@@ -261,10 +267,10 @@ pub fn encode_disparity_png(disparity: &DisparityMap) -> Result<Vec<u8>, DepthEr
         .filter(|&i| disparity.is_valid(i))
         .map(|i| disparity.disparity_rows[i].abs())
         .collect();
-    magnitudes.sort_by(f32::total_cmp);
-    let scale = magnitudes
-        .get(magnitudes.len() * 99 / 100)
-        .map_or(disparity.max_disparity_rows as f64, |&d| d as f64)
+    let at = magnitudes.len() * 99 / 100;
+    let scale = (at < magnitudes.len())
+        .then(|| *magnitudes.select_nth_unstable_by(at, f32::total_cmp).1)
+        .map_or(disparity.max_disparity_rows as f64, |d| d as f64)
         .max(1e-3);
     let img = RgbImage::from_fn(disparity.width as u32, disparity.height as u32, |u, v| {
         let i = v as usize * disparity.width + u as usize;

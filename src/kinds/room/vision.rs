@@ -273,10 +273,14 @@ pub fn run(
     let room_from_bottom =
         if shared { pair.top.room_from_camera } else { pair.bottom.room_from_camera };
     let aligned_bottom = aligned_image(&bottom, &room_from_bottom);
-    ctx.artifact("aligned_top.png", "image/png", png(&aligned_top, "align")?)?;
-    ctx.artifact("aligned_bottom.png", "image/png", png(&aligned_bottom, "align")?)?;
-    let cube = cube_faces_image(&top, &pair.top, params.cube_face_px);
-    ctx.artifact("cube_faces_top.png", "image/png", png(&cube, "align")?)?;
+    // The encoder runs on one core: the three pictures are encoded side by side.
+    let ((top_png, bottom_png), cube_png) = rayon::join(
+        || rayon::join(|| png(&aligned_top, "align"), || png(&aligned_bottom, "align")),
+        || png(&cube_faces_image(&top, &pair.top, params.cube_face_px), "align"),
+    );
+    ctx.artifact("aligned_top.png", "image/png", top_png?)?;
+    ctx.artifact("aligned_bottom.png", "image/png", bottom_png?)?;
+    ctx.artifact("cube_faces_top.png", "image/png", cube_png?)?;
     let (original_top, original_bottom) = (top, bottom);
 
     ctx.stage("stereo")?;
@@ -316,15 +320,20 @@ pub fn run(
         height: rig_range.height,
         range_m: resample(&rig_range.range_m, lookup.as_deref()),
     };
-    let mm =
-        depth.encode_range_png_mm().map_err(|e| PipelineError::failed("depth", e.to_string()))?;
+    let (mm, (cloud, texture)) = rayon::join(
+        || depth.encode_range_png_mm(),
+        || {
+            rayon::join(
+                || depth.point_cloud(&aligned_top, params.cloud_stride),
+                || labels::texture_map(&aligned_top),
+            )
+        },
+    );
+    let mm = mm.map_err(|e| PipelineError::failed("depth", e.to_string()))?;
     ctx.artifact("depth_mm.png", "image/png", mm)?;
-    let cloud = depth
-        .point_cloud(&aligned_top, params.cloud_stride)
-        .map_err(|e| PipelineError::failed("depth", e.to_string()))?;
+    let cloud = cloud.map_err(|e| PipelineError::failed("depth", e.to_string()))?;
     ctx.artifact("points.ply", "application/x-ply", encode_ply(&cloud))?;
 
-    let texture = labels::texture_map(&aligned_top);
     ctx.stage("segment")?;
     let segmentation = segment(image, &rgb_to_f32(&aligned_top), &depth.range_m, &params.segment)
         .map_err(|e| PipelineError::failed("segment", e.to_string()))?;
