@@ -362,6 +362,9 @@ pub fn segment(
             row
         })
         .collect();
+    // The weights are all there is to know now: free the points, normals and colours (half
+    // the stage's memory) before the sort doubles the edges'.
+    drop((colour, points, normals));
     let edges = bucket_sort(edges, params.sort_buckets);
 
     let n = w * h;
@@ -469,6 +472,7 @@ fn bucket_sort(mut edges: Vec<(f32, u32, u32)>, buckets: usize) -> Vec<(f32, u32
     let mut weights: Vec<f32> = edges.iter().map(|e| e.0).collect();
     let at = (weights.len() - 1) * 99 / 100;
     let (_, &mut top, _) = weights.select_nth_unstable_by(at, f32::total_cmp);
+    drop(weights);
     if !(top.is_finite() && top > 0.0) {
         edges.par_sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
         return edges;
