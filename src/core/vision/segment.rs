@@ -251,6 +251,16 @@ fn blur(image: Equirect, pixels: &[f32], channels: usize, sigma: f64) -> Vec<f32
     let total: f32 = kernel.iter().sum();
     let kernel: Vec<f32> = kernel.iter().map(|k| k / total).collect();
     let (w, h) = (image.width as i64, image.height as i64);
+    // The pixels each tap reads, per column (wrapping) and per row (clamped).
+    let taps = |n: i64, at: &dyn Fn(i64) -> i64| -> Vec<usize> {
+        (0..n)
+            .flat_map(|x| (-radius..=radius).map(move |o| (x, o)))
+            .map(|(x, o)| at(x + o) as usize)
+            .collect()
+    };
+    let columns = taps(w, &|u| u.rem_euclid(w));
+    let rows = taps(h, &|v| v.clamp(0, h - 1));
+    let span = kernel.len();
     let pass = |src: &[f32], horizontal: bool| -> Vec<f32> {
         let mut out = vec![0.0f32; src.len()];
         out.par_chunks_mut(image.width * channels).enumerate().for_each(|(v, row)| {
@@ -258,13 +268,12 @@ fn blur(image: Equirect, pixels: &[f32], channels: usize, sigma: f64) -> Vec<f32
                 for c in 0..channels {
                     let mut sum = 0.0;
                     for (j, k) in kernel.iter().enumerate() {
-                        let o = j as i64 - radius;
                         let (uu, vv) = if horizontal {
-                            ((u as i64 + o).rem_euclid(w), v as i64)
+                            (columns[u * span + j], v)
                         } else {
-                            (u as i64, (v as i64 + o).clamp(0, h - 1))
+                            (u, rows[v * span + j])
                         };
-                        sum += k * src[((vv * w + uu) as usize) * channels + c];
+                        sum += k * src[(vv * image.width + uu) * channels + c];
                     }
                     row[u * channels + c] = sum;
                 }
@@ -486,17 +495,36 @@ fn bucket_sort(mut edges: Vec<(f32, u32, u32)>, buckets: usize) -> Vec<(f32, u32
     for k in 0..buckets {
         start[k + 1] += start[k];
     }
-    let mut out = vec![(0.0f32, 0u32, 0u32); start[buckets]];
-    let mut high = Vec::new();
-    for e in edges {
-        if e.0 < top {
-            let slot = &mut start[bin(e.0)];
-            out[*slot] = e;
-            *slot += 1;
-        } else {
-            high.push(e);
-        }
+    // Each thread fills the bins of one run of about equal edge count, in its own slice of the
+    // output, scanning every edge in order (so a bin keeps the edges' order).
+    let parts = rayon::current_num_threads().max(1);
+    let total = start[buckets];
+    let mut cuts = vec![0usize];
+    for p in 1..parts {
+        let bin_at = start.partition_point(|&s| s < total * p / parts).min(buckets);
+        cuts.push(bin_at.max(cuts[p - 1]));
     }
+    cuts.push(buckets);
+    let mut out = vec![(0.0f32, 0u32, 0u32); total];
+    let mut runs = Vec::with_capacity(parts);
+    let mut rest = &mut out[..];
+    for run in cuts.windows(2) {
+        let (head, tail) = rest.split_at_mut(start[run[1]] - start[run[0]]);
+        runs.push((run[0]..run[1], head));
+        rest = tail;
+    }
+    runs.into_par_iter().for_each(|(bins, slice)| {
+        let mut next: Vec<usize> =
+            start[bins.clone()].iter().map(|&s| s - start[bins.start]).collect();
+        for e in edges.iter().filter(|e| e.0 < top) {
+            let b = bin(e.0);
+            if bins.contains(&b) {
+                slice[next[b - bins.start]] = *e;
+                next[b - bins.start] += 1;
+            }
+        }
+    });
+    let mut high: Vec<_> = edges.into_iter().filter(|e| !(e.0 < top)).collect();
     high.par_sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
     out.extend(high);
     out
