@@ -488,8 +488,10 @@ fn bucket_sort(mut edges: Vec<(f32, u32, u32)>, buckets: usize) -> Vec<(f32, u32
     }
     let scale = buckets as f32 / top;
     let bin = |w: f32| ((w.max(0.0) * scale) as usize).min(buckets - 1);
+    // Below the percentile (a NaN weight is not: it goes last with the exact sort).
+    let low = |w: f32| w < top;
     let mut start = vec![0usize; buckets + 1];
-    for e in edges.iter().filter(|e| e.0 < top) {
+    for e in edges.iter().filter(|e| low(e.0)) {
         start[bin(e.0) + 1] += 1;
     }
     for k in 0..buckets {
@@ -516,7 +518,7 @@ fn bucket_sort(mut edges: Vec<(f32, u32, u32)>, buckets: usize) -> Vec<(f32, u32
     runs.into_par_iter().for_each(|(bins, slice)| {
         let mut next: Vec<usize> =
             start[bins.clone()].iter().map(|&s| s - start[bins.start]).collect();
-        for e in edges.iter().filter(|e| e.0 < top) {
+        for e in edges.iter().filter(|e| low(e.0)) {
             let b = bin(e.0);
             if bins.contains(&b) {
                 slice[next[b - bins.start]] = *e;
@@ -524,7 +526,7 @@ fn bucket_sort(mut edges: Vec<(f32, u32, u32)>, buckets: usize) -> Vec<(f32, u32
             }
         }
     });
-    let mut high: Vec<_> = edges.into_iter().filter(|e| !(e.0 < top)).collect();
+    let mut high: Vec<_> = edges.into_iter().filter(|e| !low(e.0)).collect();
     high.par_sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
     out.extend(high);
     out
