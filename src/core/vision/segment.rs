@@ -139,6 +139,7 @@ pub fn normals_from_points(
 ) -> Vec<Option<Vector3<f64>>> {
     let (w, h) = (image.width as i64, image.height as i64);
     let s = step_px.clamp(1, (image.width / 4).max(1)) as i64;
+    let sin_polar: Vec<f64> = (0..image.height).map(|v| image.polar(v as f64).sin()).collect();
     let at = |u: i64, v: i64| -> Option<Vector3<f64>> {
         if v < 0 || v >= h {
             return None;
@@ -158,7 +159,7 @@ pub fn normals_from_points(
             // half of what it is at the horizon.
             let pixel_m = p.norm() * std::f64::consts::PI / h as f64;
             let sv = ((chord_m / pixel_m).ceil() as i64).clamp(s, (h / 8).max(s));
-            let sin = image.polar(v as f64).sin().max(1e-3);
+            let sin = sin_polar[v as usize].max(1e-3);
             let su = if sin < 0.5 { (0.5 * sv as f64 / sin).ceil() as i64 } else { sv }
                 .clamp(sv, (w / 8).max(sv));
             let chord = |du: i64, dv: i64| -> Option<(Vector3<f64>, f64)> {

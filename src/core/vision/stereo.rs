@@ -335,7 +335,9 @@ struct Prepared<'a> {
     /// Largest disparity searched per row (rows).
     kmax: Vec<usize>,
     /// Luminance and half its vertical gradient (a quarter of the central difference) as f32,
-    /// for the sub-pixel refinement (empty when it is off).
+    /// for the sub-pixel refinement (empty when it is off), each row padded on both sides with
+    /// the `window_radius_u` columns it wraps to, so that every window row is one slice
+    /// ([`Prepared::window_row`]).
     top_f: Vec<f32>,
     top_grad: Vec<f32>,
     bottom_f: Vec<f32>,
@@ -654,26 +656,6 @@ where
     acc[4] = acc[4] + g * g;
 }
 
-/// The `2·rw + 1` values of row `row` of a `width`-wide plane centred on column `u`: a slice of
-/// the plane, or — where the window wraps around azimuth — a copy in `buf`.
-#[inline]
-fn window_row<'p>(
-    plane: &'p [f32],
-    (row, u, width): (usize, usize, usize),
-    rw: usize,
-    buf: &'p mut [f32; 31],
-) -> &'p [f32] {
-    let (start, span) = (row * width, 2 * rw + 1);
-    if u < rw || u + rw >= width {
-        for (x, b) in buf.iter_mut().enumerate().take(span) {
-            *b = plane[start + (u + width + x - rw) % width];
-        }
-        &buf[..span]
-    } else {
-        &plane[start + u - rw..start + u + rw + 1]
-    }
-}
-
 impl<'a> Prepared<'a> {
     fn new(
         width: usize,
@@ -724,14 +706,22 @@ impl<'a> Prepared<'a> {
                 return (Vec::new(), Vec::new());
             }
             let f: Vec<f32> = img.iter().map(|&x| x as f32).collect();
-            let g = (0..height)
+            let g: Vec<f32> = (0..height)
                 .flat_map(|v| {
                     let (up, down) = (v.saturating_sub(1) * width, (v + 1).min(height - 1) * width);
                     let (up, down) = (&f[up..up + width], &f[down..down + width]);
                     up.iter().zip(down).map(|(&a, &b)| 0.25 * (b - a))
                 })
                 .collect();
-            (f, g)
+            let padded = |plane: &[f32]| -> Vec<f32> {
+                (0..height)
+                    .flat_map(|v| {
+                        (0..width + 2 * rw)
+                            .map(move |x| plane[v * width + (x + width - rw) % width])
+                    })
+                    .collect()
+            };
+            (padded(&f), padded(&g))
         };
         let ((top_f, top_grad), (bottom_f, bottom_grad)) = (planes(top), planes(bottom));
         Ok(Self {
@@ -1008,20 +998,27 @@ impl<'a> Prepared<'a> {
         }
     }
 
+    /// The `2·rw + 1` values of row `row` of a refinement plane (padded, see
+    /// [`Prepared::top_f`]) centred on column `u`.
+    #[inline]
+    fn window_row<'p>(&self, plane: &'p [f32], row: usize, u: usize) -> &'p [f32] {
+        let rw = self.params.window_radius_u;
+        let start = row * (self.width + 2 * rw) + u;
+        &plane[start..start + 2 * rw + 1]
+    }
+
     /// Gauss–Newton (ESM) steps on the continuous shift `s` (bottom row = top row − s) that
     /// minimise the mean-removed SSD of the windows, with the average of both images' vertical
     /// gradients as the Jacobian; stays within one row of the integer winner `k`.
     fn refine(&self, u: usize, v: usize, start: f32, k: f32) -> f32 {
         let (w, h) = (self.width, self.height);
-        let (rw, rh) = (self.params.window_radius_u, self.params.window_radius_v);
+        let rh = self.params.window_radius_v;
         if v < rh + 1 || v + rh + 1 >= h {
             return start;
         }
         let n = self.n as f32;
         let (top, tgrad, bottom, bgrad) =
             (&self.top_f, &self.top_grad, &self.bottom_f, &self.bottom_grad);
-        let mut buffers = [[0f32; 31]; 6];
-        let [b_t, b_tg, b_p0, b_p1, b_g0, b_g1] = &mut buffers;
         // The top window's sum: the search's exact box sum (below 2²⁴, so exact in f32).
         let sum_t = self.top_sum[v * w + u] as f32;
         let mut s = start;
@@ -1037,12 +1034,10 @@ impl<'a> Prepared<'a> {
                 let y = vt as f32 - s;
                 let r0 = y as usize;
                 let f = y - r0 as f32;
-                let tv = window_row(top, (vt, u, w), rw, b_t);
-                let tg = window_row(tgrad, (vt, u, w), rw, b_tg);
-                let p0 = window_row(bottom, (r0, u, w), rw, b_p0);
-                let p1 = window_row(bottom, (r0 + 1, u, w), rw, b_p1);
-                let g0 = window_row(bgrad, (r0, u, w), rw, b_g0);
-                let g1 = window_row(bgrad, (r0 + 1, u, w), rw, b_g1);
+                let row = |plane, r| self.window_row(plane, r, u);
+                let (tv, tg) = (row(top, vt), row(tgrad, vt));
+                let (p0, p1) = (row(bottom, r0), row(bottom, r0 + 1));
+                let (g0, g1) = (row(bgrad, r0), row(bgrad, r0 + 1));
                 sums.add_row(f, [tv, tg, p0, p1, g0, g1]);
             }
             let acc = sums.totals();
