@@ -806,10 +806,11 @@ components:
             array:
               type: object
               additionalProperties: false
-              description: 'Exactly one: `preset` (`dual-circle-48`: 24 mics at r = 0.085 m, 24 at r = 0.106 m offset π/24, inner first) or `positions_m` in the array frame.'
+              description: 'Exactly one: `preset` (`dual-circle-48`: 24 mics at r = 0.085 m, 24 at r = 0.106 m offset π/24, inner first) or `positions_m`, in the array frame (about the array centre; default) or, with `frame: room`, in the room frame like `source_position_m` (then `array_position_m`, `array_pixel` and `array_rotation` are refused, and an audio-only result is in that frame). The layout chooses the method: microphones all within 0.5 m of each other are a compact array (the beamformer); wider layouts are microphones spread over the room, located by echo labelling (each channel''s echoes, the image sources their times agree on by multilateration, after Dokmanić et al. 2013), which needs microphones at 4 or more places 0.25 m apart and the loudspeaker at least 0.3 m from every microphone.'
               properties:
                 preset: { type: string, enum: [dual-circle-48] }
                 positions_m: { type: array, items: { $ref: '#/components/schemas/Vec3' } }
+                frame: { type: string, enum: [array, room], default: array, description: 'The frame of positions_m.' }
             array_position_m: { $ref: '#/components/schemas/Vec3' }
             array_pixel: { type: array, items: { type: number }, minItems: 2, maxItems: 2, description: '[u, v] of the top image; the 3D position comes from the depth map.' }
             array_rotation:
@@ -896,7 +897,7 @@ components:
           additionalProperties: false
           required: [origin]
           properties:
-            origin: { type: string, enum: [array_centre, top_camera] }
+            origin: { type: string, enum: [array_centre, top_camera, manifest], description: 'manifest: an audio-only job whose microphones were given in the room frame (array.frame room); the result is in that frame and sensors.array_centre_m is their centroid.' }
             room_from_array_rotation: { $ref: '#/components/schemas/Matrix3' }
             room_from_camera_rotation: { $ref: '#/components/schemas/Matrix3' }
         room:
@@ -1035,6 +1036,13 @@ components:
         elements:
           type: array
           items: { type: array, items: { type: number } }
+        audio:
+          type: object
+          additionalProperties: false
+          required: [method]
+          description: 'Jobs with audio: how the image sources were found, chosen from the microphones'' layout.'
+          properties:
+            method: { type: string, enum: [beamformer, echo_labelling], description: 'beamformer: a compact array''s direction–time map; echo_labelling: microphones spread over the room, each one''s echoes labelled by multilateration (artifacts echoes.json and labelled_echoes.json).' }
         sensors:
           type: object
           additionalProperties: false

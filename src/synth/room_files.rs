@@ -60,7 +60,11 @@ fn audio_room_files(scene: &RoomAudioScene) -> Result<Vec<(String, Vec<u8>)>, St
         "array_centre_m": [0.0, 0.0, 0.0],
         "source_m": source_m,
     });
-    let preset = ArraySpec { preset: Some(ArrayPreset::DualCircle48), positions_m: None };
+    let preset = ArraySpec {
+        preset: Some(ArrayPreset::DualCircle48),
+        positions_m: None,
+        frame: Default::default(),
+    };
     let is_preset = preset.positions_m().len() == scene.array.mics_m.len()
         && preset
             .positions_m()

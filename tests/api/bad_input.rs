@@ -444,6 +444,73 @@ fn malformed_cases() -> Vec<Case> {
         "/audio/source_pixel",
     ));
 
+    // Microphones spread over a room (the echo-labelling method): layouts it cannot use.
+    let stands = |n: usize| -> Vec<[f64; 3]> {
+        (0..n)
+            .map(|k| [1.0 + 1.3 * k as f64, 1.0 + 0.7 * (k % 2) as f64, 1.0 + 0.1 * k as f64])
+            .collect()
+    };
+    let spread = |mics: Vec<[f64; 3]>, source: [f64; 3]| {
+        json!({"kind": "room", "audio": {"array": {"positions_m": mics, "frame": "room"},
+                                         "source_position_m": source}})
+    };
+    let wav_n = |n: usize| wav_bytes(n, 4800, SampleFormat::F32);
+    cases.push(case(
+        "spread: microphones at three places",
+        &spread(stands(3), [2.0, 3.0, 1.5]),
+        &[("rir", wav_n(3))],
+        422,
+        "/audio/array/positions_m",
+    ));
+    let mut twice = stands(5);
+    twice[3] = twice[1];
+    cases.push(case(
+        "spread: two microphones at one point",
+        &spread(twice, [2.0, 3.0, 1.5]),
+        &[("rir", wav_n(5))],
+        422,
+        "/audio/array/positions_m/3",
+    ));
+    cases.push(case(
+        "spread: the loudspeaker on a microphone",
+        &spread(stands(5), [2.3, 1.71, 1.1]),
+        &[("rir", wav_n(5))],
+        422,
+        "/audio/source_position_m",
+    ));
+    cases.push(case(
+        "spread: the loudspeaker 80 m from the microphones",
+        &spread(stands(5), [82.0, 3.0, 1.5]),
+        &[("rir", wav_n(5))],
+        422,
+        "/audio/source_position_m",
+    ));
+    cases.push(case(
+        "spread: positions for five, responses of four",
+        &spread(stands(5), [2.0, 3.0, 1.5]),
+        &[("rir", wav_n(4))],
+        422,
+        "rir",
+    ));
+    let mut placed_twice = spread(stands(5), [2.0, 3.0, 1.5]);
+    placed_twice["audio"]["array_position_m"] = json!([1.0, 1.0, 1.0]);
+    cases.push(case(
+        "spread: room-frame positions placed again",
+        &placed_twice,
+        &[("rir", wav_n(5))],
+        422,
+        "/audio/array_position_m",
+    ));
+    let mut preset_in_room = spread(stands(5), [2.0, 3.0, 1.5]);
+    preset_in_room["audio"]["array"] = json!({"preset": "dual-circle-48", "frame": "room"});
+    cases.push(case(
+        "spread: a preset in the room frame",
+        &preset_in_room,
+        &[("rir", wav_bytes(48, 1000, SampleFormat::F32))],
+        422,
+        "/audio/array/frame",
+    ));
+
     // Sonar: views and frames people get wrong.
     let two = [("frame", grey_png(32, 100)), ("frame", grey_png(32, 100))];
     cases.push(case("sonar: one view", &sonar_manifest(1), &two[..1], 422, "/views"));

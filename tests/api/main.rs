@@ -21,6 +21,7 @@ mod oracle;
 mod pipelines;
 mod restart;
 mod room_jobs;
+mod room_spread;
 mod room_vision_jobs;
 mod security;
 mod sonar_jobs;

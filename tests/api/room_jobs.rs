@@ -193,6 +193,7 @@ fn split_dual_circle() -> Vec<[f64; 3]> {
     let preset = avrecon::kinds::room::manifest::ArraySpec {
         preset: Some(avrecon::kinds::room::manifest::ArrayPreset::DualCircle48),
         positions_m: None,
+        frame: Default::default(),
     };
     preset
         .positions_m()
@@ -217,6 +218,7 @@ async fn the_papers_four_rooms_are_found_within_2_cm_by_a_planar_and_a_3d_array(
     let planar = avrecon::kinds::room::manifest::ArraySpec {
         preset: Some(avrecon::kinds::room::manifest::ArrayPreset::DualCircle48),
         positions_m: None,
+        frame: Default::default(),
     }
     .positions_m();
     for room in PaperRoom::ALL {

@@ -17,8 +17,12 @@ use serde_json::Value;
 
 fn main() {
     let seeds: u64 = std::env::var("AUDIO_SEEDS").ok().and_then(|v| v.parse().ok()).unwrap_or(6);
-    let planar =
-        ArraySpec { preset: Some(ArrayPreset::DualCircle48), positions_m: None }.positions_m();
+    let planar = ArraySpec {
+        preset: Some(ArrayPreset::DualCircle48),
+        positions_m: None,
+        frame: Default::default(),
+    }
+    .positions_m();
     let split: Vec<[f64; 3]> = planar
         .iter()
         .enumerate()

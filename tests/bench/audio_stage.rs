@@ -23,8 +23,12 @@ const C: f64 = 343.0;
 
 fn main() {
     let runs: usize = std::env::var("AUDIO_RUNS").ok().and_then(|v| v.parse().ok()).unwrap_or(5);
-    let mics =
-        ArraySpec { preset: Some(ArrayPreset::DualCircle48), positions_m: None }.positions_m();
+    let mics = ArraySpec {
+        preset: Some(ArrayPreset::DualCircle48),
+        positions_m: None,
+        frame: Default::default(),
+    }
+    .positions_m();
     let mut scene = paper_scene(PaperRoom::Ur2, mics.clone());
     scene.length_s = 0.1;
     let audio = render_room_audio(&scene).expect("UR2 renders");

@@ -49,7 +49,12 @@ Arrays (--array): `planar` is our `dual-circle-48` preset (24 mics at r = 0.085 
 2 pi k / 24 and 24 at r = 0.106 m turned by pi / 24, z = 0; the manifest names the preset);
 `3d` is the same rings split 6 cm in height (inner +3 cm, outer -3 cm, given as positions_m; the
 repository's own 3D test array); `sphere32` is 32 capsules on a 5 cm-radius sphere (a Fibonacci
-lattice; positions_m).
+lattice; positions_m). `spread` is microphones spread over the room, as dEchorate's: six stands
+anywhere in the room (0.5 m from every surface and furniture, 0.8-1.8 m high, at least 0.7 m from
+each other and from the loudspeaker), each with two capsules 4 cm apart along a random horizontal
+direction; the manifest gives them and the loudspeaker in the simulator's frame
+(`array.frame: "room"`), and truth.json is in that frame too (origin at the room's corner, where
+the simulator has it).
 
 Usage:
   rooms_pra.py --family shoebox --array planar --seeds 1-12 --out DIR
@@ -72,7 +77,9 @@ import pyroomacoustics as pra
 FS = 48_000
 LENGTH_S = 0.16
 FAMILIES = ("shoebox", "shoebox-rt", "furniture", "l-shape", "slanted")
-ARRAYS = ("planar", "3d", "sphere32")
+ARRAYS = ("planar", "3d", "sphere32", "spread")
+SPREAD_STATIONS = 6
+SPREAD_PAIR_M = 0.04
 SHOEBOX_WALLS = ("west", "east", "south", "north", "floor", "ceiling")
 # pyroomacoustics' ShoeBox wall name -> our side (room frame = the simulator's axes).
 SIDE_OF_WALL = {"west": "-x", "east": "+x", "south": "-y", "north": "+y", "floor": "-z", "ceiling": "+z"}
@@ -416,8 +423,9 @@ def wav_float32(channels: np.ndarray, fs: int) -> bytes:
     return b"RIFF" + struct.pack("<I", len(body)) + body
 
 
-def truth_of(spec: dict) -> dict:
-    origin = spec["array_centre"]
+def truth_of(spec: dict, origin: np.ndarray | None = None) -> dict:
+    """Truth in the frame whose origin is `origin` (default: the array centre)."""
+    origin = spec["array_centre"] if origin is None else origin
     truth: dict = {
         "boxes": [
             {"min_m": rounded(b["min_m"] - origin), "max_m": rounded(b["max_m"] - origin),
@@ -434,7 +442,7 @@ def truth_of(spec: dict) -> dict:
         planes = []
         for k, s in enumerate(surfaces):
             p = s.truth(origin)
-            p["first_order"] = first_order_point(k, surfaces, spec["source"], origin) is not None
+            p["first_order"] = first_order_point(k, surfaces, spec["source"], spec["array_centre"]) is not None
             planes.append(p)
         truth["planes"] = planes
     return truth
@@ -455,17 +463,70 @@ def manifest_of(spec: dict, array: str, c: float) -> dict:
             "audio": audio}
 
 
+def spread_mics(spec: dict, seed: int) -> np.ndarray:
+    """Six stands of two capsules (module docs), absolute positions, channel order: stand k's
+    capsules are channels 2k and 2k + 1."""
+    rng = rng_for("spread", spec["family"], seed)
+    surfaces = spec["surfaces"]
+    if spec["kind"] == "box":
+        lo, hi = np.zeros(3), np.asarray(spec["dims"], dtype=float)
+        inside = lambda p: True  # noqa: E731
+    else:
+        corners = spec["corners"]
+        lo = np.array([corners[:, 0].min(), corners[:, 1].min(), 0.0])
+        hi = np.array([corners[:, 0].max(), corners[:, 1].max(), spec["height"]])
+        inside = lambda p: inside_polygon_2d(p[:2], corners)  # noqa: E731
+    boxes = [(np.asarray(b["min_m"]), np.asarray(b["max_m"])) for b in spec["boxes"]]
+    for _ in range(1000):
+        stands = []
+        for _ in range(20_000):
+            p = rng.uniform(lo + CLEARANCE_M, hi - CLEARANCE_M)
+            p[2] = rng.uniform(0.8, min(1.8, hi[2] - CLEARANCE_M))
+            if not inside(p) or min(f.distance(p) for f in surfaces) < CLEARANCE_M:
+                continue
+            if any(np.all(p > blo - CLEARANCE_M) and np.all(p < bhi + CLEARANCE_M) for blo, bhi in boxes):
+                continue
+            if np.linalg.norm(p - spec["source"]) < 0.7 or any(np.linalg.norm(p - q) < 0.7 for q in stands):
+                continue
+            if not visible(p, spec["source"], surfaces):
+                continue
+            stands.append(p)
+            if len(stands) == SPREAD_STATIONS:
+                break
+        if len(stands) == SPREAD_STATIONS:
+            mics = []
+            for p in stands:
+                a = rng.uniform(0.0, 2.0 * math.pi)
+                d = 0.5 * SPREAD_PAIR_M * np.array([math.cos(a), math.sin(a), 0.0])
+                mics += [p - d, p + d]
+            return np.array(mics)
+    raise RuntimeError("no placement of the stands found")
+
+
 def write_room(out: Path, family: str, array: str, seed: int, noisy: bool = True) -> Path:
     spec = draw_room(family, seed)
-    mics = array_mics(array)
+    spread = array == "spread"
+    mics = spread_mics(spec, seed) - spec["array_centre"] if spread else array_mics(array)
     noise = rng_for("noise", family, array, seed) if noisy else None
     rir = render(spec, mics, noise)
     folder = out / f"{family}-{array}-s{seed}"
     folder.mkdir(parents=True, exist_ok=True)
     c = float(pra.constants.get("c"))
     (folder / "rir.wav").write_bytes(wav_float32(rir, FS))
-    (folder / "manifest.json").write_text(json.dumps(manifest_of(spec, array, c), indent=2) + "\n")
-    (folder / "truth.json").write_text(json.dumps(truth_of(spec), indent=2) + "\n")
+    if spread:
+        absolute = mics + spec["array_centre"]
+        manifest = {
+            "kind": "room", "name": f"pyroomacoustics {spec['family']} seed {spec['seed']}, spread microphones",
+            "audio": {"array": {"positions_m": [rounded(m) for m in absolute], "frame": "room"},
+                      "source_position_m": rounded(spec["source"]), "speed_of_sound_mps": c,
+                      "time_zero": "emission"},
+        }
+        truth = truth_of(spec, origin=np.zeros(3))
+        truth["array_centre_m"] = rounded(absolute.mean(axis=0))
+    else:
+        manifest, truth = manifest_of(spec, array, c), truth_of(spec)
+    (folder / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+    (folder / "truth.json").write_text(json.dumps(truth, indent=2) + "\n")
     info = {
         "generator": f"pyroomacoustics {pra.__version__}",
         "family": family, "array": array, "seed": seed,

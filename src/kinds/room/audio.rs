@@ -7,6 +7,11 @@
 //! arrivals; artifacts `energy_azimuth_time.png` with the peaks marked and
 //! `elevation_profiles.json`), `reflectors` (image sources → planes → the audio room).
 //!
+//! Microphones spread over the room (wider than [`super::manifest::COMPACT_APERTURE_M`]) take
+//! another path after `preprocess`: `peaks` (each channel's echoes, `echoes.json`),
+//! `echo_labelling` (the image sources their times agree on, `labelled_echoes.json`),
+//! `reflectors` (bisector walls, multiples set aside).
+//!
 //! Everything here is in the room's axes with the origin at the array centre: picked
 //! directions are turned by `array_rotation` (room_from_array) before reflectors are placed, so
 //! the axis tests and the Manhattan snap use the walls' axes. A planar array may only be turned
@@ -18,13 +23,15 @@ use nalgebra::{Rotation3, Vector3};
 use serde_json::{Value, json};
 
 use super::RoomParams;
-use super::manifest::{AudioSpec, TimeZero as ManifestTimeZero};
+use super::manifest::{AudioMethod, AudioSpec, TimeZero as ManifestTimeZero};
 use crate::core::audio::beamformer::{
     BeamformError, Beamformer, BeamformerParams, EnergyMap, direction_angles, direction_vector,
     render_azimuth_time_png,
 };
 use crate::core::audio::deconvolve::{DeconvolveParams, deconvolve};
+use crate::core::audio::echoes::{ChannelEchoes, pick_echoes, refer_to_emission};
 use crate::core::audio::filter::high_pass_zero_phase;
+use crate::core::audio::labelling::{distributed_room, label_echoes, stations_hearing};
 use crate::core::audio::peaks::{Peak, PeakSet, TimeZero, pick_peaks};
 use crate::core::audio::reflectors::{AudioRoom, Reflector, Setup, audio_room, locate_reflectors};
 use crate::core::audio::rir::Rir;
@@ -83,11 +90,37 @@ pub(super) fn room_from_array(audio: &AudioSpec) -> Result<Rotation3<f64>, Pipel
     }
 }
 
+/// What the audio stages found: the method the layout called for, the audio room and the
+/// reflectors (room axes, origin at the array centre until [`AudioHalf::translated`]).
+pub(super) struct AudioHalf {
+    pub method: AudioMethod,
+    pub room: AudioRoom,
+    pub reflectors: Vec<Reflector>,
+}
+
+impl AudioHalf {
+    /// Everything moved by `t` (the array centre in the room frame).
+    pub fn translated(mut self, t: [f64; 3]) -> Self {
+        let moved = |p: [f64; 3]| [p[0] + t[0], p[1] + t[1], p[2] + t[2]];
+        for b in self.room.boundaries.iter_mut().flatten() {
+            b.offset_m += t[b.side.axis()];
+        }
+        for r in &mut self.reflectors {
+            r.image_source_m = moved(r.image_source_m);
+            r.point_m = r.point_m.map(moved);
+            r.plane.offset_m += (0..3).map(|a| r.plane.normal[a] * t[a]).sum::<f64>();
+        }
+        self
+    }
+}
+
 /// The audio stages up to `reflectors`, with the loudspeaker at `source_m` relative to the
-/// array centre in the room's axes. The picked directions are turned into the room's axes
-/// (`room_from_array`) before reflectors are placed, so that the axis tests and the Manhattan
-/// snap use the walls' axes. Returns the audio room and the reflectors, in the room's axes
-/// with the origin at the array centre.
+/// array centre in the room's axes. With a compact array ([`AudioMethod::Beamformer`]) the
+/// picked directions are turned into the room's axes (`room_from_array`) before reflectors are
+/// placed, so that the axis tests and the Manhattan snap use the walls' axes; with microphones
+/// spread over the room ([`AudioMethod::EchoLabelling`]) the microphones are turned instead and
+/// each channel's echoes are labelled ([`hear_spread_microphones`]). Returns the audio room and
+/// the reflectors, in the room's axes with the origin at the array centre.
 pub(super) fn run(
     audio: &AudioSpec,
     source_m: [f64; 3],
@@ -96,12 +129,12 @@ pub(super) fn run(
     inputs: &JobInputs,
     ctx: &JobContext<'_>,
     params: &RoomParams,
-) -> Result<(AudioRoom, Vec<Reflector>), PipelineError> {
+) -> Result<AudioHalf, PipelineError> {
     let first = first_stage(inputs);
     let recorded = first == "deconvolve";
     ctx.stage(first)?;
     let rir = read_rir(inputs, recorded, params)?;
-    let mics = audio.array.positions_m();
+    let mics = audio.array.about_centre_m();
     if rir.channel_count() != mics.len() {
         return Err(PipelineError::failed(
             first,
@@ -113,8 +146,22 @@ pub(super) fn run(
     let rir = high_pass_zero_phase(&rir, &params.high_pass)
         .map_err(|e| PipelineError::failed("preprocess", e.to_string()))?;
 
-    ctx.stage("beamform")?;
     let c = audio.speed_of_sound_mps();
+    let method = audio.array.method();
+    if method == AudioMethod::EchoLabelling {
+        let mics: Vec<[f64; 3]> = mics
+            .iter()
+            .map(|m| {
+                let q = room_from_array * Vector3::from(*m);
+                [q.x, q.y, q.z]
+            })
+            .collect();
+        let (room, reflectors) =
+            hear_spread_microphones(audio, &mics, source_m, &rir, ctx, params)?;
+        return Ok(AudioHalf { method, room, reflectors });
+    }
+
+    ctx.stage("beamform")?;
     let bf = designed_beamformer(&mics, rir.sample_rate_hz, c, &params.beamformer)
         .map_err(|e| PipelineError::failed("beamform", e.to_string()))?;
     let map = bf
@@ -152,7 +199,67 @@ pub(super) fn run(
     let mut reflectors = locate_reflectors(&reflections, &setup, &params.reflectors)
         .map_err(|e| PipelineError::failed("reflectors", e.to_string()))?;
     let room = audio_room(&mut reflectors, &setup, &params.reflectors);
-    Ok((room, reflectors))
+    Ok(AudioHalf { method, room, reflectors })
+}
+
+/// Stages `peaks` (each channel's direct sound and echoes, artifact `echoes.json`),
+/// `echo_labelling` (image sources the channels agree on, [`label_echoes`]; artifact
+/// `labelled_echoes.json`) and `reflectors` ([`distributed_room`]), with the microphones and the
+/// loudspeaker about the array centre in the room's axes.
+fn hear_spread_microphones(
+    audio: &AudioSpec,
+    mics: &[[f64; 3]],
+    source_m: [f64; 3],
+    rir: &Rir,
+    ctx: &JobContext<'_>,
+    params: &RoomParams,
+) -> Result<(AudioRoom, Vec<Reflector>), PipelineError> {
+    use rayon::prelude::*;
+    let c = audio.speed_of_sound_mps();
+    ctx.stage("peaks")?;
+    let picked: Vec<Option<ChannelEchoes>> = rir
+        .channels
+        .par_iter()
+        .map(|x| pick_echoes(x, rir.sample_rate_hz, &params.echoes))
+        .collect();
+    let mut channels = Vec::with_capacity(picked.len());
+    for (k, ch) in picked.into_iter().enumerate() {
+        channels.push(ch.ok_or_else(|| {
+            PipelineError::failed("peaks", format!("channel {k} is silent: no direct sound"))
+        })?);
+    }
+    let distances: Vec<f64> = mics
+        .iter()
+        .map(|m| norm([m[0] - source_m[0], m[1] - source_m[1], m[2] - source_m[2]]))
+        .collect();
+    let direct_path = audio.time_zero == ManifestTimeZero::DirectPath;
+    let latency_s = refer_to_emission(&mut channels, &distances, c, direct_path);
+    let record = json!({
+        "time_zero": if direct_path { "direct_path" } else { "emission" },
+        "latency_s": latency_s,
+        "channels": channels.iter().map(|ch| json!({
+            "direct_s": ch.direct_s,
+            "echoes": ch.echoes.iter().map(|e| json!({"time_s": e.time_s, "level": e.level})).collect::<Vec<_>>(),
+        })).collect::<Vec<_>>(),
+    });
+    ctx.artifact("echoes.json", "application/json", to_json_bytes(&record)?)?;
+
+    ctx.stage("echo_labelling")?;
+    let labelling = label_echoes(mics, source_m, &channels, c, &params.labelling);
+    let record = json!({"tolerance_s": labelling.tolerance_s, "images": labelling.images.iter().map(|i| json!({
+        "image_source_m": i.image_m,
+        "stations": i.stations,
+        "level": i.level,
+        "rms_s": i.rms_s,
+        "echo_times_s": i.echoes.iter().map(|e| e.map(|(_, t)| t)).collect::<Vec<_>>(),
+    })).collect::<Vec<_>>()});
+    ctx.artifact("labelled_echoes.json", "application/json", to_json_bytes(&record)?)?;
+
+    ctx.stage("reflectors")?;
+    let heard = |p: [f64; 3]| {
+        stations_hearing(mics, &channels, c, labelling.tolerance_s, &params.labelling, p)
+    };
+    Ok(distributed_room(&labelling.images, mics, source_m, c, &heard, &params.labelling))
 }
 
 /// A peak's direction in the room's axes. A planar array's `|el|` stays meaningful because the

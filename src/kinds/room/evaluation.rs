@@ -21,6 +21,7 @@ pub(super) fn audio(
     room: &AudioRoom,
     reflectors: &[Reflector],
     source_m: [f64; 3],
+    array_m: [f64; 3],
 ) -> Option<Value> {
     let t = truth.room.as_ref()?;
     let truth_of =
@@ -44,7 +45,7 @@ pub(super) fn audio(
         })
         .collect();
     let (matches, phantoms, max_azimuth_error_deg) =
-        evaluate_reflectors(truth, reflectors, source_m);
+        evaluate_reflectors(truth, reflectors, source_m, array_m);
     Some(json!({
         "boundaries": boundaries,
         "found": errors.len(),
@@ -69,6 +70,7 @@ fn evaluate_reflectors(
     truth: &Truth,
     reflectors: &[Reflector],
     source_m: [f64; 3],
+    array_m: [f64; 3],
 ) -> (Vec<Value>, usize, Option<f64>) {
     use crate::core::audio::beamformer::direction_angles;
     use crate::core::audio::reflectors::{Plane, mirror};
@@ -107,7 +109,8 @@ fn evaluate_reflectors(
         else {
             continue;
         };
-        let (azimuth, elevation) = direction_angles(*image);
+        // Directions as the array sees them, from its centre.
+        let (azimuth, elevation) = direction_angles([0, 1, 2].map(|a| image[a] - array_m[a]));
         let d_az = (r.azimuth_rad - azimuth + std::f64::consts::PI)
             .rem_euclid(2.0 * std::f64::consts::PI)
             - std::f64::consts::PI;
@@ -385,7 +388,7 @@ mod evaluation_tests {
 
     #[test]
     fn a_boundary_3_cm_off_and_a_missing_floor() {
-        let e = audio(&truth(), &room(), &[], [1.0, 0.5, 0.0]).expect("a truth room");
+        let e = audio(&truth(), &room(), &[], [1.0, 0.5, 0.0], [0.0; 3]).expect("a truth room");
         let b = &e["boundaries"];
         assert!(close(&b["+x"]["error_m"], 0.03), "{b}");
         assert!(close(&b["+x"]["truth_m"], 3.0) && close(&b["+x"]["estimate_m"], 3.03), "{b}");
@@ -416,7 +419,8 @@ mod evaluation_tests {
             reflector([0.0, 0.0, 9.0], 0.0, true),
             reflector([40.0, 0.0, 0.0], 0.0, false),
         ];
-        let e = audio(&truth(), &room(), &reflectors, [1.0, 0.5, 0.0]).expect("a truth room");
+        let e =
+            audio(&truth(), &room(), &reflectors, [1.0, 0.5, 0.0], [0.0; 3]).expect("a truth room");
         assert_eq!(e["phantoms"], 1, "{e}");
         assert!(close(&e["max_azimuth_error_deg"], 1.5), "{e}");
         let matches = e["reflectors"].as_array().expect("matches");
@@ -441,11 +445,12 @@ mod evaluation_tests {
             material: None,
         });
         let reflectors = [reflector([1.0, 0.5, -0.83], 63.43, true)];
-        let e = audio(&truth, &room(), &reflectors, [1.0, 0.5, 0.0]).expect("a truth room");
+        let e =
+            audio(&truth, &room(), &reflectors, [1.0, 0.5, 0.0], [0.0; 3]).expect("a truth room");
         assert_eq!(e["phantoms"], 0, "{e}");
         assert_eq!(e["reflectors"][0]["surface"], "box:0:+z", "{e}");
         assert!(close(&e["reflectors"][0]["image_error_m"], 0.03), "{e}");
-        assert!(audio(&Truth::default(), &room(), &reflectors, [0.0; 3]).is_none());
+        assert!(audio(&Truth::default(), &room(), &reflectors, [0.0; 3], [0.0; 3]).is_none());
     }
 }
 

@@ -34,6 +34,7 @@ use crate::jobs::pipeline::{JobContext, JobInputs, PipelineError};
 pub(super) struct Heard {
     pub array_m: Vector3<f64>,
     pub source_m: Vector3<f64>,
+    pub method: super::manifest::AudioMethod,
     pub room: AudioRoom,
     pub reflectors: Vec<Reflector>,
 }
@@ -57,7 +58,10 @@ pub(super) fn hear_in_vision_room(
         (Some(p), None) => Ok(Vector3::from(p)),
         (None, None) => Ok(Vector3::zeros()),
     };
-    let array_m = position(audio.array_position_m, audio.array_pixel, "array")?;
+    let array_m = match audio.array.room_centre_m() {
+        Some(centre) => Vector3::from(centre),
+        None => position(audio.array_position_m, audio.array_pixel, "array")?,
+    };
     let source_m = position(audio.source_position_m, audio.source_pixel, "source")?;
     let room_from_array = audio::room_from_array(audio)?;
     let source_from_array = source_m - array_m;
@@ -66,7 +70,7 @@ pub(super) fn hear_in_vision_room(
     let array_height_m = audio
         .array_height_m
         .or_else(|| floor.bounded.then_some(array_m.z - floor.offset_m).filter(|h| *h > 0.0));
-    let (room, reflectors) = audio::run(
+    let half = audio::run(
         audio,
         [source_from_array.x, source_from_array.y, source_from_array.z],
         array_height_m,
@@ -75,7 +79,13 @@ pub(super) fn hear_in_vision_room(
         ctx,
         params,
     )?;
-    Ok(Heard { array_m, source_m, room, reflectors })
+    Ok(Heard {
+        array_m,
+        source_m,
+        method: half.method,
+        room: half.room,
+        reflectors: half.reflectors,
+    })
 }
 
 /// Fuses what was heard into what was seen: each side's two boundaries

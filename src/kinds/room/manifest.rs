@@ -76,7 +76,8 @@ impl AudioSpec {
     }
 }
 
-/// A named array or explicit positions in the array's own frame.
+/// A named array or explicit positions, in the array's own frame (about its centre) or in the
+/// room frame.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ArraySpec {
@@ -84,7 +85,54 @@ pub struct ArraySpec {
     pub preset: Option<ArrayPreset>,
     #[serde(default)]
     pub positions_m: Option<Vec<[f64; 3]>>,
+    /// The frame of `positions_m` (default `array`).
+    #[serde(default)]
+    pub frame: ArrayFrame,
 }
+
+/// The frame of `array.positions_m`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ArrayFrame {
+    /// The array's own frame, about its centre (placed by `array_position_m`, turned by
+    /// `array_rotation`).
+    #[default]
+    Array,
+    /// The room frame of the job, like `source_position_m` (an audio-only job's result is then
+    /// in that frame; a vision job's room frame has the top camera at its origin).
+    Room,
+}
+
+/// How the audio half finds image sources, chosen from the microphones' layout.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AudioMethod {
+    /// A compact array (every microphone within [`COMPACT_APERTURE_M`] of every other): the
+    /// super-directive beamformer's direction–time map (the audio-visual paper §3.3–3.4).
+    Beamformer,
+    /// Microphones spread over the room: each one's echoes, labelled by multilateration
+    /// ([`crate::core::audio::labelling`], after Dokmanić et al. 2013).
+    EchoLabelling,
+}
+
+impl AudioMethod {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Beamformer => "beamformer",
+            Self::EchoLabelling => "echo_labelling",
+        }
+    }
+}
+
+/// The widest array the beamformer is used for, metres: beyond it the microphones no longer
+/// see one wavefront from one direction.
+pub const COMPACT_APERTURE_M: f64 = 0.5;
+
+/// Microphones closer than this are one point, metres.
+pub const COINCIDENT_M: f64 = 1e-3;
+
+/// The labelling method needs microphones at this many places
+/// ([`crate::core::audio::labelling::stations`]).
+pub const MIN_STATIONS: usize = 4;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 pub enum ArrayPreset {
@@ -110,6 +158,41 @@ impl ArraySpec {
             (None, None) => Vec::new(),
         }
     }
+
+    /// The positions' centroid in the room frame when they are given in it.
+    pub fn room_centre_m(&self) -> Option<[f64; 3]> {
+        (self.frame == ArrayFrame::Room).then(|| centroid(&self.positions_m()))
+    }
+
+    /// The positions about their centroid when given in the room frame, else as given.
+    pub fn about_centre_m(&self) -> Vec<[f64; 3]> {
+        let p = self.positions_m();
+        match self.room_centre_m() {
+            Some(c) => p.iter().map(|q| [q[0] - c[0], q[1] - c[1], q[2] - c[2]]).collect(),
+            None => p,
+        }
+    }
+
+    /// The method the layout calls for ([`AudioMethod`]).
+    pub fn method(&self) -> AudioMethod {
+        let p = self.positions_m();
+        let aperture =
+            p.iter().flat_map(|a| p.iter().map(move |b| distance_m(*a, *b))).fold(0.0, f64::max);
+        if aperture <= COMPACT_APERTURE_M {
+            AudioMethod::Beamformer
+        } else {
+            AudioMethod::EchoLabelling
+        }
+    }
+}
+
+fn centroid(p: &[[f64; 3]]) -> [f64; 3] {
+    let n = p.len().max(1) as f64;
+    [0, 1, 2].map(|a| p.iter().map(|q| q[a]).sum::<f64>() / n)
+}
+
+fn distance_m(a: [f64; 3], b: [f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
@@ -326,6 +409,7 @@ fn check_audio(
         );
     }
     check_positions(audio, errors);
+    check_layout(audio, errors);
     if let Some(rotation) = &audio.array_rotation {
         match to_pose([0.0; 3], rotation, "/audio/array") {
             Err(e) => errors.push(e),
@@ -475,6 +559,7 @@ fn check_positions(audio: &AudioSpec, errors: &mut Errors) {
     }
     if let Some(distance) = source_distance_m(audio)
         && distance < MIN_SOURCE_DISTANCE_M
+        && audio.array.method() == AudioMethod::Beamformer
     {
         errors.add(
             "/audio/source_position_m",
@@ -487,13 +572,126 @@ fn check_positions(audio: &AudioSpec, errors: &mut Errors) {
     }
 }
 
+/// The microphones' layout against the method it calls for, and positions in the room frame
+/// against the fields that would place them twice.
+fn check_layout(audio: &AudioSpec, errors: &mut Errors) {
+    let array = &audio.array;
+    let field = "/audio/array/positions_m";
+    let Some(given) = &array.positions_m else {
+        if array.frame == ArrayFrame::Room {
+            errors.add("/audio/array/frame", "a preset is about the array centre; give positions_m in the room frame, or frame \"array\"");
+        }
+        return;
+    };
+    if given.iter().flatten().any(|v| !v.is_finite()) {
+        return;
+    }
+    for j in 1..given.len() {
+        if let Some(i) = (0..j).find(|&i| distance_m(given[i], given[j]) < COINCIDENT_M) {
+            errors.add(
+                format!("{field}/{j}"),
+                format!("coincides with microphone {i}: two microphones cannot share one point"),
+            );
+        }
+    }
+    if array.frame == ArrayFrame::Room {
+        for (name, given) in [
+            ("array_position_m", audio.array_position_m.is_some()),
+            ("array_pixel", audio.array_pixel.is_some()),
+            ("array_rotation", audio.array_rotation.is_some()),
+        ] {
+            if given {
+                errors.add(
+                    format!("/audio/{name}"),
+                    "the microphones' positions are in the room frame already (array.frame \"room\"); leave this out",
+                );
+            }
+        }
+        if let Some(i) = given.iter().position(|p| p.iter().any(|v| v.abs() > PLAUSIBLE_ROOM_M)) {
+            errors.add(
+                format!("{field}/{i}"),
+                format!("{:?} lies more than {PLAUSIBLE_ROOM_M} m from the origin", given[i]),
+            );
+        }
+    }
+    if array.method() != AudioMethod::EchoLabelling {
+        return;
+    }
+    let radius = crate::core::audio::labelling::LabellingParams::default().station_radius_m;
+    let station = crate::core::audio::labelling::stations(given, radius);
+    let places = station.iter().copied().max().map_or(0, |s| s + 1);
+    if places < MIN_STATIONS {
+        errors.add(
+            field,
+            format!(
+                "microphones spread over more than {COMPACT_APERTURE_M} m are located by echo \
+                 labelling, which needs them at {MIN_STATIONS} or more places at least {radius} m \
+                 apart; these are at {places}"
+            ),
+        );
+    }
+    // The loudspeaker among the microphones, in one frame (the room's axes).
+    let Some(source) = audio.source_position_m.filter(|p| p.iter().all(|v| v.is_finite())) else {
+        return;
+    };
+    let offset = match array.frame {
+        ArrayFrame::Room => [0.0; 3],
+        ArrayFrame::Array => audio.array_position_m.unwrap_or([0.0; 3]),
+    };
+    let rotation = audio
+        .array_rotation
+        .as_ref()
+        .and_then(|r| to_pose([0.0; 3], r, "/audio/array").ok())
+        .map(|p| p.world_from_sensor.rotation);
+    let mics: Vec<[f64; 3]> = given
+        .iter()
+        .map(|m| {
+            let q = match (array.frame, rotation) {
+                (ArrayFrame::Array, Some(r)) => r * nalgebra::Vector3::from(*m),
+                _ => nalgebra::Vector3::from(*m),
+            };
+            [q.x + offset[0], q.y + offset[1], q.z + offset[2]]
+        })
+        .collect();
+    if let Some((k, d)) = mics
+        .iter()
+        .map(|m| distance_m(*m, source))
+        .enumerate()
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .filter(|(_, d)| *d < MIN_SOURCE_DISTANCE_M)
+    {
+        errors.add(
+            "/audio/source_position_m",
+            format!(
+                "the loudspeaker is {d:.3} m from microphone {k}; it must be at least \
+                 {MIN_SOURCE_DISTANCE_M} m from every microphone"
+            ),
+        );
+    }
+    let centre = centroid(&mics);
+    let apart = distance_m(centre, source);
+    if apart > MAX_SOURCE_DISTANCE_M {
+        errors.add(
+            "/audio/source_position_m",
+            format!(
+                "the loudspeaker is {apart:.1} m from the microphones' centroid: no room this \
+                 service expects holds both (at most {MAX_SOURCE_DISTANCE_M} m); are the \
+                 positions in one frame?"
+            ),
+        );
+    }
+}
+
+/// The farthest the loudspeaker may be from the microphones' centroid, metres.
+pub const MAX_SOURCE_DISTANCE_M: f64 = 50.0;
+
 /// The nearest the loudspeaker may be to the array centre.
 pub const MIN_SOURCE_DISTANCE_M: f64 = 0.3;
 
 /// Loudspeaker–array distance from the manifest, when both positions are known numbers.
 fn source_distance_m(audio: &AudioSpec) -> Option<f64> {
     let source = audio.source_position_m?;
-    let array = audio.array_position_m.unwrap_or([0.0; 3]);
+    let array = audio.array.room_centre_m().or(audio.array_position_m).unwrap_or([0.0; 3]);
     let d = (0..3).map(|i| (source[i] - array[i]).powi(2)).sum::<f64>().sqrt();
     d.is_finite().then_some(d)
 }

@@ -31,7 +31,9 @@ pub mod vision;
 
 use crate::core::audio::beamformer::{AnalysisWindow, BeamformerParams, RenderParams};
 use crate::core::audio::deconvolve::DeconvolutionMethod;
+use crate::core::audio::echoes::EchoParams;
 use crate::core::audio::filter::HighPassParams;
+use crate::core::audio::labelling::LabellingParams;
 use crate::core::audio::peaks::PeakParams;
 use crate::core::audio::reflectors::ReflectorParams;
 use crate::core::fusion::sides::FusionParams;
@@ -52,6 +54,9 @@ pub struct RoomParams {
     pub high_pass: HighPassParams,
     pub beamformer: BeamformerParams,
     pub peaks: PeakParams,
+    /// Microphones spread over the room: each channel's echoes and their labelling.
+    pub echoes: EchoParams,
+    pub labelling: LabellingParams,
     pub reflectors: ReflectorParams,
     pub render: RenderParams,
     /// Half the side of an object plane's patch around its reflection point, metres
@@ -76,6 +81,8 @@ impl Default for RoomParams {
             high_pass: HighPassParams::default(),
             beamformer: BeamformerParams::default(),
             peaks: PeakParams::default(),
+            echoes: EchoParams::default(),
+            labelling: LabellingParams::default(),
             reflectors: ReflectorParams::default(),
             render: RenderParams::default(),
             object_patch_half_m: 0.25,
@@ -101,6 +108,7 @@ impl RoomParams {
             params.beamformer.window =
                 AnalysisWindow::AfterDirectSound { before_s, after_s: ms * 1e-3, onset_fraction };
             params.reflectors.confirm_late_walls = false;
+            params.echoes.window_s = ms * 1e-3;
         }
         if let Some(a) = m.options.min_amplitude {
             params.peaks.min_amplitude = a;
@@ -142,7 +150,7 @@ impl Pipeline for RoomPipeline {
             (Some(vision), Some(audio)) => {
                 let mut plan: Vec<(&str, f64)> =
                     vision::STAGES.iter().copied().filter(|(s, _)| *s != "export").collect();
-                plan.extend(audio_stages(audio::first_stage(inputs)));
+                plan.extend(audio_stages(audio::first_stage(inputs), audio.array.method()));
                 ctx.plan(&plan);
                 let mut seen = vision::run(vision, inputs, ctx, &vision_params)?;
                 let heard = fuse::hear_in_vision_room(audio, &seen, inputs, ctx, &params)?;
@@ -154,12 +162,16 @@ impl Pipeline for RoomPipeline {
                 ctx.write_result(result)
             }
             (None, Some(audio)) => {
-                ctx.plan(&audio_stages(audio::first_stage(inputs)));
-                let source_m = audio.source_position_m.unwrap_or([0.0; 3]);
+                ctx.plan(&audio_stages(audio::first_stage(inputs), audio.array.method()));
+                // Computed about the array centre; moved into the manifest's frame when the
+                // microphones were given in it.
+                let centre = audio.array.room_centre_m().unwrap_or([0.0; 3]);
+                let given = audio.source_position_m.unwrap_or([0.0; 3]);
+                let about_centre = [0, 1, 2].map(|a| given[a] - centre[a]);
                 let room_from_array = audio::room_from_array(audio)?;
-                let (room, reflectors) = audio::run(
+                let heard = audio::run(
                     audio,
-                    source_m,
+                    about_centre,
                     audio.array_height_m,
                     &room_from_array,
                     inputs,
@@ -167,11 +179,13 @@ impl Pipeline for RoomPipeline {
                     &params,
                 )?;
                 ctx.stage("export")?;
-                let layout = Layout::new(&room, &reflectors, &params);
+                let heard = heard.translated(centre);
+                let (room, reflectors) = (&heard.room, &heard.reflectors);
+                let layout = Layout::new(room, reflectors, centre, &params);
                 let evaluation =
-                    truth.and_then(|t| evaluation::audio(t, &room, &reflectors, source_m));
-                ctx.write_model(model::audio(&layout, &reflectors, source_m, &params)?)?;
-                let result = result::audio(&layout, &reflectors, source_m, evaluation);
+                    truth.and_then(|t| evaluation::audio(t, room, reflectors, given, centre));
+                ctx.write_model(model::audio(&layout, reflectors, given, centre, &params)?)?;
+                let result = result::audio(&layout, &heard, given, centre, evaluation);
                 write_floor_plan(ctx, &result)?;
                 ctx.write_result(result)
             }
@@ -188,13 +202,23 @@ fn write_floor_plan(ctx: &JobContext<'_>, result: &serde_json::Value) -> Result<
     ctx.artifact("floor_plan.png", "image/png", png)
 }
 
-fn audio_stages(first: &'static str) -> Vec<(&'static str, f64)> {
-    vec![
-        (first, 1.0),
-        ("preprocess", 1.0),
-        ("beamform", 6.0),
-        ("peaks", 2.0),
-        ("reflectors", 1.0),
-        ("export", 1.0),
-    ]
+fn audio_stages(first: &'static str, method: manifest::AudioMethod) -> Vec<(&'static str, f64)> {
+    match method {
+        manifest::AudioMethod::Beamformer => vec![
+            (first, 1.0),
+            ("preprocess", 1.0),
+            ("beamform", 6.0),
+            ("peaks", 2.0),
+            ("reflectors", 1.0),
+            ("export", 1.0),
+        ],
+        manifest::AudioMethod::EchoLabelling => vec![
+            (first, 1.0),
+            ("preprocess", 1.0),
+            ("peaks", 1.0),
+            ("echo_labelling", 2.0),
+            ("reflectors", 1.0),
+            ("export", 1.0),
+        ],
+    }
 }

@@ -56,6 +56,7 @@ fn audio_glb(
     layout: &Layout,
     reflectors: &[Reflector],
     source_m: [f64; 3],
+    array_m: [f64; 3],
     params: &RoomParams,
 ) -> Result<Vec<u8>, String> {
     let err = |e: crate::core::export::glb::GlbError| e.to_string();
@@ -102,7 +103,7 @@ fn audio_glb(
         let record = serde_json::to_value(r.record()).map_err(|e| e.to_string())?;
         markers.push((r.accepted, r.point_m, record));
     }
-    add_audio_markers(&mut scene, markers, [0.0; 3], source_m, params.marker_m).map_err(err)?;
+    add_audio_markers(&mut scene, markers, array_m, source_m, params.marker_m).map_err(err)?;
     scene.to_glb().map_err(err)
 }
 
@@ -226,9 +227,11 @@ pub(super) fn audio(
     layout: &Layout,
     reflectors: &[Reflector],
     source_m: [f64; 3],
+    array_m: [f64; 3],
     params: &RoomParams,
 ) -> Result<Vec<u8>, PipelineError> {
-    audio_glb(layout, reflectors, source_m, params).map_err(|e| PipelineError::failed("export", e))
+    audio_glb(layout, reflectors, source_m, array_m, params)
+        .map_err(|e| PipelineError::failed("export", e))
 }
 
 /// The model of a vision-only job.

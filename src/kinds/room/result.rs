@@ -14,6 +14,7 @@ use nalgebra::{Rotation3, Vector3};
 use serde_json::{Value, json};
 
 use super::RoomParams;
+use super::audio::AudioHalf;
 use super::fuse::Heard;
 use super::vision::{AXES, Face, Fusion, VisionModel, vec3};
 use crate::core::audio::reflectors::{AudioRoom, Boundary, Reflector};
@@ -79,7 +80,14 @@ pub(super) struct Layout {
 }
 
 impl Layout {
-    pub(super) fn new(room: &AudioRoom, reflectors: &[Reflector], params: &RoomParams) -> Self {
+    /// With the array centre at `centre_m`: a side no wall was found on reaches
+    /// `unknown_extent_m` from it.
+    pub(super) fn new(
+        room: &AudioRoom,
+        reflectors: &[Reflector],
+        centre_m: [f64; 3],
+        params: &RoomParams,
+    ) -> Self {
         let confidence_of = |b: &Boundary| {
             // A floor placed from `array_height_m` alone is half trusted.
             b.reflector.and_then(|i| reflectors.get(i)).map_or(0.5, |r| r.amplitude.clamp(0.0, 1.0))
@@ -94,8 +102,8 @@ impl Layout {
         }
         // Extent of the model along each axis: the found walls, else ± unknown_extent_m.
         let span = |axis: usize| {
-            let lo = sides[2 * axis].map_or(-params.unknown_extent_m, |s| s.0);
-            let hi = sides[2 * axis + 1].map_or(params.unknown_extent_m, |s| s.0);
+            let lo = sides[2 * axis].map_or(centre_m[axis] - params.unknown_extent_m, |s| s.0);
+            let hi = sides[2 * axis + 1].map_or(centre_m[axis] + params.unknown_extent_m, |s| s.0);
             (lo.min(hi - 0.01), hi.max(lo + 0.01))
         };
         let spans = [span(0), span(1), span(2)];
@@ -149,13 +157,17 @@ impl Layout {
     }
 }
 
-/// The result of an audio-only job: the room frame is the array's (origin at its centre).
+/// The result of an audio-only job: the room frame is the array's (origin at its centre), or
+/// the manifest's when it gave the microphones in the room frame (`array_centre_m` then says
+/// where their centroid is).
 pub(super) fn audio(
     layout: &Layout,
-    reflectors: &[Reflector],
+    heard: &AudioHalf,
     source_m: [f64; 3],
+    array_centre_m: [f64; 3],
     evaluation: Option<Value>,
 ) -> Value {
+    let reflectors = &heard.reflectors;
     let coordinate = |side: Side| layout.sides[side as usize].map(|s| s.0);
     let min_m: Vec<Option<f64>> =
         [Side::NegX, Side::NegY, Side::NegZ].into_iter().map(coordinate).collect();
@@ -229,13 +241,14 @@ pub(super) fn audio(
         .collect();
     json!({
         "schema_version": RESULT_SCHEMA_VERSION,
-        "frame": {"origin": "array_centre", "room_from_array_rotation": [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]},
+        "frame": {"origin": if array_centre_m == [0.0; 3] { "array_centre" } else { "manifest" }, "room_from_array_rotation": [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]},
         "room": {"min_m": min_m, "max_m": max_m, "size_m": size_m, "boundaries": boundaries},
         "planes": planes,
         "cuboids": [],
         "reflectors": reflectors,
         "elements": elements,
-        "sensors": {"array_centre_m": [0.0, 0.0, 0.0], "source_m": source_m, "top_camera_m": null, "bottom_camera_m": null},
+        "sensors": {"array_centre_m": array_centre_m, "source_m": source_m, "top_camera_m": null, "bottom_camera_m": null},
+        "audio": {"method": heard.method.as_str()},
         "evaluation": evaluation,
     })
 }
@@ -425,5 +438,6 @@ pub(super) fn fused(vision: &VisionModel, heard: &Heard, truth: Option<&Truth>) 
     result["sensors"]["array_centre_m"] = json!([array_m.x, array_m.y, array_m.z]);
     result["sensors"]["source_m"] = json!([source_m.x, source_m.y, source_m.z]);
     result["reflectors"] = Value::Array(records);
+    result["audio"] = json!({"method": heard.method.as_str()});
     result
 }
