@@ -127,6 +127,9 @@ pub struct LabelledImage {
     pub level: f64,
     /// Root-mean-square of the matched times' residuals, seconds.
     pub rms_s: f64,
+    /// The fraction of microphones that heard it times `1 − rms / tolerance` (how well their
+    /// times fit it), in [0, 1]: the confidence of the wall it makes.
+    pub support: f64,
 }
 
 /// Microphones grouped into stations (module docs): per microphone, its station.
@@ -493,6 +496,8 @@ fn label_within(
             stations: heard,
             level: matcher.level(&free),
             rms_s: matcher.rms_s(refined, &free),
+            support: free.iter().flatten().count() as f64 / mics.len() as f64
+                * (1.0 - matcher.rms_s(refined, &free) / tolerance_s).clamp(0.0, 1.0),
             echoes: free,
         });
     }
@@ -541,57 +546,54 @@ fn fit_axis_wall(
     w
 }
 
-/// Whether `target` lies within `tolerance_m` of the image of the loudspeaker `from` in a
-/// sequence of 2…`depth` `planes` (none twice in a row), which `seq` (empty) then holds: the
-/// shortest such sequence (orders tried in turn, each depth first). A branch ends where its
-/// image lies farther than `reach` from the loudspeaker (in a convex room each further
-/// reflection moves an image away).
-fn explains(
-    planes: &[(usize, Plane)],
-    from: [f64; 3],
-    target: [f64; 3],
-    reach: f64,
-    tolerance_m: f64,
-    depth: usize,
-    seq: &mut Vec<usize>,
-) -> bool {
-    (2..=depth).any(|order| {
-        seq.clear();
-        explains_from(planes, from, from, target, reach, tolerance_m, order, seq)
-    })
-}
-
-#[allow(clippy::too_many_arguments)]
-fn explains_from(
-    planes: &[(usize, Plane)],
-    image: [f64; 3],
+/// A search for `target` among the loudspeaker's images in sequences of accepted walls
+/// ([`Multiples::explain`]).
+struct Multiples<'p> {
+    planes: &'p [(usize, Plane)],
     source: [f64; 3],
     target: [f64; 3],
+    /// A branch ends where its image lies farther than this from the loudspeaker (in a convex
+    /// room each further reflection moves an image away).
     reach: f64,
     tolerance_m: f64,
-    depth: usize,
-    seq: &mut Vec<usize>,
-) -> bool {
-    for (i, plane) in planes {
-        if seq.last() == Some(i) {
-            continue;
-        }
-        let next = mirror(plane, image);
-        if distance(next, source) > reach {
-            continue;
-        }
-        seq.push(*i);
-        let found = if depth == 1 {
-            distance(next, target) <= tolerance_m
-        } else {
-            explains_from(planes, next, source, target, reach, tolerance_m, depth - 1, seq)
-        };
-        if found {
-            return true;
-        }
-        seq.pop();
+}
+
+impl Multiples<'_> {
+    /// The shortest sequence of 2…`max_order` planes (none twice in a row) whose image of the
+    /// loudspeaker lies within `tolerance_m` of the target: orders tried in turn, each depth
+    /// first.
+    fn explain(&self, max_order: usize) -> Option<Vec<usize>> {
+        let mut seq = Vec::new();
+        (2..=max_order)
+            .any(|order| {
+                seq.clear();
+                self.search(self.source, order, &mut seq)
+            })
+            .then_some(seq)
     }
-    false
+
+    fn search(&self, image: [f64; 3], depth: usize, seq: &mut Vec<usize>) -> bool {
+        for (i, plane) in self.planes {
+            if seq.last() == Some(i) {
+                continue;
+            }
+            let next = mirror(plane, image);
+            if distance(next, self.source) > self.reach {
+                continue;
+            }
+            seq.push(*i);
+            let found = if depth == 1 {
+                distance(next, self.target) <= self.tolerance_m
+            } else {
+                self.search(next, depth - 1, seq)
+            };
+            if found {
+                return true;
+            }
+            seq.pop();
+        }
+        false
+    }
 }
 
 /// A plane within a hair of an axis is on it (the bisector of two points that differ on one
@@ -686,7 +688,7 @@ pub fn distributed_room(
     let mut accepted: Vec<(usize, Plane)> = Vec::new();
     // Walls placed from a multiple (their own echo heard too faintly to be labelled).
     let mut inferred: Vec<usize> = Vec::new();
-    let build = |image_m: [f64; 3], plane: Plane, level: f64| {
+    let build = |image_m: [f64; 3], plane: Plane, level: f64, support: f64| {
         let (azimuth_rad, elevation_rad) =
             direction_angles([0, 1, 2].map(|a| image_m[a] - centroid[a]));
         Reflector {
@@ -701,24 +703,21 @@ pub fn distributed_room(
             reason: None,
             elevation_sign: ElevationSign::Measured,
             explained_by: Vec::new(),
+            support: Some(support),
         }
     };
     for &i in &order {
         let image = &images[i];
         let Some(plane) = bisector_plane(source_m, image.image_m).map(on_axis) else { continue };
-        let mut r = build(image.image_m, plane, image.level);
-        let mut seq = Vec::new();
-        let reach = distance(image.image_m, source_m) + tolerance_m;
-        let multiple = explains(
-            &accepted,
-            source_m,
-            image.image_m,
-            reach,
+        let mut r = build(image.image_m, plane, image.level, image.support);
+        let multiples = Multiples {
+            planes: &accepted,
+            source: source_m,
+            target: image.image_m,
+            reach: distance(image.image_m, source_m) + tolerance_m,
             tolerance_m,
-            params.max_order,
-            &mut seq,
-        );
-        if multiple {
+        };
+        if let Some(seq) = multiples.explain(params.max_order) {
             r.accepted = false;
             r.reason = Some(match seq.len() {
                 2 => Reason::SecondOrder,
@@ -733,7 +732,8 @@ pub fn distributed_room(
             inferred_wall(&accepted, source_m, image.image_m, mics, heard, params)
         {
             let k = reflectors.len();
-            reflectors.push(build(mirror(&wall, source_m), wall, image.level));
+            // Half what the multiple it comes from has: its own echo was too faint to label.
+            reflectors.push(build(mirror(&wall, source_m), wall, image.level, 0.5 * image.support));
             accepted.push((k, wall));
             inferred.push(k);
             r.accepted = false;

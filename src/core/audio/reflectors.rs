@@ -232,6 +232,10 @@ pub struct Reflector {
     /// For a higher-order echo, the indices (into the returned list) of the planes, in order;
     /// [`ASSUMED_FLOOR`] stands for the floor placed from `array_height_m`.
     pub explained_by: Vec<usize>,
+    /// How much the measurement supports it, in [0, 1], when that is not its amplitude: for an
+    /// echo-labelled image ([`super::labelling`]) the fraction of microphones that heard it
+    /// times how well their times fit it.
+    pub support: Option<f64>,
 }
 
 /// In [`Reflector::explained_by`], the floor at `−array_height_m` (no reflector of its own).
@@ -252,6 +256,12 @@ pub struct ReflectorRecord {
 }
 
 impl Reflector {
+    /// The confidence a plane from this reflector carries: its [`Reflector::support`], else
+    /// its amplitude (a perfect reflector's echo scores about 1), within [0, 1].
+    pub fn confidence(&self) -> f64 {
+        self.support.unwrap_or(self.amplitude).clamp(0.0, 1.0)
+    }
+
     pub fn record(&self) -> ReflectorRecord {
         ReflectorRecord {
             toa_s: self.toa_s,
@@ -580,6 +590,7 @@ pub fn locate_reflectors(
                 reason: None,
                 elevation_sign: sign,
                 explained_by: Vec::new(),
+                support: None,
             }
         };
 

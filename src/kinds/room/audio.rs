@@ -251,6 +251,7 @@ fn hear_spread_microphones(
         "stations": i.stations,
         "level": i.level,
         "rms_s": i.rms_s,
+        "support": i.support,
         "echo_times_s": i.echoes.iter().map(|e| e.map(|(_, t)| t)).collect::<Vec<_>>(),
     })).collect::<Vec<_>>()});
     ctx.artifact("labelled_echoes.json", "application/json", to_json_bytes(&record)?)?;

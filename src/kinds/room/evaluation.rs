@@ -379,6 +379,7 @@ mod evaluation_tests {
             reason: None,
             elevation_sign: ElevationSign::Measured,
             explained_by: Vec::new(),
+            support: None,
         }
     }
 

@@ -108,7 +108,7 @@ pub(super) fn fuse(
             });
             AudioSide {
                 offset_m: b.offset_m + array_m[side.axis()],
-                confidence: reflector.map_or(0.5, |r| r.amplitude.clamp(0.0, 1.0)),
+                confidence: reflector.map_or(0.5, Reflector::confidence),
                 measured: reflector.is_some(),
                 probe,
             }
@@ -124,7 +124,7 @@ pub(super) fn fuse(
                 reflector: i,
                 point_m: Vector3::from(r.point_m?) + array_m,
                 normal: Vector3::from(r.plane.normal),
-                confidence: r.amplitude.clamp(0.0, 1.0),
+                confidence: r.confidence(),
             })
         })
         .collect();

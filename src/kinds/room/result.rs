@@ -90,7 +90,7 @@ impl Layout {
     ) -> Self {
         let confidence_of = |b: &Boundary| {
             // A floor placed from `array_height_m` alone is half trusted.
-            b.reflector.and_then(|i| reflectors.get(i)).map_or(0.5, |r| r.amplitude.clamp(0.0, 1.0))
+            b.reflector.and_then(|i| reflectors.get(i)).map_or(0.5, Reflector::confidence)
         };
         let mut sides = [None; 6];
         let mut echo_orders = [0; 6];
@@ -149,7 +149,7 @@ impl Layout {
                 min_m,
                 max_m,
                 boundary: None,
-                confidence: r.amplitude.clamp(0.0, 1.0),
+                confidence: r.confidence(),
                 reflector: Some(i),
             });
         }
