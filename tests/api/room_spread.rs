@@ -115,8 +115,20 @@ async fn shoebox_rooms_from_another_simulator_heard_by_spread_microphones() {
     assert!(phantoms <= 1, "{phantoms} phantom boundaries");
 }
 
-fn dechorate() -> PathBuf {
-    repo().join("../shared/data/dechorate")
+/// The dEchorate files (never copied into the project): `AVRECON_DECHORATE_DIR`, else
+/// `../shared/data/dechorate` beside the crate, else the shared workspace copy; `None`, saying
+/// so, when none is there.
+fn dechorate() -> Option<PathBuf> {
+    let candidates = [
+        std::env::var_os("AVRECON_DECHORATE_DIR").map(PathBuf::from),
+        Some(repo().join("../shared/data/dechorate")),
+        Some(PathBuf::from("/work/shared/data/dechorate")),
+    ];
+    let found = candidates.into_iter().flatten().find(|p| p.join("geometry.json").is_file());
+    if found.is_none() {
+        eprintln!("skipped: the dEchorate files (../shared/data/dechorate) are not here");
+    }
+    found
 }
 
 /// The dEchorate lab room's manifest from its geometry (positions in its room frame).
@@ -138,7 +150,7 @@ fn dechorate_manifest(geometry: &Value) -> Value {
 /// either measured or null with a reason.
 #[tokio::test]
 async fn the_measured_dechorate_room_runs_from_its_responses() {
-    let folder = dechorate();
+    let Some(folder) = dechorate() else { return };
     let geometry: Value = serde_json::from_slice(
         &std::fs::read(folder.join("geometry.json"))
             .expect("../shared/data/dechorate/geometry.json"),
@@ -164,7 +176,7 @@ async fn the_measured_dechorate_room_runs_from_its_responses() {
 #[tokio::test]
 #[ignore = "issue 21 point 5 is not met yet (see the doc comment and BENCHMARKS.md)"]
 async fn the_measured_dechorate_walls_within_3_cm() {
-    let folder = dechorate();
+    let Some(folder) = dechorate() else { return };
     let geometry: Value =
         serde_json::from_slice(&std::fs::read(folder.join("geometry.json")).expect("geometry"))
             .expect("geometry");
