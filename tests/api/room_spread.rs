@@ -107,12 +107,12 @@ async fn shoebox_rooms_from_another_simulator_heard_by_spread_microphones() {
     eprintln!(
         "{within_2cm} of {total} sides within 2 cm, {reported} reported, {phantoms} phantoms"
     );
-    // Measured when this test was written (2026-12-21): 33 of 36 sides within 2 cm, 1 phantom
-    // (26.8 cm), 2 missing (BENCHMARKS.md, "Spread microphones", on these and 32 more rooms).
-    // The issue's target — 99 % within 2 cm and no phantom — is not met; this holds the method
-    // to what it does now, with one side of slack.
-    assert!(within_2cm >= 32, "{within_2cm} of {total} within 2 cm");
-    assert!(phantoms <= 1, "{phantoms} phantom boundaries");
+    // Measured (2026-12-21, after the box's multiples of any order and the chance-fit bound in
+    // the noise pass): 36 of 36 sides within 2 cm, no phantom (33 and 1 before; BENCHMARKS.md,
+    // "Spread microphones", on these and 84 more rooms, where the issue's target — 99 % within
+    // 2 cm and no phantom — is not met yet). One side of slack.
+    assert!(within_2cm >= 35, "{within_2cm} of {total} within 2 cm");
+    assert_eq!(phantoms, 0, "phantom boundaries");
 }
 
 /// The dEchorate files (never copied into the project): `AVRECON_DECHORATE_DIR`, else
@@ -171,8 +171,10 @@ async fn the_measured_dechorate_room_runs_from_its_responses() {
 /// Issue 21 point 5's target on the measured room: the five reflective walls within 3 cm, the
 /// absorbent floor within 3 cm or reported missing. Not met (BENCHMARKS.md, "dEchorate"): the
 /// picked echo times scatter by 0.1–0.3 ms around the box's (a directional loudspeaker's long
-/// pulse), so the labelling finds the ceiling 7 cm off, the south wall 37 cm off and misses
-/// three walls. Run with `cargo test -- --ignored`.
+/// pulse), so the labelling finds the ceiling 7 cm off, the south wall 35 cm off and misses
+/// three walls; and even the dataset's own annotated echo times, labelled perfectly, place the
+/// east wall 3.5–5.4 cm off its published box (`tests/tools/dechorate_oracle.py`). Run with
+/// `cargo test -- --ignored`.
 #[tokio::test]
 #[ignore = "issue 21 point 5 is not met yet (see the doc comment and BENCHMARKS.md)"]
 async fn the_measured_dechorate_walls_within_3_cm() {

@@ -41,6 +41,7 @@ use super::reflectors::{
     AudioRoom, Boundary, ElevationSign, Plane, Reason, Reflector, Side, bisector_plane, mirror,
     specular_point,
 };
+use crate::core::geometry::{centroid, distance};
 
 /// Tunables of echo labelling.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -49,8 +50,9 @@ pub struct LabellingParams {
     pub station_radius_m: f64,
     /// An echo matches a point when within this of the time it predicts, seconds (default
     /// 0.15 ms ≈ 5 cm of path): the first pass, over each channel's `noise_echoes` strongest
-    /// echoes. The timing noise of the responses is then
-    /// taken as the median residual of the three best-fitting images found, and a second pass
+    /// echoes. The timing noise of the responses is then taken as the median residual of the
+    /// three best-fitting images found, each fitting at least twice as well as chance would (a
+    /// chance match's residuals spread over ± the tolerance), and a second pass
     /// matches within `noise_factor` × that, bounded by `min_tolerance_s` and this; clean
     /// simulated responses are matched within tens of microseconds, where echoes that merely
     /// fall near a point are rare, and measured ones keep the wide tolerance they need.
@@ -154,9 +156,6 @@ pub fn stations(mics: &[[f64; 3]], radius_m: f64) -> Vec<usize> {
 fn v(p: [f64; 3]) -> Vector3<f64> {
     Vector3::new(p[0], p[1], p[2])
 }
-fn distance(a: [f64; 3], b: [f64; 3]) -> f64 {
-    (v(a) - v(b)).norm()
-}
 
 /// The two points at distances `r` from `p` (three spheres), mirrored in the plane of `p`;
 /// none when the centres are collinear or the spheres miss each other by more than 5 cm.
@@ -216,16 +215,37 @@ fn encloses(plane: &Plane, source_m: [f64; 3], mics: &[[f64; 3]]) -> bool {
     inside(source_m) && mics.iter().all(|&m| inside(m))
 }
 
-struct Matcher<'a> {
+/// Which echo of each microphone a candidate image source explains.
+pub struct Matcher<'a> {
     mics: &'a [[f64; 3]],
-    station: &'a [usize],
+    /// Per microphone, its station ([`stations`]).
+    station: Vec<usize>,
     stations: usize,
     channels: &'a [ChannelEchoes],
     c: f64,
     tolerance_s: f64,
 }
 
-impl Matcher<'_> {
+impl<'a> Matcher<'a> {
+    /// Echoes match within `tolerance_s`; microphones within `params.station_radius_m` are one
+    /// station.
+    pub fn new(
+        mics: &'a [[f64; 3]],
+        channels: &'a [ChannelEchoes],
+        speed_of_sound_mps: f64,
+        tolerance_s: f64,
+        params: &LabellingParams,
+    ) -> Self {
+        let station = stations(mics, params.station_radius_m);
+        let stations = station.iter().copied().max().map_or(0, |s| s + 1);
+        Self { mics, station, stations, channels, c: speed_of_sound_mps, tolerance_s }
+    }
+
+    /// How many stations heard an echo within the tolerance of the times `point` predicts.
+    pub fn stations_hearing(&self, point: [f64; 3]) -> usize {
+        self.stations_heard(&self.matches(point))
+    }
+
     /// Per microphone the echo nearest the time `point` predicts, within the tolerance.
     fn matches(&self, point: [f64; 3]) -> Vec<Option<(usize, f64)>> {
         self.mics
@@ -336,8 +356,19 @@ pub fn label_echoes(
             ChannelEchoes { direct_s: ch.direct_s, echoes }
         })
         .collect();
-    let first =
-        label_within(mics, source_m, &strongest, speed_of_sound_mps, params, wide, f64::INFINITY);
+    // Echoes that fall near a point by chance spread evenly over ± the tolerance, a residual
+    // rms of tolerance / √3; the room's own images fit far better. Only those count, and a
+    // chance fit must not take the echoes of a true image.
+    let chance_rms_s = wide / 3.0_f64.sqrt();
+    let first = label_within(
+        mics,
+        source_m,
+        &strongest,
+        speed_of_sound_mps,
+        params,
+        wide,
+        0.5 * chance_rms_s,
+    );
     let mut best: Vec<f64> = first.iter().map(|i| i.rms_s).collect();
     best.sort_by(f64::total_cmp);
     best.truncate(3);
@@ -357,27 +388,6 @@ pub struct Labelling {
     pub tolerance_s: f64,
 }
 
-/// How many stations heard an echo within `tolerance_s` of the times `point` predicts.
-pub fn stations_hearing(
-    mics: &[[f64; 3]],
-    channels: &[ChannelEchoes],
-    speed_of_sound_mps: f64,
-    tolerance_s: f64,
-    params: &LabellingParams,
-    point: [f64; 3],
-) -> usize {
-    let station = stations(mics, params.station_radius_m);
-    let matcher = Matcher {
-        mics,
-        station: &station,
-        stations: station.iter().copied().max().map_or(0, |s| s + 1),
-        channels,
-        c: speed_of_sound_mps,
-        tolerance_s,
-    };
-    matcher.stations_heard(&matcher.matches(point))
-}
-
 /// [`label_echoes`] with echoes matching within `tolerance_s`.
 fn label_within(
     mics: &[[f64; 3]],
@@ -390,8 +400,8 @@ fn label_within(
 ) -> Vec<LabelledImage> {
     let trim_floor_s = params.trim_floor_s.min(tolerance_s);
     let c = speed_of_sound_mps;
-    let station = stations(mics, params.station_radius_m);
-    let count = station.iter().copied().max().map_or(0, |s| s + 1);
+    let matcher = Matcher::new(mics, channels, c, tolerance_s, params);
+    let (station, count) = (&matcher.station, matcher.stations);
     if count < 4 || channels.len() != mics.len() {
         return Vec::new();
     }
@@ -416,7 +426,6 @@ fn label_within(
     }
     triples.sort_by(|x, y| y.1.total_cmp(&x.1));
     triples.truncate(params.max_triples);
-    let matcher = Matcher { mics, station: &station, stations: count, channels, c, tolerance_s };
     let tol = tolerance_s;
     let mut hypotheses: Vec<([f64; 3], usize, f64)> = Vec::new();
     for ([a, b, d], _) in &triples {
@@ -483,7 +492,8 @@ fn label_within(
             continue;
         }
         let Some(plane) = bisector_plane(source_m, refined) else { continue };
-        if !encloses(&plane, source_m, mics) || matcher.rms_s(refined, &free) > max_rms_s {
+        let rms_s = matcher.rms_s(refined, &free);
+        if !encloses(&plane, source_m, mics) || rms_s > max_rms_s {
             continue;
         }
         for (k, m) in free.iter().enumerate() {
@@ -495,9 +505,9 @@ fn label_within(
             image_m: refined,
             stations: heard,
             level: matcher.level(&free),
-            rms_s: matcher.rms_s(refined, &free),
+            rms_s,
             support: free.iter().flatten().count() as f64 / mics.len() as f64
-                * (1.0 - matcher.rms_s(refined, &free) / tolerance_s).clamp(0.0, 1.0),
+                * (1.0 - rms_s / tolerance_s).clamp(0.0, 1.0),
             echoes: free,
         });
     }
@@ -559,10 +569,14 @@ struct Multiples<'p> {
 }
 
 impl Multiples<'_> {
-    /// The shortest sequence of 2…`max_order` planes (none twice in a row) whose image of the
-    /// loudspeaker lies within `tolerance_m` of the target: orders tried in turn, each depth
-    /// first.
+    /// A sequence of two or more accepted walls whose image of the loudspeaker lies within
+    /// `tolerance_m` of the target: the box's images of any order first
+    /// ([`Multiples::box_image`]), then the shortest sequence of 2…`max_order` planes of any
+    /// orientation (none twice in a row), orders tried in turn, each depth first.
     fn explain(&self, max_order: usize) -> Option<Vec<usize>> {
+        if let Some(seq) = self.box_image() {
+            return Some(seq);
+        }
         let mut seq = Vec::new();
         (2..=max_order)
             .any(|order| {
@@ -570,6 +584,53 @@ impl Multiples<'_> {
                 self.search(self.source, order, &mut seq)
             })
             .then_some(seq)
+    }
+
+    /// The target as an image of the box of accepted axis walls, of any order. Along an axis
+    /// with walls at `lo < s < hi` (`s` the loudspeaker's coordinate, `L = hi − lo`) the images
+    /// are `s + 2kL` (`2|k|` reflections, alternating) and `2·lo − s + 2kL` (`|2k − 1|`), and
+    /// reflections in different axes commute, so each axis is solved on its own: the
+    /// flutter between two parallel walls reaches orders no search over sequences could.
+    /// The sequence lists each axis's reflections in turn; `None` below order 2.
+    fn box_image(&self) -> Option<Vec<usize>> {
+        let mut seq = Vec::new();
+        let mut found = [0.0; 3];
+        for (a, at_a) in found.iter_mut().enumerate() {
+            let (s, target) = (self.source[a], self.target[a]);
+            let walls = |sign: f64| {
+                self.planes
+                    .iter()
+                    .filter(move |(_, p)| p.normal[a] == sign)
+                    .map(move |(i, p)| (*i, p.offset_m * sign))
+            };
+            // (coordinate, reflections): none, one in any wall of this axis, or the lattice.
+            let mut options: Vec<(f64, Vec<usize>)> = vec![(s, Vec::new())];
+            options.extend(walls(-1.0).chain(walls(1.0)).map(|(i, w)| (2.0 * w - s, vec![i])));
+            for (lo_i, lo) in walls(-1.0).filter(|&(_, lo)| lo < s) {
+                for (hi_i, hi) in walls(1.0).filter(|&(_, hi)| hi > s) {
+                    let span = 2.0 * (hi - lo);
+                    for (base, odd) in [(s, false), (2.0 * lo - s, true)] {
+                        let k = ((target - base) / span).round();
+                        let count = if odd { (2.0 * k - 1.0).abs() } else { 2.0 * k.abs() };
+                        if count > 64.0 {
+                            continue;
+                        }
+                        // Odd images with k ≥ 1 start and end on `hi`, others with k ≤ 0 on
+                        // `lo`; even ones start on `lo` going up (k > 0), on `hi` going down.
+                        let first_hi = if odd { k >= 1.0 } else { k < 0.0 };
+                        let pair = if first_hi { [hi_i, lo_i] } else { [lo_i, hi_i] };
+                        let path = (0..count as usize).map(|r| pair[r % 2]).collect();
+                        options.push((base + k * span, path));
+                    }
+                }
+            }
+            let (at, path) = options
+                .into_iter()
+                .min_by(|x, y| (x.0 - target).abs().total_cmp(&(y.0 - target).abs()))?;
+            *at_a = at;
+            seq.extend(path);
+        }
+        (seq.len() >= 2 && distance(found, self.target) <= self.tolerance_m).then_some(seq)
     }
 
     fn search(&self, image: [f64; 3], depth: usize, seq: &mut Vec<usize>) -> bool {
@@ -619,12 +680,15 @@ fn snap(plane: Plane, tolerance_rad: Option<f64>) -> Plane {
 }
 
 /// A wall that makes `image` a second-order image with an accepted wall `W` (through `W` then
-/// it, or it then `W`), when that wall encloses the microphones and the loudspeaker and its own
-/// first-order image is nearer than `image` and heard, faintly, at `inferred_min_stations` or
-/// more stations, and it lies behind no accepted wall facing its way: the
-/// wall, `W`'s reflector index, and whether the new wall comes first. (A floor under absorbent
-/// panels is heard mostly through its multiples with the ceiling; without this, the multiple
-/// would be taken for a floor 50 cm too low.)
+/// it, or it then `W`, within `order_tolerance_m`), when that wall lies on an axis, encloses
+/// the microphones and the loudspeaker, its own first-order image is nearer than `image` and
+/// heard, faintly, at `inferred_min_stations` or more stations, and it lies behind no accepted
+/// wall facing its way: the wall, `W`'s reflector index, and whether the new wall comes first.
+/// (A floor under absorbent panels is heard mostly through its multiples with the ceiling;
+/// without this, the multiple would be taken for a floor 50 cm too low.) One image is the only
+/// evidence for such a wall: enough for the one coordinate of an axis wall, not for a tilted
+/// plane's three unknowns, which a faint echo heard by chance at two stations would otherwise
+/// place, explaining a true first-order wall away as its multiple.
 fn inferred_wall(
     accepted: &[(usize, Plane)],
     source_m: [f64; 3],
@@ -642,6 +706,18 @@ fn inferred_wall(
         ];
         for (plane, wall_first) in candidates {
             let Some(p) = plane.map(|p| snap(p, params.snap_to_axes_rad)) else { continue };
+            // On an axis, and still making `image` once snapped there (a plane tilted by more
+            // than a measurement's error is not that axis's wall).
+            let made = if wall_first {
+                mirror(&w, mirror(&p, source_m))
+            } else {
+                mirror(&p, mirror(&w, source_m))
+            };
+            if p.normal.iter().all(|n| n.abs() != 1.0)
+                || distance(made, image_m) > params.order_tolerance_m
+            {
+                continue;
+            }
             let same =
                 v(p.normal).dot(&v(w.normal)) > 0.99 && (p.offset_m - w.offset_m).abs() < 0.1;
             // A wall behind an accepted one facing the same way would be hidden by it.
@@ -677,8 +753,7 @@ pub fn distributed_room(
     params: &LabellingParams,
 ) -> (AudioRoom, Vec<Reflector>) {
     let c = speed_of_sound_mps;
-    let n = mics.len().max(1) as f64;
-    let centroid = [0, 1, 2].map(|a| mics.iter().map(|m| m[a]).sum::<f64>() / n);
+    let centre = centroid(mics);
     let mut order: Vec<usize> = (0..images.len()).collect();
     order.sort_by(|&a, &b| {
         distance(images[a].image_m, source_m).total_cmp(&distance(images[b].image_m, source_m))
@@ -690,14 +765,14 @@ pub fn distributed_room(
     let mut inferred: Vec<usize> = Vec::new();
     let build = |image_m: [f64; 3], plane: Plane, level: f64, support: f64| {
         let (azimuth_rad, elevation_rad) =
-            direction_angles([0, 1, 2].map(|a| image_m[a] - centroid[a]));
+            direction_angles([0, 1, 2].map(|a| image_m[a] - centre[a]));
         Reflector {
-            toa_s: distance(image_m, centroid) / c,
+            toa_s: distance(image_m, centre) / c,
             azimuth_rad,
             elevation_rad,
             amplitude: level,
             image_source_m: image_m,
-            point_m: specular_point(&plane, centroid, image_m),
+            point_m: specular_point(&plane, centre, image_m),
             plane,
             accepted: true,
             reason: None,
@@ -837,8 +912,8 @@ mod tests {
             .collect();
         let params = LabellingParams::default();
         let labelled = label_echoes(&mics, source, &channels, c, &params);
-        let heard =
-            |p: [f64; 3]| stations_hearing(&mics, &channels, c, labelled.tolerance_s, &params, p);
+        let matcher = Matcher::new(&mics, &channels, c, labelled.tolerance_s, &params);
+        let heard = |p: [f64; 3]| matcher.stations_hearing(p);
         let (room, reflectors) =
             distributed_room(&labelled.images, &mics, source, c, &heard, &params);
         for side in Side::ALL {
@@ -860,6 +935,41 @@ mod tests {
         assert_eq!(points.len(), 2);
         assert!(points.iter().any(|q| distance(*q, target) < 1e-9), "{points:?}");
         assert!(points.iter().any(|q| distance(*q, [0.3, 0.4, -1.2]) < 1e-9), "{points:?}");
+    }
+
+    #[test]
+    fn a_box_explains_its_images_of_any_order() {
+        // A narrow room (3.76 m in y): its y flutter reaches order 7 within 80 ms.
+        let (lo, hi) = ([0.0, 0.0, 0.0], [11.3, 3.76, 4.36]);
+        let s = [1.29, 1.74, 3.77];
+        let axis_plane = |a: usize, sign: f64, at: f64| {
+            let mut normal = [0.0; 3];
+            normal[a] = sign;
+            Plane { normal, offset_m: sign * at }
+        };
+        let planes: Vec<(usize, Plane)> = (0..3)
+            .flat_map(|a| [axis_plane(a, -1.0, lo[a]), axis_plane(a, 1.0, hi[a])])
+            .enumerate()
+            .collect();
+        let explain = |target: [f64; 3]| {
+            Multiples { planes: &planes, source: s, target, reach: 1e3, tolerance_m: 0.1 }
+                .explain(2)
+        };
+        let l = hi[1] - lo[1];
+        // Seven reflections between the y walls, the first in y = 0: −s − 6L.
+        let flutter = [s[0], -s[1] - 6.0 * l, s[2]];
+        // One in x = 11.3, four in y (s + 4L).
+        let mixed = [2.0 * hi[0] - s[0], s[1] + 4.0 * l, s[2]];
+        for (target, order) in [(flutter, 7), (mixed, 5)] {
+            let seq = explain(target).expect("an image of the box");
+            assert_eq!(seq.len(), order, "{seq:?}");
+            assert!(seq.windows(2).all(|w| w[0] != w[1]), "{seq:?}");
+            let made = seq.iter().fold(s, |p, &i| mirror(&planes[i].1, p));
+            assert!(distance(made, target) < 1e-9, "{made:?} for {target:?}");
+        }
+        // Half a metre off every image, and a first-order image: not multiples.
+        assert_eq!(explain([flutter[0], flutter[1] + 0.5, flutter[2]]), None);
+        assert_eq!(explain([s[0], s[1], 2.0 * hi[2] - s[2]]), None);
     }
 
     #[test]

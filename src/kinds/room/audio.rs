@@ -31,12 +31,12 @@ use crate::core::audio::beamformer::{
 use crate::core::audio::deconvolve::{DeconvolveParams, deconvolve};
 use crate::core::audio::echoes::{ChannelEchoes, pick_echoes, refer_to_emission};
 use crate::core::audio::filter::high_pass_zero_phase;
-use crate::core::audio::labelling::{distributed_room, label_echoes, stations_hearing};
+use crate::core::audio::labelling::{Matcher, distributed_room, label_echoes};
 use crate::core::audio::peaks::{Peak, PeakSet, TimeZero, pick_peaks};
 use crate::core::audio::reflectors::{AudioRoom, Reflector, Setup, audio_room, locate_reflectors};
 use crate::core::audio::rir::Rir;
 use crate::core::formats::wav;
-use crate::core::geometry::Pose;
+use crate::core::geometry::{Pose, distance};
 use crate::jobs::pipeline::{InputFile, JobContext, JobInputs, PipelineError};
 
 pub(super) fn first_stage(inputs: &JobInputs) -> &'static str {
@@ -228,10 +228,7 @@ fn hear_spread_microphones(
             PipelineError::failed("peaks", format!("channel {k} is silent: no direct sound"))
         })?);
     }
-    let distances: Vec<f64> = mics
-        .iter()
-        .map(|m| norm([m[0] - source_m[0], m[1] - source_m[1], m[2] - source_m[2]]))
-        .collect();
+    let distances: Vec<f64> = mics.iter().map(|m| distance(*m, source_m)).collect();
     let direct_path = audio.time_zero == ManifestTimeZero::DirectPath;
     let latency_s = refer_to_emission(&mut channels, &distances, c, direct_path);
     let record = json!({
@@ -257,9 +254,8 @@ fn hear_spread_microphones(
     ctx.artifact("labelled_echoes.json", "application/json", to_json_bytes(&record)?)?;
 
     ctx.stage("reflectors")?;
-    let heard = |p: [f64; 3]| {
-        stations_hearing(mics, &channels, c, labelling.tolerance_s, &params.labelling, p)
-    };
+    let matcher = Matcher::new(mics, &channels, c, labelling.tolerance_s, &params.labelling);
+    let heard = |p: [f64; 3]| matcher.stations_hearing(p);
     Ok(distributed_room(&labelling.images, mics, source_m, c, &heard, &params.labelling))
 }
 

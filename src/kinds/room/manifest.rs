@@ -5,6 +5,7 @@ use serde::Deserialize;
 
 use crate::core::formats::image_header::{ImageHeader, ImageKind};
 use crate::core::formats::wav;
+use crate::core::geometry::{centroid, distance};
 use crate::jobs::pipeline::{Upload, UploadedPart};
 use crate::kinds::validate::{Errors, check_number, parse_typed, read_image_header, read_wav_info};
 use crate::problem::Problem;
@@ -177,22 +178,13 @@ impl ArraySpec {
     pub fn method(&self) -> AudioMethod {
         let p = self.positions_m();
         let aperture =
-            p.iter().flat_map(|a| p.iter().map(move |b| distance_m(*a, *b))).fold(0.0, f64::max);
+            p.iter().flat_map(|a| p.iter().map(move |b| distance(*a, *b))).fold(0.0, f64::max);
         if aperture <= COMPACT_APERTURE_M {
             AudioMethod::Beamformer
         } else {
             AudioMethod::EchoLabelling
         }
     }
-}
-
-fn centroid(p: &[[f64; 3]]) -> [f64; 3] {
-    let n = p.len().max(1) as f64;
-    [0, 1, 2].map(|a| p.iter().map(|q| q[a]).sum::<f64>() / n)
-}
-
-fn distance_m(a: [f64; 3], b: [f64; 3]) -> f64 {
-    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
@@ -587,7 +579,7 @@ fn check_layout(audio: &AudioSpec, errors: &mut Errors) {
         return;
     }
     for j in 1..given.len() {
-        if let Some(i) = (0..j).find(|&i| distance_m(given[i], given[j]) < COINCIDENT_M) {
+        if let Some(i) = (0..j).find(|&i| distance(given[i], given[j]) < COINCIDENT_M) {
             errors.add(
                 format!("{field}/{j}"),
                 format!("coincides with microphone {i}: two microphones cannot share one point"),
@@ -655,7 +647,7 @@ fn check_layout(audio: &AudioSpec, errors: &mut Errors) {
         .collect();
     if let Some((k, d)) = mics
         .iter()
-        .map(|m| distance_m(*m, source))
+        .map(|m| distance(*m, source))
         .enumerate()
         .min_by(|a, b| a.1.total_cmp(&b.1))
         .filter(|(_, d)| *d < MIN_SOURCE_DISTANCE_M)
@@ -669,7 +661,7 @@ fn check_layout(audio: &AudioSpec, errors: &mut Errors) {
         );
     }
     let centre = centroid(&mics);
-    let apart = distance_m(centre, source);
+    let apart = distance(centre, source);
     if apart > MAX_SOURCE_DISTANCE_M {
         errors.add(
             "/audio/source_position_m",
