@@ -49,7 +49,7 @@ pub struct LabellingParams {
     /// Microphones closer than this form one station, metres (default 0.25).
     pub station_radius_m: f64,
     /// An echo matches a point when within this of the time it predicts, seconds (default
-    /// 0.15 ms ≈ 5 cm of path): the first pass, over each channel's `noise_echoes` strongest
+    /// 0.15 ms ≈ 5 cm of path): the first pass, over each channel's `noise_echoes` earliest
     /// echoes. The timing noise of the responses is then taken as the median residual of the
     /// three best-fitting images found, each fitting at least twice as well as chance would (a
     /// chance match's residuals spread over ± the tolerance), and a second pass
@@ -57,7 +57,7 @@ pub struct LabellingParams {
     /// simulated responses are matched within tens of microseconds, where echoes that merely
     /// fall near a point are rare, and measured ones keep the wide tolerance they need.
     pub tolerance_s: f64,
-    /// The first pass uses each channel's this many strongest echoes (default 30).
+    /// The first pass uses each channel's this many earliest echoes (default 20).
     pub noise_echoes: usize,
     /// See `tolerance_s` (default 5). The second pass also keeps only images whose residual's
     /// root-mean-square is within this many times the noise (or a quarter of its tolerance).
@@ -100,7 +100,7 @@ impl Default for LabellingParams {
         Self {
             station_radius_m: 0.25,
             tolerance_s: 0.15e-3,
-            noise_echoes: 30,
+            noise_echoes: 20,
             noise_factor: 5.0,
             min_tolerance_s: 25e-6,
             max_triples: 24,
@@ -345,15 +345,15 @@ pub fn label_echoes(
     params: &LabellingParams,
 ) -> Labelling {
     let wide = params.tolerance_s;
-    // The first pass, for the noise, on each channel's strongest echoes only.
-    let strongest: Vec<ChannelEchoes> = channels
+    // The first pass, for the noise, on each channel's earliest echoes only: echoes grow
+    // denser with time (as t²), so the first are where chance fits are rarest, and they hold
+    // the nearest walls' echoes (the strongest, with spreading undone, may all be late
+    // multiples in a reflective room).
+    let earliest: Vec<ChannelEchoes> = channels
         .iter()
-        .map(|ch| {
-            let mut echoes = ch.echoes.clone();
-            echoes.sort_by(|a, b| b.level.total_cmp(&a.level));
-            echoes.truncate(params.noise_echoes);
-            echoes.sort_by(|a, b| a.time_s.total_cmp(&b.time_s));
-            ChannelEchoes { direct_s: ch.direct_s, echoes }
+        .map(|ch| ChannelEchoes {
+            direct_s: ch.direct_s,
+            echoes: ch.echoes.iter().take(params.noise_echoes).copied().collect(),
         })
         .collect();
     // Echoes that fall near a point by chance spread evenly over ± the tolerance, a residual
@@ -363,7 +363,7 @@ pub fn label_echoes(
     let first = label_within(
         mics,
         source_m,
-        &strongest,
+        &earliest,
         speed_of_sound_mps,
         params,
         wide,
