@@ -1,5 +1,10 @@
 //! `GET /v1/jobs/{id}/events`: Server-Sent Events. The current Job first, then a Job snapshot
 //! on every change of status, stage or progress; the stream ends after the final state.
+//!
+//! The stream subscribes to changes before it reads the job, so no change between the two is
+//! missed; a change published in that gap is older than the job it read, though, and is
+//! dropped (a job only moves forward: attempt, then queued → running → final, then progress),
+//! so a client never sees progress go back.
 
 use std::convert::Infallible;
 use std::time::Duration;
@@ -13,7 +18,7 @@ use super::AppState;
 use super::auth::Caller;
 use super::error::ApiError;
 use super::jobs::load;
-use crate::jobs::{JobId, JobRecord, JobView};
+use crate::jobs::{JobId, JobRecord, JobStatus, JobView};
 
 /// How often a quiet stream re-reads the job, so it also ends when the job is deleted.
 const RECHECK: Duration = Duration::from_secs(5);
@@ -25,7 +30,19 @@ struct Cursor {
     rx: tokio::sync::broadcast::Receiver<JobRecord>,
     pending: Option<JobRecord>,
     last: Option<(String, String, u64)>,
+    /// How far the last snapshot sent had come ([`position`]).
+    reached: Option<(u32, u8, f64)>,
     done: bool,
+}
+
+/// A job's position in its life: attempt, status (queued, running, final), progress.
+fn position(job: &JobRecord) -> (u32, u8, f64) {
+    let status = match job.status {
+        JobStatus::Queued => 0,
+        JobStatus::Running => 1,
+        _ => 2,
+    };
+    (job.attempts, status, job.progress)
 }
 
 fn event(job: &JobRecord) -> Event {
@@ -50,6 +67,7 @@ pub async fn stream(
         id: job.id.clone(),
         pending: Some(job),
         last: None,
+        reached: None,
         done: false,
     };
     let stream = futures_util::stream::unfold(cursor, |mut c| async move {
@@ -66,10 +84,12 @@ pub async fn stream(
             };
             let key =
                 (job.status.as_str().to_owned(), job.stage.clone(), (job.progress * 1e6) as u64);
-            if c.last.as_ref() == Some(&key) {
+            let at = position(&job);
+            if c.last.as_ref() == Some(&key) || c.reached.is_some_and(|r| at < r) {
                 continue;
             }
             c.last = Some(key);
+            c.reached = Some(at);
             c.done = job.status.is_final();
             return Some((Ok(event(&job)), c));
         }
