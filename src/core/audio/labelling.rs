@@ -34,9 +34,10 @@
 //! unknown, the wall's coordinate, from every labelled echo time.)
 
 use nalgebra::{Matrix3, Vector3};
+use rayon::prelude::*;
 
 use super::beamformer::direction_angles;
-use super::echoes::ChannelEchoes;
+use super::echoes::{ChannelEchoes, Echo};
 use super::reflectors::{
     AudioRoom, Boundary, ElevationSign, Plane, Reason, Reflector, Side, bisector_plane, mirror,
     specular_point,
@@ -222,8 +223,54 @@ pub struct Matcher<'a> {
     station: Vec<usize>,
     stations: usize,
     channels: &'a [ChannelEchoes],
+    /// Per channel, where its echoes are by time.
+    index: Vec<TimeIndex>,
     c: f64,
     tolerance_s: f64,
+}
+
+/// The echoes of one channel by time, for finding the first echo at or after a time without a
+/// binary search (a job tests hundreds of thousands of points against every channel): time
+/// `t0 + b·width` onward starts at echo `first[b]`.
+struct TimeIndex {
+    t0: f64,
+    width: f64,
+    first: Vec<usize>,
+}
+
+impl TimeIndex {
+    /// About four buckets per echo, none narrower than `min_width_s`.
+    fn new(echoes: &[Echo], min_width_s: f64) -> Self {
+        let (Some(a), Some(b)) = (echoes.first(), echoes.last()) else {
+            return Self { t0: 0.0, width: 1.0, first: vec![0] };
+        };
+        let span = (b.time_s - a.time_s).max(0.0);
+        let width = (span / (4 * echoes.len()) as f64).max(min_width_s).max(1e-9);
+        let buckets = (span / width).floor() as usize + 1;
+        let first = (0..buckets)
+            .map(|k| {
+                let start = a.time_s + k as f64 * width;
+                echoes.partition_point(|e| e.time_s < start)
+            })
+            .collect();
+        Self { t0: a.time_s, width, first }
+    }
+
+    /// The index of the first echo whose time is at least `t` (as `partition_point`).
+    fn first_at(&self, echoes: &[Echo], t: f64) -> usize {
+        let b = ((t - self.t0) / self.width).floor();
+        if b.is_nan() || b < 0.0 {
+            return 0;
+        }
+        let mut k = self.first[(b as usize).min(self.first.len() - 1)];
+        while k > 0 && echoes[k - 1].time_s >= t {
+            k -= 1;
+        }
+        while k < echoes.len() && echoes[k].time_s < t {
+            k += 1;
+        }
+        k
+    }
 }
 
 impl<'a> Matcher<'a> {
@@ -238,7 +285,8 @@ impl<'a> Matcher<'a> {
     ) -> Self {
         let station = stations(mics, params.station_radius_m);
         let stations = station.iter().copied().max().map_or(0, |s| s + 1);
-        Self { mics, station, stations, channels, c: speed_of_sound_mps, tolerance_s }
+        let index = channels.iter().map(|ch| TimeIndex::new(&ch.echoes, tolerance_s)).collect();
+        Self { mics, station, stations, channels, index, c: speed_of_sound_mps, tolerance_s }
     }
 
     /// How many stations heard an echo within the tolerance of the times `point` predicts.
@@ -248,21 +296,44 @@ impl<'a> Matcher<'a> {
 
     /// Per microphone the echo nearest the time `point` predicts, within the tolerance.
     fn matches(&self, point: [f64; 3]) -> Vec<Option<(usize, f64)>> {
-        self.mics
-            .iter()
-            .zip(self.channels)
-            .map(|(&m, ch)| {
-                let t = distance(point, m) / self.c;
-                let k = ch.echoes.partition_point(|e| e.time_s < t);
-                [k.checked_sub(1), Some(k)]
-                    .into_iter()
-                    .flatten()
-                    .filter(|&i| i < ch.echoes.len())
-                    .map(|i| (i, ch.echoes[i].time_s))
-                    .filter(|(_, time)| (time - t).abs() <= self.tolerance_s)
-                    .min_by(|a, b| (a.1 - t).abs().total_cmp(&(b.1 - t).abs()))
-            })
-            .collect()
+        (0..self.mics.len()).map(|k| self.nearest(k, point)).collect()
+    }
+
+    /// [`Self::matches`], or `None` as soon as fewer than `min_mics` microphones can match.
+    fn matches_at_least(
+        &self,
+        point: [f64; 3],
+        min_mics: usize,
+    ) -> Option<Vec<Option<(usize, f64)>>> {
+        let allowed_misses = self.mics.len().saturating_sub(min_mics);
+        let mut misses = 0;
+        let mut matched = Vec::with_capacity(self.mics.len());
+        for k in 0..self.mics.len() {
+            let m = self.nearest(k, point);
+            if m.is_none() {
+                misses += 1;
+                if misses > allowed_misses {
+                    return None;
+                }
+            }
+            matched.push(m);
+        }
+        Some(matched)
+    }
+
+    /// Microphone `k`'s echo nearest the time `point` predicts, within the tolerance (the
+    /// earlier of two equally near).
+    fn nearest(&self, k: usize, point: [f64; 3]) -> Option<(usize, f64)> {
+        let echoes = &self.channels[k].echoes;
+        let t = distance(point, self.mics[k]) / self.c;
+        let i = self.index[k].first_at(echoes, t);
+        [i.checked_sub(1), Some(i)]
+            .into_iter()
+            .flatten()
+            .filter(|&i| i < echoes.len())
+            .map(|i| (i, echoes[i].time_s))
+            .filter(|(_, time)| (time - t).abs() <= self.tolerance_s)
+            .min_by(|a, b| (a.1 - t).abs().total_cmp(&(b.1 - t).abs()))
     }
 
     fn stations_heard(&self, matched: &[Option<(usize, f64)>]) -> usize {
@@ -426,34 +497,15 @@ fn label_within(
     }
     triples.sort_by(|x, y| y.1.total_cmp(&x.1));
     triples.truncate(params.max_triples);
-    let tol = tolerance_s;
-    let mut hypotheses: Vec<([f64; 3], usize, f64)> = Vec::new();
-    for ([a, b, d], _) in &triples {
-        let (ea, eb, ed) = (&channels[*a].echoes, &channels[*b].echoes, &channels[*d].echoes);
-        let ab = distance(mics[*a], mics[*b]) / c + tol;
-        let ad = distance(mics[*a], mics[*d]) / c + tol;
-        let bd = distance(mics[*b], mics[*d]) / c + tol;
-        for x in ea {
-            for y in eb.iter().filter(|y| (x.time_s - y.time_s).abs() <= ab) {
-                for z in ed.iter().filter(|z| {
-                    (x.time_s - z.time_s).abs() <= ad && (y.time_s - z.time_s).abs() <= bd
-                }) {
-                    let r = [c * x.time_s, c * y.time_s, c * z.time_s];
-                    for point in trilaterate([mics[*a], mics[*b], mics[*d]], r) {
-                        let Some(plane) = bisector_plane(source_m, point) else { continue };
-                        if !encloses(&plane, source_m, mics) {
-                            continue;
-                        }
-                        let matched = matcher.matches(point);
-                        if enough(&matched, &matcher) {
-                            let heard = matched.iter().flatten().count();
-                            hypotheses.push((point, heard, matcher.level(&matched)));
-                        }
-                    }
-                }
-            }
-        }
-    }
+    // Triples in parallel, their hypotheses in triple order (the sort below is stable).
+    let mut hypotheses: Vec<([f64; 3], usize, f64)> = triples
+        .par_iter()
+        .map(|(triple, _)| {
+            let enough = |matched: &[Option<(usize, f64)>]| enough(matched, &matcher);
+            triple_hypotheses(*triple, &matcher, source_m, tolerance_s, min_mics, enough)
+        })
+        .collect::<Vec<_>>()
+        .concat();
     hypotheses.sort_by(|x, y| y.1.cmp(&x.1).then(y.2.total_cmp(&x.2)));
     let mut used: Vec<Vec<bool>> = channels.iter().map(|ch| vec![false; ch.echoes.len()]).collect();
     let mut out: Vec<LabelledImage> = Vec::new();
@@ -512,6 +564,61 @@ fn label_within(
         });
     }
     out
+}
+
+/// Step 2 of [`label_echoes`] for one triple of microphones: every point its echoes' times
+/// place that encloses the room and that `enough` microphones hear, with how many heard it
+/// and their echoes' mean level.
+fn triple_hypotheses(
+    [a, b, d]: [usize; 3],
+    matcher: &Matcher<'_>,
+    source_m: [f64; 3],
+    tolerance_s: f64,
+    min_mics: usize,
+    enough: impl Fn(&[Option<(usize, f64)>]) -> bool,
+) -> Vec<([f64; 3], usize, f64)> {
+    let (mics, channels, c) = (matcher.mics, matcher.channels, matcher.c);
+    let (ea, eb, ed) = (&channels[a].echoes, &channels[b].echoes, &channels[d].echoes);
+    let ab = distance(mics[a], mics[b]) / c + tolerance_s;
+    let ad = distance(mics[a], mics[d]) / c + tolerance_s;
+    let bd = distance(mics[b], mics[d]) / c + tolerance_s;
+    let mut out = Vec::new();
+    for x in ea {
+        let ys = within(eb, x.time_s - ab, x.time_s + ab);
+        for y in ys.iter().filter(|y| (x.time_s - y.time_s).abs() <= ab) {
+            let lo = (x.time_s - ad).max(y.time_s - bd);
+            let hi = (x.time_s + ad).min(y.time_s + bd);
+            for z in within(ed, lo, hi)
+                .iter()
+                .filter(|z| (x.time_s - z.time_s).abs() <= ad && (y.time_s - z.time_s).abs() <= bd)
+            {
+                let r = [c * x.time_s, c * y.time_s, c * z.time_s];
+                for point in trilaterate([mics[a], mics[b], mics[d]], r) {
+                    let Some(plane) = bisector_plane(source_m, point) else { continue };
+                    if !encloses(&plane, source_m, mics) {
+                        continue;
+                    }
+                    let Some(matched) = matcher.matches_at_least(point, min_mics) else {
+                        continue;
+                    };
+                    if enough(&matched) {
+                        let heard = matched.iter().flatten().count();
+                        out.push((point, heard, matcher.level(&matched)));
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The echoes of a channel (sorted by time) from `lo_s` to `hi_s`, and a few nanoseconds either
+/// side: the caller tests the exact condition.
+fn within(echoes: &[Echo], lo_s: f64, hi_s: f64) -> &[Echo] {
+    const SLACK_S: f64 = 1e-9;
+    let start = echoes.partition_point(|e| e.time_s < lo_s - SLACK_S);
+    let end = echoes.partition_point(|e| e.time_s <= hi_s + SLACK_S);
+    &echoes[start..end.max(start)]
 }
 
 /// The axis a bisector wall of `source_m` and `image_m` lies within `tolerance_rad` of.
