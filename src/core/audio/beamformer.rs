@@ -192,6 +192,9 @@ struct BinDesign {
     k_rad_per_m: f64,
     /// `(Γ + μI)⁻¹` (identity for delay-and-sum), real symmetric.
     a: DMatrix<f64>,
+    /// `a`'s rows, one after another (`a` is stored by columns): the steered segments read
+    /// `A`'s rows, and in this order they are contiguous.
+    a_rows: Vec<f64>,
     /// Spectral weight (1 inside the band, Hann-tapered at its edges for steered segments).
     taper: f64,
 }
@@ -634,6 +637,7 @@ impl Beamformer {
                     design_matrix(mics_m, k, f, p.design).map(|a| BinDesign {
                         bin,
                         k_rad_per_m: k,
+                        a_rows: a.transpose().as_slice().to_vec(),
                         a,
                         taper,
                     })
@@ -880,7 +884,7 @@ impl Beamformer {
                 out
             })
             .collect();
-        // Per bin: B = [[Zr, Zi], [Zi, −Zr]] with Z = A X, as f32 (2M × 2T).
+        // Per bin: Bᵀ with B = [[Zr, Zi], [Zi, −Zr]] and Z = A X, as f32 (2T × 2M).
         let blocks: Vec<DMatrix<f32>> = (0..n_b)
             .into_par_iter()
             .map(|b| {
@@ -889,7 +893,7 @@ impl Beamformer {
                 let a = &self.bins[b].a;
                 let zr = a * xr;
                 let zi = a * xi;
-                DMatrix::from_fn(2 * m, 2 * n_t, |i, j| {
+                DMatrix::from_fn(2 * n_t, 2 * m, |j, i| {
                     let (top, mi) = (i < m, i % m);
                     let (re_col, t) = (j < n_t, j % n_t);
                     let v = match (top, re_col) {
@@ -954,8 +958,10 @@ impl Beamformer {
             }
         }
         let mut energy = vec![0.0_f32; n_az * n_t];
-        let mut steer = DMatrix::<f32>::zeros(n_az, 2 * m);
-        let mut out = DMatrix::<f32>::zeros(n_az, 2 * n_t);
+        // Transposed (one column per azimuth), so that the steering vectors are written and
+        // the outputs read in the order they lie in memory.
+        let mut steer = DMatrix::<f32>::zeros(2 * m, n_az);
+        let mut out = DMatrix::<f32>::zeros(2 * n_t, n_az);
         // The band's bins are consecutive, so one step per bin advances every phase.
         for (b, block) in blocks.iter().enumerate() {
             if b > 0 {
@@ -963,25 +969,23 @@ impl Beamformer {
                     *p *= s;
                 }
             }
+            for (column, phases) in
+                steer.as_mut_slice().chunks_exact_mut(2 * m).zip(phase.chunks_exact(m))
             {
-                let data = steer.as_mut_slice(); // column-major: [col · n_az + row]
-                for ai in 0..n_az {
-                    for mi in 0..m {
-                        let p = phase[ai * m + mi];
-                        data[mi * n_az + ai] = p.re as f32;
-                        data[(m + mi) * n_az + ai] = p.im as f32;
-                    }
+                let (re, im) = column.split_at_mut(m);
+                for ((r, i), p) in re.iter_mut().zip(im.iter_mut()).zip(phases) {
+                    (*r, *i) = (p.re as f32, p.im as f32);
                 }
             }
-            out.gemm(1.0, &steer, block, 0.0);
-            let o = out.as_slice();
+            out.gemm(1.0, block, &steer, 0.0);
             let base = row_k * n_az * n_b;
-            for ai in 0..n_az {
+            for (ai, (column, series)) in
+                out.as_slice().chunks_exact(2 * n_t).zip(energy.chunks_exact_mut(n_t)).enumerate()
+            {
                 let g = self.bin_scale[base + ai * n_b + b];
-                for t in 0..n_t {
-                    let re = o[t * n_az + ai];
-                    let im = o[(n_t + t) * n_az + ai];
-                    energy[ai * n_t + t] += (re * re + im * im) * g;
+                let (re, im) = column.split_at(n_t);
+                for ((e, re), im) in series.iter_mut().zip(re).zip(im) {
+                    *e += (re * re + im * im) * g;
                 }
             }
         }
@@ -1041,23 +1045,36 @@ impl Beamformer {
         Gated { start, z }
     }
 
-    /// Per segment bin, `(dᴴ A X, dᴴ A d)` toward `(az, el)`.
+    /// Per segment bin, `(dᴴ A X, dᴴ A d)` toward `(az, el)`. The steering vectors by a phase
+    /// recurrence over the band's consecutive bins (as the map's); with `d = c + js` and `A`
+    /// real symmetric, `dᴴAd = cᵀAc + sᵀAs`.
     fn gated_outputs(&self, g: &Gated, az: f64, el: f64) -> Vec<(Complex<f64>, f64)> {
-        self.segment_bins
-            .iter()
-            .zip(&g.z)
-            .map(|(bin, z)| {
-                let d = steering_vector(&self.mics_m, bin.k_rad_per_m, az, el);
-                let m = d.len();
-                let y: Complex<f64> = d.iter().zip(z).map(|(d, z)| d.conj() * z).sum();
-                let mut n = 0.0;
-                for i in 0..m {
-                    let ad: Complex<f64> = (0..m).map(|j| d[j] * bin.a[(i, j)]).sum();
-                    n += (d[i].conj() * ad).re;
-                }
-                (y, n.max(f64::MIN_POSITIVE))
-            })
-            .collect()
+        let u = direction_vector(az, el);
+        let ur: Vec<f64> = self.mics_m.iter().map(|r| dot3(u, *r)).collect();
+        let (Some(first), Some(second)) = (self.segment_bins.first(), self.segment_bins.get(1))
+        else {
+            return self
+                .segment_bins
+                .iter()
+                .zip(&g.z)
+                .map(|(bin, z)| {
+                    let d = steering_vector(&self.mics_m, bin.k_rad_per_m, az, el);
+                    output_and_gain(&d, z, &bin.a_rows)
+                })
+                .collect();
+        };
+        let dk = second.k_rad_per_m - first.k_rad_per_m;
+        let mut d: Vec<Complex<f64>> =
+            ur.iter().map(|x| Complex::from_polar(1.0, first.k_rad_per_m * x)).collect();
+        let step: Vec<Complex<f64>> = ur.iter().map(|x| Complex::from_polar(1.0, dk * x)).collect();
+        let mut out = Vec::with_capacity(self.segment_bins.len());
+        for (b, (bin, z)) in self.segment_bins.iter().zip(&g.z).enumerate() {
+            if b > 0 {
+                d.iter_mut().zip(&step).for_each(|(d, s)| *d *= s);
+            }
+            out.push(output_and_gain(&d, z, &bin.a_rows));
+        }
+        out
     }
 
     /// Matched energy `Σ taper² |dᴴAX|² / (dᴴAd)` of a gated segment (see [`MapScale`]).
@@ -1134,32 +1151,39 @@ impl Beamformer {
         };
         let (mut az, mut el) = (azimuth_rad, clamp_el(elevation_rad));
         let mut best = self.gated_energy(&g, az, el);
+        // The energies at the four neighbours of the maximum the climb stopped on: at
+        // az + sa, az − sa, el + se, el − se.
+        let mut around = None;
         for _ in 0..200 {
             let mut moved = false;
-            for (da, de) in [(1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)] {
+            let mut seen = [0.0; 4];
+            for (k, (da, de)) in
+                [(1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)].into_iter().enumerate()
+            {
                 let (a2, e2) = (az + da * sa, clamp_el(el + de * se));
                 let v = self.gated_energy(&g, a2, e2);
+                seen[k] = v;
                 if v > best {
                     (az, el, best, moved) = (a2, e2, v, true);
                 }
             }
             if !moved {
+                around = Some(seen);
                 break;
             }
         }
+        let around = around.unwrap_or_else(|| {
+            [(sa, 0.0), (-sa, 0.0), (0.0, se), (0.0, -se)]
+                .map(|(da, de)| self.gated_energy(&g, az + da, el + de))
+        });
         let ln = |v: f64| v.max(f64::MIN_POSITIVE).ln();
         let c = ln(best);
         let fit = |l: f64, r: f64| {
             let den = l - 2.0 * c + r;
             if den < 0.0 { (0.5 * (l - r) / den).clamp(-1.0, 1.0) } else { 0.0 }
         };
-        let daz =
-            fit(ln(self.gated_energy(&g, az - sa, el)), ln(self.gated_energy(&g, az + sa, el)));
-        let del = if el.abs() + se <= PI / 2.0 {
-            fit(ln(self.gated_energy(&g, az, el - se)), ln(self.gated_energy(&g, az, el + se)))
-        } else {
-            0.0
-        };
+        let daz = fit(ln(around[1]), ln(around[0]));
+        let del = if el.abs() + se <= PI / 2.0 { fit(ln(around[3]), ln(around[2])) } else { 0.0 };
         let az = (az + daz * sa).rem_euclid(2.0 * PI);
         let el = clamp_el(el + del * se);
         let env = self.gated_envelope(&g, az, el);
@@ -1178,6 +1202,30 @@ impl Beamformer {
         }
         Ok(Arrival { azimuth_rad: az, elevation_rad: el, arrival_s, level })
     }
+}
+
+/// `(dᴴz, dᴴAd)` for one bin, `A` given by rows (`a_rows`, real symmetric).
+fn output_and_gain(d: &[Complex<f64>], z: &[Complex<f64>], a_rows: &[f64]) -> (Complex<f64>, f64) {
+    let y: Complex<f64> = d.iter().zip(z).map(|(d, z)| d.conj() * z).sum();
+    let (c, s): (Vec<f64>, Vec<f64>) = d.iter().map(|d| (d.re, d.im)).unzip();
+    let mut n = 0.0;
+    for ((ci, si), row) in c.iter().zip(&s).zip(a_rows.chunks_exact(d.len())) {
+        n += ci * dot(row, &c) + si * dot(row, &s);
+    }
+    (y, n.max(f64::MIN_POSITIVE))
+}
+
+/// `a · b` in four interleaved sums (which the compiler turns into vector code).
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut lanes = [0.0; 4];
+    let (a4, b4) = (a.chunks_exact(4), b.chunks_exact(4));
+    let tail: f64 = a4.remainder().iter().zip(b4.remainder()).map(|(x, y)| x * y).sum();
+    for (x, y) in a4.zip(b4) {
+        for k in 0..4 {
+            lanes[k] += x[k] * y[k];
+        }
+    }
+    lanes.iter().sum::<f64>() + tail
 }
 
 /// A segment's spectra pre-multiplied by `A`.
