@@ -65,14 +65,17 @@ pub struct DirectionGrid {
 }
 
 impl Default for DirectionGrid {
-    /// Azimuth 0…359° and elevation −90…90°, both at 1°.
+    /// Azimuth 0…358° and elevation −90…90°, both at 2°: the map has only to put each arrival
+    /// within its main lobe (tens of degrees wide), and [`Beamformer::refine_arrival`] climbs
+    /// from there in [`BeamformerParams::refine_step_rad`] steps. (At 1° the map cost four
+    /// times as much and gave the same rooms: BENCHMARKS.md, "Speed of the audio stage".)
     fn default() -> Self {
-        let deg = PI / 180.0;
+        let step = 2.0 * PI / 180.0;
         Self {
-            azimuth_step_rad: deg,
+            azimuth_step_rad: step,
             elevation_min_rad: -PI / 2.0,
             elevation_max_rad: PI / 2.0,
-            elevation_step_rad: deg,
+            elevation_step_rad: step,
         }
     }
 }
@@ -119,7 +122,12 @@ pub enum MapScale {
 pub struct BeamformerParams {
     pub design: Design,
     pub scale: MapScale,
+    /// The map's directions.
     pub grid: DirectionGrid,
+    /// The step of [`Beamformer::refine_arrival`]'s search in azimuth and in elevation,
+    /// radians (default 1°; the map's grid may be coarser: it only has to put a peak within
+    /// the main lobe, and the refinement climbs from there).
+    pub refine_step_rad: f64,
     pub window: AnalysisWindow,
     /// Hann frame length of the short-time analysis, seconds (default 1.5 ms).
     pub frame_s: f64,
@@ -145,6 +153,7 @@ impl Default for BeamformerParams {
             design: Design::SuperDirective(Regularisation::Diagonal { mu: 0.01 }),
             scale: MapScale::Matched,
             grid: DirectionGrid::default(),
+            refine_step_rad: PI / 180.0,
             window: AnalysisWindow::FollowResponse {
                 before_s: 1.0e-3,
                 min_after_s: 25.0e-3,
@@ -567,6 +576,11 @@ impl Beamformer {
             "grid.elevation_step_rad",
             g.elevation_step_rad.is_finite() && g.elevation_step_rad >= 1e-4,
             "at least 1e-4",
+        )?;
+        check(
+            "refine_step_rad",
+            p.refine_step_rad.is_finite() && p.refine_step_rad >= 1e-4 && p.refine_step_rad <= 0.5,
+            "between 1e-4 and 0.5",
         )?;
         check(
             "grid.elevation_min_rad",
@@ -1144,7 +1158,7 @@ impl Beamformer {
     ) -> Result<Arrival, BeamformError> {
         let len = self.check_rirs(rirs)?;
         let g = self.gate(rirs, len, centre_s);
-        let (sa, se) = (self.params.grid.azimuth_step_rad, self.params.grid.elevation_step_rad);
+        let (sa, se) = (self.params.refine_step_rad, self.params.refine_step_rad);
         let clamp_el = |e: f64| {
             let e = e.clamp(-PI / 2.0, PI / 2.0);
             if self.mirrored { e.abs() } else { e }
@@ -1793,10 +1807,10 @@ mod tests {
         let img = image::load_from_memory(&png).expect("decode").to_rgb8();
         assert_eq!(img.width() as usize, slice.azimuths_rad.len());
         assert_eq!(img.height() as usize, slice.frame_times_s.len() * 4);
-        let x = map.azimuths_rad.iter().position(|v| (v - az).abs() < 0.009).unwrap_or(0) as u32;
+        let x = nearest_index_wrapped(&map.azimuths_rad, az) as u32;
         let y = (nearest_index(&slice.frame_times_s, 0.005) * 4 + 2) as u32;
         assert_eq!(img.get_pixel(x, y).0, [255, 255, 255]);
         // Away from the marker the image is the colour map, not white.
-        assert_ne!(img.get_pixel((x + 180) % 360, 0).0, [255, 255, 255]);
+        assert_ne!(img.get_pixel((x + img.width() / 2) % img.width(), 0).0, [255, 255, 255]);
     }
 }

@@ -326,7 +326,7 @@ pub fn refine_arrivals(
     rirs: &[Vec<f64>],
     params: &PeakParams,
 ) -> Result<(), PeakError> {
-    let half_step = 0.5 * beamformer.params().grid.elevation_step_rad;
+    let half_step = 0.5 * beamformer.params().refine_step_rad;
     let refined: Vec<Result<_, BeamformError>> = peaks
         .par_iter()
         .map(|p| {
