@@ -1085,4 +1085,32 @@ mod tests {
         let station = stations(&mics, 0.25);
         assert_eq!(station, vec![0, 0, 1, 1, 2, 2, 3, 3, 4, 4, 5, 5]);
     }
+
+    #[test]
+    fn the_time_index_finds_what_a_binary_search_finds() {
+        // Clustered times (echoes come in bursts), a repeated time, and queries before, among,
+        // on and after them.
+        let mut state = 7_u64;
+        let mut uniform = || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut times: Vec<f64> =
+            (0..200).map(|k| 0.003 + 0.0004 * (k / 10) as f64 + 1e-5 * uniform()).collect();
+        times.push(times[50]);
+        times.sort_by(f64::total_cmp);
+        let echoes: Vec<Echo> = times.iter().map(|&t| Echo { time_s: t, level: 1.0 }).collect();
+        for width in [25e-6, 1e-3] {
+            let index = TimeIndex::new(&echoes, width);
+            let mut queries: Vec<f64> = (0..2000).map(|_| 0.012 * uniform()).collect();
+            queries.extend(&times);
+            queries.extend([-1.0, 0.0, 1.0, f64::INFINITY]);
+            for t in queries {
+                let expected = echoes.partition_point(|e| e.time_s < t);
+                assert_eq!(index.first_at(&echoes, t), expected, "t = {t}, width {width}");
+            }
+        }
+        let none = TimeIndex::new(&[], 25e-6);
+        assert_eq!(none.first_at(&[], 0.01), 0);
+    }
 }
