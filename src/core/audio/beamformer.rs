@@ -1323,13 +1323,16 @@ pub struct RenderParams {
     pub dynamic_range_db: f64,
     /// Image rows per frame.
     pub rows_per_frame: u32,
+    /// Each azimuth is drawn this many columns wide, or wider so that the image is at least
+    /// `min_width_px` wide (default 360: a column per degree on the 2° grid).
+    pub min_width_px: u32,
     /// Half-size of the marker crosses, pixels.
     pub marker_half_px: u32,
 }
 
 impl Default for RenderParams {
     fn default() -> Self {
-        Self { dynamic_range_db: 40.0, rows_per_frame: 4, marker_half_px: 4 }
+        Self { dynamic_range_db: 40.0, rows_per_frame: 4, min_width_px: 360, marker_half_px: 4 }
     }
 }
 
@@ -1347,9 +1350,10 @@ fn colour(x: f64) -> [u8; 3] {
     out
 }
 
-/// Render the azimuth–time slice as an RGB PNG: azimuth along x (one column per grid azimuth,
-/// 0 at the left), time down the image (earliest at the top), energy in dB over
-/// `dynamic_range_db`, and a white cross at each marker `(azimuth_rad, time_s)`.
+/// Render the azimuth–time slice as an RGB PNG: azimuth along x (0 at the left; each grid
+/// azimuth as many columns wide as make the image at least `min_width_px` wide), time down the
+/// image (earliest at the top), energy in dB over `dynamic_range_db`, and a white cross at each
+/// marker `(azimuth_rad, time_s)`.
 ///
 /// # Errors
 /// [`BeamformError::BadParam`] for an empty slice, [`BeamformError::Png`] if encoding fails.
@@ -1362,7 +1366,8 @@ pub fn render_azimuth_time_png(
     let (n_az, n_t) = (slice.azimuths_rad.len(), slice.frame_times_s.len());
     check("slice", n_az > 0 && n_t > 0 && slice.energy.len() == n_az * n_t, "empty slice")?;
     let rows = params.rows_per_frame.max(1) as usize;
-    let (w, h) = (n_az, n_t * rows);
+    let cols = (params.min_width_px as usize).div_ceil(n_az).max(1);
+    let (w, h) = (n_az * cols, n_t * rows);
     let max = slice.energy.iter().copied().fold(0.0_f32, f32::max).max(f32::MIN_POSITIVE);
     let range = params.dynamic_range_db.max(1.0);
     let mut rgb = vec![0u8; w * h * 3];
@@ -1371,14 +1376,16 @@ pub fn render_azimuth_time_png(
             let e = f64::from(slice.energy[t * n_az + az] / max).max(1e-30);
             let c = colour(1.0 + 10.0 * e.log10() / range);
             for r in 0..rows {
-                let i = ((t * rows + r) * w + az) * 3;
-                rgb[i..i + 3].copy_from_slice(&c);
+                let i = ((t * rows + r) * w + az * cols) * 3;
+                for px in rgb[i..i + 3 * cols].chunks_exact_mut(3) {
+                    px.copy_from_slice(&c);
+                }
             }
         }
     }
     let half = params.marker_half_px as i64;
     for &(az, time) in markers {
-        let x = nearest_index_wrapped(&slice.azimuths_rad, az) as i64;
+        let x = (nearest_index_wrapped(&slice.azimuths_rad, az) * cols + cols / 2) as i64;
         let y = (nearest_index(&slice.frame_times_s, time) * rows + rows / 2) as i64;
         for d in -half..=half {
             for (px, py) in [(x + d, y), (x, y + d)] {
@@ -1805,9 +1812,11 @@ mod tests {
         let params = RenderParams::default();
         let png = render_azimuth_time_png(&slice, &[(az, 0.005)], &params).expect("png");
         let img = image::load_from_memory(&png).expect("decode").to_rgb8();
-        assert_eq!(img.width() as usize, slice.azimuths_rad.len());
+        let cols = 360_usize.div_ceil(slice.azimuths_rad.len());
+        assert_eq!(img.width() as usize, slice.azimuths_rad.len() * cols);
+        assert!(img.width() >= 360);
         assert_eq!(img.height() as usize, slice.frame_times_s.len() * 4);
-        let x = nearest_index_wrapped(&map.azimuths_rad, az) as u32;
+        let x = (nearest_index_wrapped(&map.azimuths_rad, az) * cols + cols / 2) as u32;
         let y = (nearest_index(&slice.frame_times_s, 0.005) * 4 + 2) as u32;
         assert_eq!(img.get_pixel(x, y).0, [255, 255, 255]);
         // Away from the marker the image is the colour map, not white.
