@@ -68,7 +68,8 @@ impl Default for DirectionGrid {
     /// Azimuth 0…358° and elevation −90…90°, both at 2°: the map has only to put each arrival
     /// within its main lobe (tens of degrees wide), and [`Beamformer::refine_arrival`] climbs
     /// from there in [`BeamformerParams::refine_step_rad`] steps. (At 1° the map cost four
-    /// times as much and gave the same rooms: BENCHMARKS.md, "Speed of the audio stage".)
+    /// times as much for as many walls within 2 cm, ±3 of 672 sides on the pyroomacoustics
+    /// families: BENCHMARKS.md, "Speed of the audio stage, 48 channels".)
     fn default() -> Self {
         let step = 2.0 * PI / 180.0;
         Self {
@@ -1065,19 +1066,9 @@ impl Beamformer {
     fn gated_outputs(&self, g: &Gated, az: f64, el: f64) -> Vec<(Complex<f64>, f64)> {
         let u = direction_vector(az, el);
         let ur: Vec<f64> = self.mics_m.iter().map(|r| dot3(u, *r)).collect();
-        let (Some(first), Some(second)) = (self.segment_bins.first(), self.segment_bins.get(1))
-        else {
-            return self
-                .segment_bins
-                .iter()
-                .zip(&g.z)
-                .map(|(bin, z)| {
-                    let d = steering_vector(&self.mics_m, bin.k_rad_per_m, az, el);
-                    output_and_gain(&d, z, &bin.a_rows)
-                })
-                .collect();
-        };
-        let dk = second.k_rad_per_m - first.k_rad_per_m;
+        let Some(first) = self.segment_bins.first() else { return Vec::new() };
+        let dk =
+            self.segment_bins.get(1).map_or(0.0, |second| second.k_rad_per_m - first.k_rad_per_m);
         let mut d: Vec<Complex<f64>> =
             ur.iter().map(|x| Complex::from_polar(1.0, first.k_rad_per_m * x)).collect();
         let step: Vec<Complex<f64>> = ur.iter().map(|x| Complex::from_polar(1.0, dk * x)).collect();
@@ -1323,8 +1314,8 @@ pub struct RenderParams {
     pub dynamic_range_db: f64,
     /// Image rows per frame.
     pub rows_per_frame: u32,
-    /// Each azimuth is drawn this many columns wide, or wider so that the image is at least
-    /// `min_width_px` wide (default 360: a column per degree on the 2° grid).
+    /// The image is at least this wide, pixels: each azimuth is drawn as many columns wide as
+    /// that takes (default 360: two columns per azimuth on the 2° grid).
     pub min_width_px: u32,
     /// Half-size of the marker crosses, pixels.
     pub marker_half_px: u32,
