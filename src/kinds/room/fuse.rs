@@ -166,7 +166,16 @@ impl VisionModel {
             let face = &mut self.side_faces[k];
             face.confidence = f.confidence;
             face.sources = f.sources.clone();
-            let through = self.seen_through.get(k).copied().flatten();
+            // Where the fused side is nearer than the plane vision saw through it, the fused
+            // side is the surface seen through (sound's reflection off the glass or mirror).
+            let opposite = fused.get(k ^ 1).map_or(0.0, |o| o.offset_m);
+            let through = self.seen_through.get(k).copied().flatten().map(|t| {
+                if f.offset_m.abs() < t.seen_m.abs() {
+                    SeenThrough::new(f.offset_m, t.seen_m, opposite)
+                } else {
+                    t
+                }
+            });
             face.materials = labels::materials_from_evidence(&seen[k], &params.labels);
             let found = through.iter().flat_map(SeenThrough::materials);
             add_new(&mut face.materials, found.chain(f.materials.iter().copied()));

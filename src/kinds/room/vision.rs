@@ -535,32 +535,37 @@ pub(super) struct SeenThrough {
 }
 
 impl SeenThrough {
+    /// The far plane at `seen_m` seen through a surface at `through_m`, the opposite side at
+    /// `opposite_m`: a mirror when the far plane is the opposite side's image in the surface.
+    pub(super) fn new(through_m: f64, seen_m: f64, opposite_m: f64) -> Self {
+        let image = 2.0 * through_m - opposite_m;
+        let tolerance = 0.1f64.max(0.03 * image.abs());
+        SeenThrough { through_m, seen_m, mirror: (seen_m - image).abs() <= tolerance }
+    }
+
     pub(super) fn materials(&self) -> Vec<&'static str> {
         if self.mirror { vec!["glossy", "shiny"] } else { vec!["glass"] }
     }
 }
 
-/// Whether side `k`'s bounding plane is seen through a nearer plane ([`SeenThrough`]), else, for
-/// a wall, through an opening the floor and ceiling end at: both of their planes stop more than
-/// the gap short of it (a glass wall from floor to ceiling).
+/// Whether side `k`'s bounding plane is seen through a nearer surface ([`SeenThrough`]): a
+/// nearer plane of the same side whose rectangle covers the far one as the camera sees it, or,
+/// for a wall, an opening the floor and ceiling end at (both of their planes stop more than the
+/// gap short of it: a glass wall from floor to ceiling). Of these the nearest is the surface seen
+/// through: behind a mirror the camera sees a whole virtual room, whose own planes (a cabinet's
+/// image) cover the far one too, while the floor ends at the mirror itself.
 fn seen_through(world: &BlockWorld, k: usize, params: &VisionParams) -> Option<SeenThrough> {
     let side = world.room.sides.get(k)?;
     let far = side.plane.and_then(|id| world.planes.iter().find(|p| p.id == id))?;
     let (b, c) = far.in_plane_axes();
     let opposite = world.room.sides.get(k ^ 1)?.offset_m;
-    let classify = |through_m: f64| {
-        let image = 2.0 * through_m - opposite;
-        let tolerance = 0.1f64.max(0.03 * image.abs());
-        let mirror = (far.offset_m - image).abs() <= tolerance;
-        SeenThrough { through_m, seen_m: far.offset_m, mirror }
-    };
     let nearer = world
         .planes
         .iter()
         .filter(|q| q.axis == far.axis && q.side() == far.side())
         .filter(|q| q.offset_m.abs() <= far.offset_m.abs() - params.see_through_gap_m)
         .filter(|q| q.area_m2() >= params.cuboids.min_boundary_area_m2)
-        .find(|q| {
+        .filter(|q| {
             // The far rectangle as the camera sees it on the nearer plane.
             let s = q.offset_m / far.offset_m;
             let span = |i: usize| {
@@ -574,14 +579,14 @@ fn seen_through(world: &BlockWorld, k: usize, params: &VisionParams) -> Option<S
             let area = (b1 - b0) * (c1 - c0);
             area > 0.0 && inside(b0, b1, b) * inside(c0, c1, c) >= params.see_through_overlap * area
         })
-        .map(|q| classify(q.offset_m));
-    if nearer.is_some() {
-        return nearer;
-    }
+        .map(|q| q.offset_m);
     // Floor and ceiling end short of this wall.
-    side.reach_m
-        .filter(|reach| far.side() * (far.offset_m - reach) > params.see_through_gap_m)
-        .map(classify)
+    let reach =
+        side.reach_m.filter(|reach| far.side() * (far.offset_m - reach) > params.see_through_gap_m);
+    nearer
+        .chain(reach)
+        .min_by(|a, b| a.abs().total_cmp(&b.abs()))
+        .map(|through_m| SeenThrough::new(through_m, far.offset_m, opposite))
 }
 
 /// A face vision measured: its confidence is the share of its pixels matched (relative to
