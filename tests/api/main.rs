@@ -20,6 +20,7 @@ mod openapi;
 mod oracle;
 mod pipelines;
 mod restart;
+mod room_fused;
 mod room_jobs;
 mod room_spread;
 mod room_vision_jobs;

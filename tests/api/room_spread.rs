@@ -14,12 +14,12 @@ use serde_json::{Value, json};
 
 use super::support::{TestApp, form};
 
-fn repo() -> PathBuf {
+pub(super) fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
 /// A Python with pyroomacoustics: the tools' venv first, then the PATH.
-fn python() -> Option<PathBuf> {
+pub(super) fn python() -> Option<PathBuf> {
     let venv = repo().join("tests/tools/.venv/bin/python3");
     [venv, PathBuf::from("python3")].into_iter().find(|p| {
         Command::new(p)

@@ -96,6 +96,11 @@ pub(super) struct AudioHalf {
     pub method: AudioMethod,
     pub room: AudioRoom,
     pub reflectors: Vec<Reflector>,
+    /// Whether up can be told from down: false for a planar array without `array_height_m`,
+    /// whose image sources mirrored through the array plane explain the responses as well (the
+    /// floor and ceiling swapped, the room's height the same), so its floor and ceiling are
+    /// the room fit's choice, not a measurement.
+    pub up_down_known: bool,
 }
 
 impl AudioHalf {
@@ -158,7 +163,7 @@ pub(super) fn run(
             .collect();
         let (room, reflectors) =
             hear_spread_microphones(audio, &mics, source_m, &rir, ctx, params)?;
-        return Ok(AudioHalf { method, room, reflectors });
+        return Ok(AudioHalf { method, room, reflectors, up_down_known: true });
     }
 
     ctx.stage("beamform")?;
@@ -199,7 +204,8 @@ pub(super) fn run(
     let mut reflectors = locate_reflectors(&reflections, &setup, &params.reflectors)
         .map_err(|e| PipelineError::failed("reflectors", e.to_string()))?;
     let room = audio_room(&mut reflectors, &setup, &params.reflectors);
-    Ok(AudioHalf { method, room, reflectors })
+    let up_down_known = !setup.planar_array || setup.array_height_m.is_some();
+    Ok(AudioHalf { method, room, reflectors, up_down_known })
 }
 
 /// Stages `peaks` (each channel's direct sound and echoes, artifact `echoes.json`),

@@ -37,6 +37,8 @@ pub(super) struct Heard {
     pub method: super::manifest::AudioMethod,
     pub room: AudioRoom,
     pub reflectors: Vec<Reflector>,
+    /// [`super::audio::AudioHalf::up_down_known`].
+    pub up_down_known: bool,
 }
 
 /// Runs the audio stages with the array and the loudspeaker placed in the vision room frame
@@ -85,6 +87,7 @@ pub(super) fn hear_in_vision_room(
         method: half.method,
         room: half.room,
         reflectors: half.reflectors,
+        up_down_known: half.up_down_known,
     })
 }
 
@@ -97,10 +100,13 @@ pub(super) fn fuse(
     params: &RoomParams,
     vision_params: &VisionParams,
 ) {
-    let Heard { array_m, room: audio_room, reflectors, .. } = heard;
+    let Heard { array_m, room: audio_room, reflectors, up_down_known, .. } = heard;
     let sides = vision.vision_sides();
+    // A planar array whose up and down nothing settled (no `array_height_m`, no floor seen)
+    // measured neither floor nor ceiling: each could be the other.
+    let heard_side = |side: Side| *up_down_known || side.axis() != 2;
     let audio_sides: [Option<AudioSide>; 6] = Side::ALL.map(|side| {
-        audio_room.boundary(side).map(|b| {
+        audio_room.boundary(side).filter(|_| heard_side(side)).map(|b| {
             let reflector = b.reflector.and_then(|i| reflectors.get(i));
             let probe = reflector.and_then(|r| r.point_m).map(|p| {
                 let p = Vector3::from(p) + array_m;
@@ -119,6 +125,7 @@ pub(super) fn fuse(
         .iter()
         .enumerate()
         .filter(|(_, r)| r.accepted)
+        .filter(|(_, r)| *up_down_known || r.plane.normal[2].abs() < 0.5)
         .filter_map(|(i, r)| {
             Some(AudioPoint {
                 reflector: i,
@@ -130,6 +137,9 @@ pub(super) fn fuse(
         .collect();
     let fused = fuse_sides(&sides, &audio_sides, &params.fusion);
     vision.fuse(fused, &points, &params.fusion, params.fusion_margin_m, vision_params);
+    if let Some(fusion) = vision.fusion.as_mut() {
+        fusion.up_down_unknown = !up_down_known;
+    }
 }
 
 impl VisionModel {
@@ -245,7 +255,8 @@ impl VisionModel {
         self.plane_faces = faces;
         normalise_cuboids(&mut self.world);
         self.cuboid_faces = self.cuboid_faces(params);
-        self.fusion = Some(Fusion { sides: fused, dropped, points: report });
+        self.fusion =
+            Some(Fusion { sides: fused, dropped, points: report, up_down_unknown: false });
     }
 
     /// The plane sound's reflection point stands for ([`plane_of_point`]) with its face (the

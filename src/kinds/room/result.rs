@@ -274,10 +274,18 @@ pub(super) fn element(kind: u32, min_m: &Vector3<f64>, max_m: &Vector3<f64>, fac
 
 /// Why a room side has no offset: the `reason` of its boundary entry.
 /// `no-wall-plane`: no plane within the reliable range bounds the wall (featureless, glass,
-/// open), though the floor and ceiling are seen to run toward it; `no-plane`: nothing measured
-/// the side.
-fn unmeasured_reason(reached: bool) -> &'static str {
-    if reached { "no-wall-plane" } else { "no-plane" }
+/// open), though the floor and ceiling are seen to run toward it; `up-down-unknown`: the floor
+/// or ceiling of a fused job whose planar array could not tell up from down (no
+/// `array_height_m`, no floor seen) and which vision did not measure; `no-plane`: nothing
+/// measured the side.
+fn unmeasured_reason(reached: bool, up_down_unknown: bool) -> &'static str {
+    if up_down_unknown {
+        "up-down-unknown"
+    } else if reached {
+        "no-wall-plane"
+    } else {
+        "no-plane"
+    }
 }
 
 /// The result's `fusion` block: per side how audio and vision related.
@@ -341,7 +349,9 @@ impl VisionModel {
                 }
             } else {
                 b["sources"] = json!([]);
-                b["reason"] = json!(unmeasured_reason(side.reach_m.is_some()));
+                let up_down_unknown = side.axis.index() == 2
+                    && self.fusion.as_ref().is_some_and(|f| f.up_down_unknown);
+                b["reason"] = json!(unmeasured_reason(side.reach_m.is_some(), up_down_unknown));
             }
             boundaries.push(b);
         }

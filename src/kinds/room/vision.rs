@@ -196,6 +196,9 @@ pub(super) struct Fusion {
     pub(super) sides: [FusedSide; 6],
     pub(super) dropped: usize,
     pub(super) points: Vec<Value>,
+    /// Sound could not tell up from down ([`super::audio::AudioHalf::up_down_known`]), so it
+    /// measured neither floor nor ceiling.
+    pub(super) up_down_unknown: bool,
 }
 
 /// What the vision half found, ready for export.
