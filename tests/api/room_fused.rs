@@ -8,7 +8,7 @@ use std::process::Command;
 
 use serde_json::Value;
 
-use super::room_spread::{python, repo};
+use super::room_spread::{python_or_skip, repo};
 use super::support::{TestApp, form};
 
 const SIDES: [&str; 6] = ["-x", "+x", "-y", "+y", "-z", "+z"];
@@ -20,14 +20,7 @@ const SIDES: [&str; 6] = ["-x", "+x", "-y", "+y", "-z", "+z"];
 /// come out within 2 cm.
 #[tokio::test]
 async fn blender_renders_fused_with_responses_from_another_simulator() {
-    let Some(python) = python() else {
-        assert!(
-            std::env::var_os("AVRECON_REQUIRE_PYROOMACOUSTICS").is_none(),
-            "pyroomacoustics is required here (tests/tools/requirements.txt, see .ci/run)"
-        );
-        eprintln!("skipped: pyroomacoustics is not installed (tests/tools/requirements.txt)");
-        return;
-    };
+    let Some(python) = python_or_skip() else { return };
     let app = TestApp::spawn(0).await;
     for (name, floor_and_ceiling_measured) in [("seed015-1024", false), ("seed016-1024", true)] {
         let render = repo().join("tests/fixtures/blender").join(name);

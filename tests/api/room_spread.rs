@@ -19,7 +19,7 @@ pub(super) fn repo() -> PathBuf {
 }
 
 /// A Python with pyroomacoustics: the tools' venv first, then the PATH.
-pub(super) fn python() -> Option<PathBuf> {
+fn python() -> Option<PathBuf> {
     let venv = repo().join("tests/tools/.venv/bin/python3");
     [venv, PathBuf::from("python3")].into_iter().find(|p| {
         Command::new(p)
@@ -27,6 +27,20 @@ pub(super) fn python() -> Option<PathBuf> {
             .output()
             .is_ok_and(|o| o.status.success())
     })
+}
+
+/// [`python`], or `None` after saying the test is skipped; where
+/// `AVRECON_REQUIRE_PYROOMACOUSTICS` is set (CI) a missing simulator fails the test instead.
+pub(super) fn python_or_skip() -> Option<PathBuf> {
+    let found = python();
+    if found.is_none() {
+        assert!(
+            std::env::var_os("AVRECON_REQUIRE_PYROOMACOUSTICS").is_none(),
+            "pyroomacoustics is required here (tests/tools/requirements.txt, see .ci/run)"
+        );
+        eprintln!("skipped: pyroomacoustics is not installed (tests/tools/requirements.txt)");
+    }
+    found
 }
 
 /// The side's true coordinate in a truth's `room`.
@@ -58,14 +72,7 @@ fn side_errors(result: &Value, truth: &Value) -> Vec<(String, Option<f64>)> {
 
 #[tokio::test]
 async fn shoebox_rooms_from_another_simulator_heard_by_spread_microphones() {
-    let Some(python) = python() else {
-        assert!(
-            std::env::var_os("AVRECON_REQUIRE_PYROOMACOUSTICS").is_none(),
-            "pyroomacoustics is required here (tests/tools/requirements.txt, see .ci/run)"
-        );
-        eprintln!("skipped: pyroomacoustics is not installed (tests/tools/requirements.txt)");
-        return;
-    };
+    let Some(python) = python_or_skip() else { return };
     let dir = tempfile::tempdir().expect("dir");
     let seeds = "1-6";
     let made = Command::new(&python)

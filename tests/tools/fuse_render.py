@@ -21,7 +21,6 @@ import argparse
 import json
 import math
 import os
-import struct
 import subprocess
 import sys
 
@@ -29,21 +28,11 @@ import numpy as np
 import pyroomacoustics as pra
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from rooms_pra import wav_float32  # noqa: E402
 from score_render import SIDES, score  # noqa: E402
 
 PRA_WALLS = {"-x": "west", "+x": "east", "-y": "south", "+y": "north", "-z": "floor",
              "+z": "ceiling"}
-
-
-def wav_float32(channels: np.ndarray, fs: int) -> bytes:
-    """IEEE-float 32-bit WAV, interleaved, channel k = row k."""
-    n_ch, n = channels.shape
-    data = np.ascontiguousarray(channels.T, dtype="<f4").tobytes()
-    fmt = struct.pack("<HHIIHHH", 3, n_ch, fs, fs * n_ch * 4, n_ch * 4, 32, 0)
-    body = (b"WAVE" + b"fmt " + struct.pack("<I", len(fmt)) + fmt + b"fact"
-            + struct.pack("<I", 4) + struct.pack("<I", n) + b"data"
-            + struct.pack("<I", len(data)) + data)
-    return b"RIFF" + struct.pack("<I", len(body)) + body
 
 
 def responses(scene: dict) -> np.ndarray:
