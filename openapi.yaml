@@ -961,7 +961,7 @@ components:
             reliable_range_m: { type: number, exclusiveMinimum: 0, description: 'The farthest range the pair measures reliably, for a ray at right angles to the baseline (nearer toward the poles, with the sine of the angle to the baseline): a range whose noise would exceed a tenth of it (a disparity under 2.5 rows at the matcher''s 0.25-row noise) is not a measurement, and no plane, boundary or cuboid is built from it.' }
             quarter_turns: { type: integer, minimum: 0, maximum: 3 }
             pair_rotation_deg: { type: number, minimum: 0, description: Angle between the two images' own alignments. }
-            shared_rotation: { type: boolean, description: 'The bottom image was resampled with the top''s rotation (the alignments agreed within 2°).' }
+            shared_rotation: { type: boolean, description: 'Both images were resampled with one rotation fitted to their lines together (it explained each image at least 90 % as well as its own alignment and needed no quarter turn between the pictures); false: each image with its own.' }
             align_inliers: { type: array, items: { type: integer, minimum: 0 } }
             align_rms_deg: { type: array, items: { type: number, minimum: 0 } }
             seen_through:

@@ -13,16 +13,17 @@ use super::support::{TestApp, form};
 
 const SIDES: [&str; 6] = ["-x", "+x", "-y", "+y", "-z", "+z"];
 
-/// Seed 16 (every side textured) gives all six sides within 2 cm, heard and seen. Seed 15's
-/// floor (wood) and ceiling (white) are not measured by vision, and its planar array has no
+/// Seed 16 (every side textured) gives all six sides within 2 cm, heard and seen. Seed 13's
+/// floor (tiles) and ceiling (white) are not measured by vision, and its planar array has no
 /// `array_height_m`: its echoes fit the floor and ceiling swapped as well, so both are `null`
-/// with `up-down-unknown` (before, sound's choice put both 1.78 m off), while its four walls
-/// come out within 2 cm.
+/// with `up-down-unknown` (sound's choice put them a metre or more off), while its four walls
+/// come out within 2 cm. (Seed 15, here before, now has its floor seen; sound's ceiling is then
+/// a room half as high, 1.78 m off: the audio room fit's choice, issue 21, in BENCHMARKS.md.)
 #[tokio::test]
 async fn blender_renders_fused_with_responses_from_another_simulator() {
     let Some(python) = python_or_skip() else { return };
     let app = TestApp::spawn(0).await;
-    for (name, floor_and_ceiling_measured) in [("seed015-1024", false), ("seed016-1024", true)] {
+    for (name, floor_and_ceiling_measured) in [("seed013-1024", false), ("seed016-1024", true)] {
         let render = repo().join("tests/fixtures/blender").join(name);
         let dir = tempfile::tempdir().expect("dir");
         let made = Command::new(&python)

@@ -70,7 +70,7 @@ pub struct PointPlane {
 /// let (w, h) = (16, 8);
 /// let depth = DepthMap { width: w, height: h, range_m: vec![f32::NAN; w * h] };
 /// let segmentation =
-///     Segmentation { width: w, height: h, labels: vec![0; w * h], sizes: vec![w * h] };
+///     Segmentation { width: w, height: h, labels: vec![0; w * h], sizes: vec![w * h], normal_axes: Vec::new() };
 /// let point = AudioPoint {
 ///     reflector: 0,
 ///     point_m: Vector3::new(2.0, 0.0, 0.0),

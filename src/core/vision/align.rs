@@ -17,7 +17,8 @@
 //! picks the one of SPEC §1: +z the axis nearest the camera's up, +y the wall axis nearest the
 //! camera's forward direction (the image's centre column), +x = y × z. A pair is aligned image by
 //! image; the two room frames can then differ by quarter turns about z, resolved photometrically
-//! (paper: "rotating one image by a multiple of 90° on the z-axis") in [`align_pair`].
+//! (paper: "rotating one image by a multiple of 90° on the z-axis") in [`align_pair`], which then
+//! fits one rotation to both images' segments when the cameras are parallel.
 //!
 //! Not here: pixel ↔ ray conventions and resampling ([`super::equirect`]), stereo matching.
 
@@ -667,17 +668,28 @@ pub fn align_segments(
     // just outside, then settle on the paper's tolerance.
     let wide = refine(&normals, start, 2.0 * params.inlier_rad, params.refine_iterations);
     let refined = refine(&normals, wide, params.inlier_rad, params.refine_iterations);
-    let room_from_camera = canonical_room_from_camera(&refined);
+    classified(segments, canonical_room_from_camera(&refined), params)
+}
 
+/// The alignment `room_from_camera` gives `segments`: each segment's axis within
+/// [`AlignParams::inlier_rad`], eq. 2's score and the inliers' RMS angle.
+///
+/// # Errors
+/// [`AlignError::TooFewLines`] when fewer than `params.min_inliers` segments are classified.
+fn classified(
+    segments: Vec<SphereSegment>,
+    room_from_camera: Rotation3<f64>,
+    params: &AlignParams,
+) -> Result<Alignment, AlignError> {
     let limit = params.inlier_rad.sin();
     let mut classes = Vec::with_capacity(segments.len());
     let (mut inlier_weight, mut total_weight, mut sq, mut count) = (0.0, 0.0, 0.0, 0usize);
-    for (n, w) in &normals {
-        let (axis, value) = nearest_axis(&(room_from_camera * n));
-        total_weight += w;
+    for s in &segments {
+        let (axis, value) = nearest_axis(&(room_from_camera * s.normal));
+        total_weight += s.length_rad;
         if value <= limit {
             classes.push(Some(axis));
-            inlier_weight += w;
+            inlier_weight += s.length_rad;
             sq += value.asin().powi(2);
             count += 1;
         } else {
@@ -694,6 +706,32 @@ pub fn align_segments(
         score: if total_weight > 0.0 { inlier_weight / total_weight } else { 0.0 },
         rms_rad: (sq / count as f64).sqrt(),
     })
+}
+
+/// One rotation for both cameras of a pair: eq. 2 over the union of both images' segments,
+/// refined from each image's own alignment (the bottom's already turned to agree with the
+/// top's), the better of the two kept, as the member of its 24 symmetric twins nearest the
+/// top's own frame. Each image sees some axes better than the other (a wall the other camera
+/// sees at a grazing angle, a floor edge hidden by furniture), so the union constrains all three.
+fn refine_shared(top: &Alignment, bottom: &Alignment, params: &AlignParams) -> Rotation3<f64> {
+    let normals: Vec<(Vector3<f64>, f64)> =
+        top.segments.iter().chain(&bottom.segments).map(|s| (s.normal, s.length_rad)).collect();
+    let refined = |start: Rotation3<f64>| {
+        let wide = refine(&normals, start, 2.0 * params.inlier_rad, params.refine_iterations);
+        refine(&normals, wide, params.inlier_rad, params.refine_iterations)
+    };
+    let fit = |r: &Rotation3<f64>| score(&normals, r.matrix(), params.inlier_rad);
+    let from_top = refined(top.room_from_camera);
+    let from_bottom = refined(bottom.room_from_camera);
+    let best = if fit(&from_bottom) > fit(&from_top) { from_bottom } else { from_top };
+    manhattan_symmetries()
+        .iter()
+        .map(|q| q * best)
+        .min_by(|a, b| {
+            let angle = |r: &Rotation3<f64>| (r * top.room_from_camera.inverse()).angle();
+            angle(a).total_cmp(&angle(b))
+        })
+        .unwrap_or(best)
 }
 
 /// Manhattan alignment of one equirectangular image given as interleaved `f32` in [0, 1].
@@ -802,8 +840,12 @@ pub struct PairAlignment {
     pub quarter_turns: u8,
     /// Normalised cross-correlation of the aligned pair for each quarter turn 0–3.
     pub turn_scores: [f64; 4],
-    /// `p_in_top = top_from_bottom · p_in_bottom` (rotation only; the baseline is along room z).
+    /// `p_in_top = top_from_bottom · p_in_bottom` (rotation only; the baseline is along room z),
+    /// as the two images' own alignments measure it.
     pub top_from_bottom: Rotation3<f64>,
+    /// `top` and `bottom` carry one rotation fitted to both images' segments together;
+    /// otherwise each keeps its own alignment.
+    pub shared: bool,
 }
 
 /// Tunables of [`align_pair`].
@@ -816,6 +858,12 @@ pub struct PairParams {
     pub compare_width_px: usize,
     /// Rows within this angle of the poles are left out of the comparison, radians.
     pub compare_pole_margin_rad: f64,
+    /// One rotation is shared by both cameras when, on each image, it scores at least this
+    /// share of eq. 2's score of that image's own alignment (default 0.9). Two independent
+    /// estimates differ by their noise (a few tenths of a degree, which at a 0.2 m baseline
+    /// biases the range by several per cent; an image with few lines along one axis can be
+    /// much worse); a rotation that fits one image far worse means the cameras are not parallel.
+    pub shared_min_fit: f64,
 }
 
 impl Default for PairParams {
@@ -824,6 +872,7 @@ impl Default for PairParams {
             align: AlignParams::default(),
             compare_width_px: 256,
             compare_pole_margin_rad: 30f64.to_radians(),
+            shared_min_fit: 0.9,
         }
     }
 }
@@ -831,7 +880,9 @@ impl Default for PairParams {
 /// Aligns both images of a vertical stereo pair, then the pair to each other: each image is
 /// aligned on its own, and the quarter turn about z that makes the bottom's aligned image best
 /// match the top's (normalised cross-correlation of blurred grey thumbnails, away from the
-/// poles) is applied to the bottom's room frame.
+/// poles) is applied to the bottom's room frame. Then one rotation is fitted to both images'
+/// segments together and shared when it fits each nearly as well as its own
+/// ([`PairParams::shared_min_fit`]) and needs no quarter turn between the pictures.
 ///
 /// # Errors
 /// [`AlignError::PairSize`] for images of different sizes, else as [`align`] for either image.
@@ -852,23 +903,27 @@ pub fn align_pair(
     let size = Equirect::new(top.width() as usize, top.height() as usize);
     let width = params.compare_width_px.clamp(32, size.width.max(32));
     let thumb = Equirect::new(width, width / 2);
-    let top_thumb =
-        thumbnail(size, &rgb_to_f32(top), thumb, &top_alignment.room_from_camera.inverse());
-    let bottom_pixels = rgb_to_f32(bottom);
+    let (top_pixels, bottom_pixels) = (rgb_to_f32(top), rgb_to_f32(bottom));
     let margin = params.compare_pole_margin_rad;
-    let mut turn_scores = [f64::NEG_INFINITY; 4];
-    for (q, slot) in turn_scores.iter_mut().enumerate() {
-        let turn = quarter_turn(q as u8);
-        let camera_from_room = (turn * bottom_alignment.room_from_camera).inverse();
-        let bottom_thumb = thumbnail(size, &bottom_pixels, thumb, &camera_from_room);
-        *slot = ncc(thumb, &top_thumb, &bottom_thumb, margin);
-    }
-    let mut quarter_turns = 0u8;
-    for q in 1..4u8 {
-        if turn_scores[q as usize] > turn_scores[quarter_turns as usize] {
-            quarter_turns = q;
+    // How well the bottom image, aligned by `room_from_bottom` and turned by each quarter turn,
+    // matches the top's aligned by `room_from_top`.
+    let turn_scores_of = |room_from_top: &Rotation3<f64>, room_from_bottom: &Rotation3<f64>| {
+        let top_thumb = thumbnail(size, &top_pixels, thumb, &room_from_top.inverse());
+        let mut scores = [f64::NEG_INFINITY; 4];
+        for (q, slot) in scores.iter_mut().enumerate() {
+            let camera_from_room = (quarter_turn(q as u8) * room_from_bottom).inverse();
+            let bottom_thumb = thumbnail(size, &bottom_pixels, thumb, &camera_from_room);
+            *slot = ncc(thumb, &top_thumb, &bottom_thumb, margin);
         }
-    }
+        scores
+    };
+    let best_turn = |scores: &[f64; 4]| {
+        (1..4u8)
+            .fold(0u8, |best, q| if scores[q as usize] > scores[best as usize] { q } else { best })
+    };
+    let turn_scores =
+        turn_scores_of(&top_alignment.room_from_camera, &bottom_alignment.room_from_camera);
+    let quarter_turns = best_turn(&turn_scores);
     let turn = quarter_turn(quarter_turns);
     bottom_alignment.room_from_camera = turn * bottom_alignment.room_from_camera;
     for class in bottom_alignment.classes.iter_mut() {
@@ -881,15 +936,30 @@ pub fn align_pair(
             });
         }
     }
-    let top_from_bottom =
-        top_alignment.room_from_camera.inverse() * bottom_alignment.room_from_camera;
-    Ok(PairAlignment {
+    let mut pair = PairAlignment {
+        top_from_bottom: top_alignment.room_from_camera.inverse()
+            * bottom_alignment.room_from_camera,
         top: top_alignment,
         bottom: bottom_alignment,
         quarter_turns,
         turn_scores,
-        top_from_bottom,
-    })
+        shared: false,
+    };
+    // The rig mounts its cameras parallel: one rotation for both when it explains each image's
+    // lines nearly as well as that image's own alignment and still matches the pictures unturned.
+    let both = refine_shared(&pair.top, &pair.bottom, &params.align);
+    let top_shared = classified(pair.top.segments.clone(), both, &params.align);
+    let bottom_shared = classified(pair.bottom.segments.clone(), both, &params.align);
+    if let (Ok(top_shared), Ok(bottom_shared)) = (top_shared, bottom_shared)
+        && top_shared.score >= params.shared_min_fit * pair.top.score
+        && bottom_shared.score >= params.shared_min_fit * pair.bottom.score
+        && best_turn(&turn_scores_of(&both, &both)) == 0
+    {
+        pair.top = top_shared;
+        pair.bottom = bottom_shared;
+        pair.shared = true;
+    }
+    Ok(pair)
 }
 
 /// Rotation by `q` quarter turns about +z.
@@ -1077,28 +1147,41 @@ mod tests {
         assert!((deg(c.angle()) - 40.0).abs() < 1e-9);
     }
 
-    #[test]
-    fn search_recovers_the_rotation_of_ideal_great_circles_among_outliers() {
-        // Great circles of lines along the room axes, 1/3 outliers, seeded; no image involved.
-        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+    /// Great circles of seeded lines seen from a camera at `room_from_camera`: `counts[i]`
+    /// lines along room axis `i`, each turned by `errors_rad[i]` about room z (a fragment of
+    /// texture that is nearly straight), then `outliers` random circles. No image involved.
+    fn great_circles(
+        room_from_camera: &Rotation3<f64>,
+        counts: [usize; 3],
+        errors_rad: [f64; 3],
+        outliers: usize,
+        seed: u64,
+    ) -> Vec<SphereSegment> {
+        let mut x = seed | 1;
         let mut next = || {
             x ^= x << 13;
             x ^= x >> 7;
             x ^= x << 17;
             (x >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
         };
-        let room_from_camera = ypr(-33.0, 3.5, -4.0);
         let camera_from_room = room_from_camera.inverse();
         let dummy =
             Segment { start: PixelPoint::new(0.0, 0.0), end: PixelPoint::new(0.0, 1.0), pixels: 2 };
-        let segments: Vec<SphereSegment> = (0..300)
-            .map(|k| {
+        let mut normals = Vec::new();
+        for (i, &count) in counts.iter().enumerate() {
+            let along =
+                Rotation3::from_axis_angle(&Vector3::z_axis(), errors_rad[i]) * Axis::ALL[i].unit();
+            for _ in 0..count {
                 let p = Vector3::new(next(), next(), next()) * 3.0;
-                let n_in_room = if k % 3 == 2 {
-                    Vector3::new(next(), next(), next())
-                } else {
-                    p.cross(&Axis::ALL[k % 3].unit())
-                };
+                normals.push(p.cross(&along));
+            }
+        }
+        for _ in 0..outliers {
+            normals.push(Vector3::new(next(), next(), next()));
+        }
+        normals
+            .into_iter()
+            .map(|n_in_room| {
                 let normal = (camera_from_room * n_in_room).normalize();
                 let start = normal.cross(&Vector3::new(0.3, 0.5, 0.8)).normalize();
                 let end =
@@ -1112,11 +1195,44 @@ mod tests {
                     length_rad: 0.2,
                 }
             })
-            .collect();
+            .collect()
+    }
+
+    #[test]
+    fn search_recovers_the_rotation_of_ideal_great_circles_among_outliers() {
+        let room_from_camera = ypr(-33.0, 3.5, -4.0);
+        let segments =
+            great_circles(&room_from_camera, [100, 100, 0], [0.0; 3], 100, 0x9e37_79b9_7f4a_7c15);
         let found = align_segments(segments, &AlignParams::default()).expect("aligned");
         let error = deg((found.room_from_camera.inverse() * room_from_camera).angle());
         assert!(error < 0.01, "error {error}°");
         assert!(found.inliers() >= 200);
+    }
+
+    #[test]
+    fn the_shared_rotation_takes_each_axis_from_the_image_that_sees_it() {
+        // Both cameras parallel. The top sees the vertical edges and a few texture fragments
+        // 0.6° off the x axis (its yaw is theirs); the bottom sees the vertical edges and many
+        // clean lines along y.
+        let params = AlignParams::default();
+        let room_from_camera = ypr(21.0, 1.5, -2.0);
+        let fragment = 0.6f64.to_radians();
+        let top = great_circles(&room_from_camera, [25, 0, 120], [fragment, 0.0, 0.0], 60, 7);
+        let bottom = great_circles(&room_from_camera, [0, 120, 120], [0.0; 3], 60, 11);
+        let top = align_segments(top, &params).expect("top aligned");
+        let bottom = align_segments(bottom, &params).expect("bottom aligned");
+        let error = |r: &Rotation3<f64>| deg(angle_up_to_symmetry(r, &room_from_camera));
+        let shared = refine_shared(&top, &bottom, &params);
+        eprintln!(
+            "top's own {:.3}°, bottom's own {:.3}°, shared {:.3}°",
+            error(&top.room_from_camera),
+            error(&bottom.room_from_camera),
+            error(&shared)
+        );
+        assert!(error(&top.room_from_camera) > 0.4, "the top alone follows its fragments");
+        assert!(error(&shared) < 0.15, "shared {:.3}°", error(&shared));
+        // Named in the top's canonical frame.
+        assert!(deg((shared * top.room_from_camera.inverse()).angle()) < 1.0);
     }
 
     #[test]
@@ -1173,6 +1289,7 @@ mod tests {
             return;
         };
         let pair = align_pair(&top, &bottom, &params).expect("aligned pair");
+        assert!(pair.shared, "the real rig's cameras are parallel");
         let best = pair.turn_scores[pair.quarter_turns as usize];
         eprintln!(
             "room pair: top_from_bottom {:.3}°, turns {}, scores {:?}",
@@ -1193,6 +1310,7 @@ mod tests {
         let error = deg((again.top_from_bottom.inverse() * want).angle());
         eprintln!("turned bottom: error {error:.3}°, turns {}", again.quarter_turns);
         assert!(error < 0.5, "error {error}°");
+        assert!(!again.shared, "a camera turned 40° and tilted 3.6° is not parallel");
     }
 
     #[test]

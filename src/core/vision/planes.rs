@@ -224,6 +224,21 @@ pub fn plane_from_points(
     noise: &StereoNoise,
     params: &PlaneParams,
 ) -> Option<Plane> {
+    plane_from_surface(points, &[], noise, params)
+}
+
+/// As [`plane_from_points`], with the room axis each point's own surface normal is nearest
+/// (`normal_axes`, one per point, or empty when unknown): the plane's rectangle is taken from
+/// its inliers whose normal lies along the plane's axis, when at least half of them do. At a
+/// face's edge the fit's band takes in points of other surfaces — the floor a cabinet's side
+/// stands on, the smear of ranges where the matcher crosses from a box to the wall behind it —
+/// and those run on past the face's corners; their own normals point elsewhere.
+pub fn plane_from_surface(
+    points: &[Vector3<f64>],
+    normal_axes: &[Option<Axis>],
+    noise: &StereoNoise,
+    params: &PlaneParams,
+) -> Option<Plane> {
     if points.len() < params.min_points.max(3) {
         return None;
     }
@@ -233,8 +248,8 @@ pub fn plane_from_points(
         points.iter().map(|p| first.normal.dot(&(p - first.centroid)).abs()).collect();
     let sigma = 1.4826 * quantile(&mut distances.clone(), 0.5);
     let limit = (3.0 * sigma).max(params.inlier_distance_m);
-    let kept: Vec<Vector3<f64>> =
-        points.iter().zip(&distances).filter(|(_, d)| **d <= limit).map(|(p, _)| *p).collect();
+    let kept_index: Vec<usize> = (0..points.len()).filter(|&i| distances[i] <= limit).collect();
+    let kept: Vec<Vector3<f64>> = kept_index.iter().map(|&i| points[i]).collect();
     let tls = fit_plane_tls(&kept)?;
     if kept.len() < params.min_points.max(3) {
         return None;
@@ -266,13 +281,19 @@ pub fn plane_from_points(
         / inliers.len() as f64)
         .sqrt();
     let normal = -axis.unit() * offset.signum();
+    let along: Vec<Vector3<f64>> = if normal_axes.len() == points.len() {
+        kept_index.iter().filter(|&&i| normal_axes[i] == Some(axis)).map(|&i| points[i]).collect()
+    } else {
+        Vec::new()
+    };
+    let outline = if 2 * along.len() >= inliers.len() { &along } else { &inliers };
     let (mut bounds_min_m, mut bounds_max_m) = (Vector3::zeros(), Vector3::zeros());
     for i in 0..3 {
         if i == a {
             bounds_min_m[i] = offset;
             bounds_max_m[i] = offset;
         } else {
-            let mut values: Vec<f64> = inliers.iter().map(|p| p[i]).collect();
+            let mut values: Vec<f64> = outline.iter().map(|p| p[i]).collect();
             bounds_min_m[i] = quantile(&mut values, params.bounds_quantile);
             bounds_max_m[i] = quantile(&mut values, 1.0 - params.bounds_quantile);
         }
@@ -349,17 +370,26 @@ pub fn fit_planes(
         params.support_radius_px,
         params.min_support,
     );
-    let mut per_segment: Vec<Vec<Vector3<f64>>> = vec![Vec::new(); segmentation.count()];
-    for ((label, point), ok) in segmentation.labels.iter().zip(points_in_room).zip(&supported) {
-        if let (Some(p), Some(bucket), true) = (point, per_segment.get_mut(*label as usize), ok) {
-            bucket.push(*p);
+    // Per segment, its supported points and the axis each one's normal lies along.
+    #[derive(Clone, Default)]
+    struct Bucket {
+        points: Vec<Vector3<f64>>,
+        normal_axes: Vec<Option<Axis>>,
+    }
+    let mut per_segment = vec![Bucket::default(); segmentation.count()];
+    for (i, (label, point)) in segmentation.labels.iter().zip(points_in_room).enumerate() {
+        if let (Some(p), Some(bucket), true) =
+            (point, per_segment.get_mut(*label as usize), supported[i])
+        {
+            bucket.points.push(*p);
+            bucket.normal_axes.push(segmentation.normal_axes.get(i).copied().flatten());
         }
     }
     let planes: Vec<Plane> = per_segment
         .par_iter()
         .enumerate()
-        .filter_map(|(label, points)| {
-            let mut plane = plane_from_points(points, noise, params)?;
+        .filter_map(|(label, bucket)| {
+            let mut plane = plane_from_surface(&bucket.points, &bucket.normal_axes, noise, params)?;
             plane.segments = vec![label as u32];
             Some(plane)
         })
@@ -553,6 +583,37 @@ mod tests {
         let params = PlaneParams::default();
         assert!(plane_from_points(&tilted(0.19), &test_noise(), &params).is_some());
         assert!(plane_from_points(&tilted(0.21), &test_noise(), &params).is_none());
+    }
+
+    #[test]
+    fn a_face_is_bounded_by_the_points_that_face_along_it() {
+        // A cabinet's side at x = −1.7 (y from −0.9 to 0.3, z from −1.5 to −0.5), and in its
+        // fit's band the floor beside its foot running on to y = −1.3, as a segment that
+        // crossed the edge holds them.
+        let mut points = Vec::new();
+        let mut axes = Vec::new();
+        for i in 0..60 {
+            for k in 0..50 {
+                points.push(Vector3::new(
+                    -1.7,
+                    -0.9 + 1.2 * i as f64 / 59.0,
+                    -1.5 + k as f64 / 49.0,
+                ));
+                axes.push(Some(Axis::X));
+            }
+        }
+        for i in 0..200 {
+            let y = -1.3 + 1.6 * (i % 100) as f64 / 99.0;
+            points.push(Vector3::new(-1.7 + 0.01 * (i / 100) as f64, y, -1.5));
+            axes.push(Some(Axis::Z));
+        }
+        let params = PlaneParams::default();
+        let face = plane_from_surface(&points, &axes, &test_noise(), &params).expect("a plane");
+        assert_eq!(face.axis, Axis::X);
+        assert!((face.bounds_min_m.y + 0.9).abs() < 0.02, "{:?}", face.bounds_min_m);
+        // Without the normals the floor's points stretch the face past its corner.
+        let stretched = plane_from_points(&points, &test_noise(), &params).expect("a plane");
+        assert!(stretched.bounds_min_m.y < -1.0, "{:?}", stretched.bounds_min_m);
     }
 
     #[test]

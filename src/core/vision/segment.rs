@@ -13,6 +13,7 @@ use nalgebra::Vector3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use super::align::Axis;
 use super::equirect::{Equirect, Rays};
 
 /// Tunables of [`segment`]. Dissimilarities are unitless: colour in [0, 1] per channel,
@@ -91,6 +92,10 @@ pub struct Segmentation {
     pub labels: Vec<u32>,
     /// Pixels per label.
     pub sizes: Vec<usize>,
+    /// Per pixel, the axis of the image's frame its surface normal is nearest (`None` without a
+    /// normal; empty when not known). The planes stage bounds a plane by the points that face
+    /// along it.
+    pub normal_axes: Vec<Option<Axis>>,
 }
 
 impl Segmentation {
@@ -374,6 +379,13 @@ pub fn segment(
         .collect();
     // The weights are all there is to know now: free the points, normals and colours (half
     // the stage's memory) before the sort doubles the edges'.
+    let normal_axes: Vec<Option<Axis>> = normals
+        .par_iter()
+        .map(|n| {
+            let n = n.as_ref()?;
+            (0..3).max_by(|&i, &j| n[i].abs().total_cmp(&n[j].abs())).and_then(Axis::from_index)
+        })
+        .collect();
     drop((colour, points, normals));
     let edges = bucket_sort(edges, params.sort_buckets);
 
@@ -416,7 +428,7 @@ pub fn segment(
         *label = label_of_root[root];
         sizes[*label as usize] += 1;
     }
-    Ok(Segmentation { width: w, height: h, labels, sizes })
+    Ok(Segmentation { width: w, height: h, labels, sizes, normal_axes })
 }
 
 /// The segments being grown: a disjoint-set forest over the pixels (union by size, path

@@ -422,7 +422,7 @@ impl VisionModel {
                        "reliable_range_m": self.reliable_range_m,
                        "quarter_turns": self.pair.quarter_turns,
                        "pair_rotation_deg": self.pair.top_from_bottom.angle().to_degrees(),
-                       "shared_rotation": self.shared_rotation,
+                       "shared_rotation": self.pair.shared,
                        "align_inliers": [self.pair.top.inliers(), self.pair.bottom.inliers()],
                        "align_rms_deg": [self.pair.top.rms_rad.to_degrees(), self.pair.bottom.rms_rad.to_degrees()],
                        "seen_through": self.seen_through_json()},

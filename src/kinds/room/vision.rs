@@ -89,12 +89,6 @@ pub struct VisionParams {
     pub evidence_margin_m: f64,
     /// Size of the sensor markers in the model, metres (default 0.08).
     pub marker_m: f64,
-    /// When the two images' own alignments differ by at most this angle, the bottom image is
-    /// resampled with the top's rotation (radians, default 2°): the rig mounts its cameras
-    /// parallel, and two independent estimates differ by their noise (a few tenths of a
-    /// degree), which at a 0.2 m baseline biases the range by several per cent. Beyond it, the
-    /// bottom's own alignment is used.
-    pub shared_rotation_max_rad: f64,
 }
 
 impl Default for VisionParams {
@@ -117,7 +111,6 @@ impl Default for VisionParams {
             see_through_confidence: 0.25,
             evidence_margin_m: 0.02,
             marker_m: 0.08,
-            shared_rotation_max_rad: 2f64.to_radians(),
         }
     }
 }
@@ -222,8 +215,6 @@ pub struct VisionModel {
     pub(super) occupancy: Vec<Vector3<f64>>,
     /// Local contrast of the aligned top image ([`labels::texture_map`]).
     pub(super) texture: Vec<f32>,
-    /// Whether the bottom image was resampled with the top's rotation.
-    pub(super) shared_rotation: bool,
     /// Per room side, when vision's boundary there is seen through a nearer wall.
     pub(super) seen_through: Vec<Option<SeenThrough>>,
     /// Set once [`VisionModel::fuse`] ran.
@@ -272,9 +263,7 @@ pub fn run(
         .map_err(|e| PipelineError::failed("align", e.to_string()))?;
     ctx.progress(0.7)?;
     let aligned_top = aligned_image(&top, &pair.top.room_from_camera);
-    let shared = pair.top_from_bottom.angle() <= params.shared_rotation_max_rad;
-    let room_from_bottom =
-        if shared { pair.top.room_from_camera } else { pair.bottom.room_from_camera };
+    let room_from_bottom = pair.bottom.room_from_camera;
     let aligned_bottom = aligned_image(&bottom, &room_from_bottom);
     // The encoder runs on one core: the three pictures are encoded side by side.
     let ((top_png, bottom_png), cube_png) = rayon::join(
@@ -376,7 +365,6 @@ pub fn run(
         segmentation,
         occupancy,
         texture,
-        shared_rotation: shared,
         seen_through: Vec::new(),
         fusion: None,
     };
