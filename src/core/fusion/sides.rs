@@ -115,6 +115,21 @@ pub struct AudioSide {
 pub struct Probe {
     pub distance_m: f64,
     pub range_m: Option<f64>,
+    /// Without a range: the pixels there matched, but farther than this (a lower bound: the
+    /// outdoors through a window, beyond the pair's reliable range).
+    pub beyond_m: Option<f64>,
+}
+
+impl Probe {
+    /// How far beyond the point vision sees along the ray (positive) or in front of it, with
+    /// whether that is a lower bound.
+    fn gap_m(&self) -> Option<(f64, bool)> {
+        match (self.range_m, self.beyond_m) {
+            (Some(r), _) => Some((r - self.distance_m, false)),
+            (None, Some(b)) => Some((b - self.distance_m, true)),
+            (None, None) => None,
+        }
+    }
 }
 
 /// How the two halves related on a side.
@@ -176,6 +191,26 @@ pub fn fuse_sides(
                 audio_m: a.map(|a| a.offset_m),
                 vision_m: v.bounded.then_some(v.offset_m),
             };
+        let through = |d: f64| params.see_through_m.max(params.see_through_fraction * d);
+        // Sound's wall `a` is seen through to a surface at `seen_m` along the side's axis: a
+        // mirror when that is where the opposite side's image in it would be (the farthest
+        // surface vision found there, else sound's), else glass; glass when all vision says is
+        // that the surface lies beyond its reliable range (`None`).
+        let seen_through = |a: AudioSide, seen_m: Option<f64>| {
+            let other = match (vision[opposite], audio[opposite]) {
+                (o, _) if o.bounded => o.offset_m,
+                (_, Some(a)) if a.measured => a.offset_m,
+                (o, _) => o.offset_m,
+            };
+            let image = 2.0 * a.offset_m - other;
+            let mirror_tol = tol.max(params.tolerance_fraction * image.abs());
+            if seen_m.is_some_and(|seen_m| (seen_m - image).abs() <= mirror_tol) {
+                let materials = vec!["glossy", "shiny"];
+                fused(a.offset_m, a.confidence, vec!["audio"], materials, Outcome::Mirror)
+            } else {
+                fused(a.offset_m, a.confidence, vec!["audio"], vec!["glass"], Outcome::Glass)
+            }
+        };
         match (a, v.bounded) {
             (Some(a), true) => {
                 // Positive: vision lies beyond the audio wall, seen from inside the room.
@@ -185,12 +220,10 @@ pub fn fuse_sides(
                     fused(a.offset_m, c, vec!["audio", "vision"], vec![], Outcome::Agree)
                 } else if beyond > 0.0 {
                     let at = |d: f64| params.tolerance(d);
-                    let through =
-                        |d: f64| params.see_through_m.max(params.see_through_fraction * d);
-                    let seen = a.probe.and_then(|p| p.range_m.map(|r| (r - p.distance_m, p)));
+                    let seen = a.probe.and_then(|p| p.gap_m().map(|g| (g, p)));
                     match seen {
                         // Vision sees a surface at the echo's point: an object in front.
-                        Some((gap, p)) if gap.abs() <= at(p.distance_m) => fused(
+                        Some(((gap, false), p)) if gap.abs() <= at(p.distance_m) => fused(
                             v.offset_m,
                             v.confidence,
                             vec!["vision"],
@@ -198,33 +231,8 @@ pub fn fuse_sides(
                             Outcome::AudioObject,
                         ),
                         // Vision sees through it: a mirror or glass.
-                        Some((gap, p)) if gap > through(p.distance_m) => {
-                            // The opposite side as the mirror shows it: the farthest surface
-                            // vision found there, else sound's.
-                            let other = match (vision[opposite], audio[opposite]) {
-                                (o, _) if o.bounded => o.offset_m,
-                                (_, Some(a)) if a.measured => a.offset_m,
-                                (o, _) => o.offset_m,
-                            };
-                            let image = 2.0 * a.offset_m - other;
-                            let mirror_tol = tol.max(params.tolerance_fraction * image.abs());
-                            if (v.offset_m - image).abs() <= mirror_tol {
-                                fused(
-                                    a.offset_m,
-                                    a.confidence,
-                                    vec!["audio"],
-                                    vec!["glossy", "shiny"],
-                                    Outcome::Mirror,
-                                )
-                            } else {
-                                fused(
-                                    a.offset_m,
-                                    a.confidence,
-                                    vec!["audio"],
-                                    vec!["glass"],
-                                    Outcome::Glass,
-                                )
-                            }
+                        Some(((gap, bound), p)) if gap > through(p.distance_m) => {
+                            seen_through(a, (!bound).then_some(v.offset_m))
                         }
                         _ => fused(
                             a.offset_m,
@@ -261,7 +269,16 @@ pub fn fuse_sides(
                 }
             }
             (Some(a), false) => {
-                fused(a.offset_m, a.confidence, vec!["audio"], vec![], Outcome::AudioOnly)
+                // No plane of vision's on this side, but its depth toward sound's reflection
+                // point may reach far beyond the wall: seen through it, at the coordinate
+                // along the side's axis where the ray meets what vision saw.
+                match a.probe.and_then(|p| p.gap_m().map(|g| (g, p))) {
+                    Some(((gap, bound), p)) if gap > through(p.distance_m) => {
+                        let seen_m = a.offset_m * (p.distance_m + gap) / p.distance_m;
+                        seen_through(a, (!bound).then_some(seen_m))
+                    }
+                    _ => fused(a.offset_m, a.confidence, vec!["audio"], vec![], Outcome::AudioOnly),
+                }
             }
             (None, true) => fused(
                 v.offset_m,
@@ -293,7 +310,11 @@ mod tests {
 
     fn audio_room() -> [Option<AudioSide>; 6] {
         ROOM.map(|offset_m| {
-            let probe = Some(Probe { distance_m: offset_m.abs(), range_m: Some(offset_m.abs()) });
+            let probe = Some(Probe {
+                distance_m: offset_m.abs(),
+                range_m: Some(offset_m.abs()),
+                beyond_m: None,
+            });
             Some(AudioSide { offset_m, confidence: 0.9, measured: true, probe })
         })
     }
@@ -327,7 +348,7 @@ mod tests {
         // there too; vision's wall stands.
         a[0].as_mut().expect("audio").offset_m = -1.5;
         if let Some(Some(p)) = a[0].as_mut().map(|s| s.probe.as_mut()) {
-            *p = Probe { distance_m: 1.5, range_m: Some(1.52) };
+            *p = Probe { distance_m: 1.5, range_m: Some(1.52), beyond_m: None };
         }
         // +z: vision's ceiling 12 cm high, no depth toward the echo (near the pole).
         v[5].offset_m = 1.52;
@@ -363,13 +384,43 @@ mod tests {
     }
 
     #[test]
+    fn a_wall_vision_has_no_plane_for_is_still_seen_through() {
+        // Neither glass wall nor mirror left vision a plane on its side, but its depth toward
+        // sound's reflection point reaches beyond: +y shows a garden 4 m behind the glass, +x
+        // (the echo's point 2.2 m away, seen 6.4 m away) the mirror image of the −x wall.
+        let mut v = vision_room();
+        let mut a = audio_room();
+        for k in [1, 3] {
+            v[k].bounded = false;
+        }
+        set_range(&mut a[3], 6.6);
+        set_range(&mut a[1], 6.4);
+        // −y: no plane either, and vision's depth there is the wall itself.
+        v[2].bounded = false;
+        // −x: no plane, no range, but matched beyond the pair's reliable range of 8 m.
+        v[0].bounded = false;
+        set_range(&mut a[0], f64::NAN);
+        if let Some(Some(p)) = a[0].as_mut().map(|s| s.probe.as_mut()) {
+            p.beyond_m = Some(8.0);
+        }
+        let out = fuse_sides(&v, &a, &FusionParams::default());
+        assert_eq!((out[0].outcome, out[0].materials.clone()), (Outcome::Glass, vec!["glass"]));
+        assert_eq!((out[3].outcome, out[3].materials.clone()), (Outcome::Glass, vec!["glass"]));
+        assert_eq!(out[3].offset_m, 2.6);
+        assert_eq!(out[1].outcome, Outcome::Mirror);
+        assert_eq!(out[1].offset_m, 2.2);
+        assert_eq!(out[1].vision_m, None);
+        assert_eq!((out[2].outcome, out[2].materials.clone()), (Outcome::AudioOnly, vec![]));
+    }
+
+    #[test]
     fn an_echo_from_behind_a_surface_vision_sees_is_not_the_wall() {
         // Sound took a higher-order echo for a ceiling 1.1 m above the real one; toward its
         // reflection point vision sees the real ceiling 1.4 m away: vision's side stands.
         let mut a = audio_room();
         let phantom = a[5].as_mut().expect("audio ceiling");
         phantom.offset_m = 2.5;
-        phantom.probe = Some(Probe { distance_m: 2.5, range_m: Some(1.41) });
+        phantom.probe = Some(Probe { distance_m: 2.5, range_m: Some(1.41), beyond_m: None });
         let out = fuse_sides(&vision_room(), &a, &FusionParams::default());
         assert_eq!(out[5].outcome, Outcome::AudioHidden);
         assert_eq!((out[5].offset_m, out[5].sources.clone()), (1.4, vec!["vision"]));

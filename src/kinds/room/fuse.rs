@@ -110,7 +110,11 @@ pub(super) fn fuse(
             let reflector = b.reflector.and_then(|i| reflectors.get(i));
             let probe = reflector.and_then(|r| r.point_m).map(|p| {
                 let p = Vector3::from(p) + array_m;
-                Probe { distance_m: p.norm(), range_m: vision.range_toward(&p) }
+                Probe {
+                    distance_m: p.norm(),
+                    range_m: vision.range_toward(&p),
+                    beyond_m: vision.beyond_toward(&p),
+                }
             });
             AudioSide {
                 offset_m: b.offset_m + array_m[side.axis()],

@@ -45,7 +45,7 @@ use crate::core::vision::planes::{Plane, PlaneParams, PlaneRole, StereoNoise, fi
 use crate::core::vision::segment::{
     SegmentParams, Segmentation, points_from_range, segment, segmentation_image,
 };
-use crate::core::vision::stereo::{DisparityMap, StereoParams, match_vertical};
+use crate::core::vision::stereo::{DisparityMap, PixelStatus, StereoParams, match_vertical};
 use crate::jobs::pipeline::{JobContext, JobInputs, PipelineError};
 use crate::kinds::room::manifest::VisionSpec;
 
@@ -73,7 +73,7 @@ pub struct VisionParams {
     /// A range is a measurement only when its noise (the matcher's disparity noise,
     /// [`PlaneParams::disparity_sigma_px`], over its disparity) is at most this fraction of it
     /// (default 0.1, i.e. a disparity of at least 2.5 rows): farther ranges are dropped
-    /// ([`PixelStatus::TooFar`](crate::core::vision::stereo::PixelStatus::TooFar)), so no plane,
+    /// ([`PixelStatus::TooFar`]), so no plane,
     /// side or cuboid lies beyond what the pair resolves (the result's
     /// `vision.reliable_range_m`).
     pub max_relative_range_noise: f64,
@@ -209,6 +209,9 @@ pub struct VisionModel {
     pub(super) reliable_range_m: f64,
     /// Range of the aligned top image (its rays are room-frame directions).
     pub(super) depth: DepthMap,
+    /// Per pixel of `depth`: matched, but at a disparity below its noise (farther than
+    /// `reliable_range_m`, so no range).
+    pub(super) too_far: Vec<bool>,
     /// The segmentation of the aligned top image (fusion projects reflection points onto it).
     pub(super) segmentation: Segmentation,
     /// The occupancy cloud the cuboids were extruded through (room frame).
@@ -361,6 +364,7 @@ pub fn run(
         noise,
         valid_fraction: disparity.valid_fraction(),
         reliable_range_m: params.reliable_range_m(vision.baseline_m, image.height),
+        too_far: disparity.status.iter().map(|s| *s == PixelStatus::TooFar).collect(),
         depth,
         segmentation,
         occupancy,
@@ -730,6 +734,27 @@ impl VisionModel {
         let u = u.rem_euclid(image.width as f64);
         let v = v.clamp(0.0, image.height as f64 - 1.0);
         self.depth.pixel_position(u, v, 2).ok().map(|q| q.norm())
+    }
+
+    /// Where the depth map has no range toward a room-frame point but the pixels within 2 of
+    /// where it projects matched at a disparity below its noise: what is seen there lies beyond
+    /// the reliable range, returned as that lower bound.
+    pub fn beyond_toward(&self, p: &Vector3<f64>) -> Option<f64> {
+        let image = Equirect::new(self.depth.width, self.depth.height);
+        let (u, v) = image.pixel(p)?;
+        let (u, v) = (u.round() as i64, v.round().clamp(0.0, image.height as f64 - 1.0) as i64);
+        let (w, h) = (image.width as i64, image.height as i64);
+        let mut far = false;
+        for vv in (v - 2).max(0)..=(v + 2).min(h - 1) {
+            for uu in u - 2..=u + 2 {
+                let i = (vv * w + uu.rem_euclid(w)) as usize;
+                if self.depth.range_m[i].is_finite() {
+                    return None;
+                }
+                far |= self.too_far.get(i).copied().unwrap_or(false);
+            }
+        }
+        far.then_some(self.reliable_range_m)
     }
 
     /// Fraction of all pixels with a valid disparity.
