@@ -17,13 +17,16 @@ const SIDES: [&str; 6] = ["-x", "+x", "-y", "+y", "-z", "+z"];
 /// floor (tiles) and ceiling (white) are not measured by vision, and its planar array has no
 /// `array_height_m`: its echoes fit the floor and ceiling swapped as well, so both are `null`
 /// with `up-down-unknown` (sound's choice put them a metre or more off), while its four walls
-/// come out within 2 cm. (Seed 15, here before, now has its floor seen; sound's ceiling is then
-/// a room half as high, 1.78 m off: the audio room fit's choice, issue 21, in BENCHMARKS.md.)
+/// come out within 2 cm. Seed 15's floor vision measures, which settles sound's up and down:
+/// all six within 2 cm (before, sound's room fit also read the floor's echo upward, as the
+/// ceiling of a room half as high, 1.78 m off).
 #[tokio::test]
 async fn blender_renders_fused_with_responses_from_another_simulator() {
     let Some(python) = python_or_skip() else { return };
     let app = TestApp::spawn(0).await;
-    for (name, floor_and_ceiling_measured) in [("seed013-1024", false), ("seed016-1024", true)] {
+    for (name, floor_and_ceiling_measured) in
+        [("seed013-1024", false), ("seed015-1024", true), ("seed016-1024", true)]
+    {
         let render = repo().join("tests/fixtures/blender").join(name);
         let dir = tempfile::tempdir().expect("dir");
         let made = Command::new(&python)

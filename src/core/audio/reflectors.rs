@@ -45,7 +45,8 @@
 //!   other reflector a multiple explains, minus a half per reflector read as a plane beyond a
 //!   wall that nothing explains (no echo comes from behind a wall), minus one for an inferred
 //!   wall whose own echo would have been clear of the direct sound yet no echo was picked at
-//!   its delay and azimuth. The
+//!   its delay and azimuth, minus one for a wall placed by a planar array's reading taken with
+//!   the other sign whose own-sign reading the opposite wall explains (one echo, two walls). The
 //!   best pair wins (ties: fewer inferred walls, a measured floor, the farther walls); a wall
 //!   from a reading of unknown elevation sign only when it scores strictly better than every
 //!   pair without one. The walls are fitted from the first `early_echoes_s` (25 ms) of echoes
@@ -866,11 +867,31 @@ fn score_axis(
                 && !geometry.heard(image)
         })
         .count();
+    // A wall placed by a planar array's reading taken with the other sign, when the same echo
+    // read with its own sign is the opposite wall's: one echo stands for both walls. That is
+    // so where the array stands midway (both echoes arrive together), but any echo read both
+    // ways makes a box — below a floor at `h`, a ceiling at the height that mirrors it — whose
+    // multiples explain the real ceiling's echo too; its own echo was not heard apart, so it
+    // weighs against the box as an unheard wall does.
+    let doubled = [(lo, 1usize), (hi, 0usize)]
+        .into_iter()
+        .filter(|(w, other)| {
+            w.is_some_and(|w| {
+                w.flipped
+                    && readings.iter().zip(&matched).any(|(r, m)| {
+                        Some(r.reflector) == w.reflector
+                            && !r.flipped
+                            && m.as_deref() == Some(&[*other][..])
+                    })
+            })
+        })
+        .count();
     let evidence = explained.iter().filter(|i| !defining.contains(i)).count();
     // A multiple the box predicts is strong evidence (a chance reading lands within the delay
     // tolerance of it rarely); a reading beyond a wall is weak evidence against (a multiple
     // through a third wall can pass the axis test).
-    let score = evidence as f64 - 0.5 * beyond.len() as f64 - unheard as f64;
+    // A wall whose echo also placed the opposite one counts as a wall from a multiple.
+    let score = evidence as f64 - 0.5 * beyond.len() as f64 - unheard as f64 - doubled as f64;
     AxisScore { matched, score }
 }
 
