@@ -25,6 +25,9 @@ from collections import Counter
 
 import numpy as np
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from score_render import job_side  # noqa: E402
+
 SIDES = ["-x", "+x", "-y", "+y", "-z", "+z"]
 TEXTURED = {"wood", "noise", "tiles", "brick"}
 PLAIN = {"paint", "plaster"}
@@ -40,7 +43,6 @@ def scene_sides(scene: dict, camera: dict) -> dict:
         if len(bits) == 2 and bits[0] in SIDES:
             words[bits[0]] = bits[1]
     outdoors = "sky" if "outdoors sky" in name else "scene"
-    job_from_scene = np.array(camera["job_from_scene_rotation"], float)
     lo, hi = np.array(scene["room"]["min_m"]), np.array(scene["room"]["max_m"])
     out = {}
     for side, word in words.items():
@@ -59,11 +61,7 @@ def scene_sides(scene: dict, camera: dict) -> dict:
                and min(abs(b["min_m"][k] - wall), abs(b["max_m"][k] - wall)) < 0.05
                for b in scene.get("boxes", [])):
             kind += " + mirror"
-        v = np.zeros(3)
-        v[k] = 1.0 if side[0] == "+" else -1.0
-        j = job_from_scene @ v
-        i = int(np.argmax(np.abs(j)))
-        out[("+" if j[i] > 0 else "-") + "xyz"[i]] = kind
+        out[job_side(side, camera)] = kind
     return out
 
 

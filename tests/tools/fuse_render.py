@@ -29,7 +29,7 @@ import pyroomacoustics as pra
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from rooms_pra import wav_float32  # noqa: E402
-from score_render import SIDES, score  # noqa: E402
+from score_render import SIDES, job_side, score  # noqa: E402
 
 PRA_WALLS = {"-x": "west", "+x": "east", "-y": "south", "+y": "north", "-z": "floor",
              "+z": "ceiling"}
@@ -110,15 +110,8 @@ def run_scene(binary: str, folder: str, work: str) -> dict:
 
 def scene_materials(scene: dict, camera: dict) -> dict:
     """The scene's per-side material names, in the job frame's sides."""
-    job_from_scene = np.array(camera["job_from_scene_rotation"], float)
-    out = {}
-    for s, m in camera.get("side_materials_in_scene", scene["room"].get("materials", {})).items():
-        v = np.zeros(3)
-        v["xyz".index(s[1])] = 1.0 if s[0] == "+" else -1.0
-        j = job_from_scene @ v
-        k = int(np.argmax(np.abs(j)))
-        out[("+" if j[k] > 0 else "-") + "xyz"[k]] = m
-    return out
+    named = camera.get("side_materials_in_scene", scene["room"].get("materials", {}))
+    return {job_side(s, camera): m for s, m in named.items()}
 
 
 def main(argv=None) -> int:

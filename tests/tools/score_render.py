@@ -29,6 +29,17 @@ def angle_deg(a, b):
     return math.degrees(math.acos(max(-1.0, min(1.0, c))))
 
 
+def job_side(side, camera_truth):
+    """The job-frame side (e.g. "+y") that the scene-frame side `side` becomes under
+    `camera_truth.json`'s `job_from_scene_rotation`."""
+    m = camera_truth["job_from_scene_rotation"]
+    k = "xyz".index(side[1])
+    sign = 1.0 if side[0] == "+" else -1.0
+    column = [sign * m[i][k] for i in range(3)]
+    i = max(range(3), key=lambda j: abs(column[j]))
+    return ("+" if column[i] > 0 else "-") + "xyz"[i]
+
+
 def numbers(value):
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         yield float(value)
